@@ -1,0 +1,1 @@
+"""Kinematics, low-level control, goal selection, assistance, paradigms and the tick."""

@@ -1,0 +1,71 @@
+"""Closed-loop control: (desired d, measured tip a) -> motor commands.
+
+Eversion is proportional on the length error plus a feed-forward that cancels the passive growth
+pressure causes. Steering is proportional-derivative on the three motor-angle errors, with the
+gains scaled by the body length because the steering dynamics slow down as the robot grows. No
+integral terms (they hurt telepresence, as the appendix says). The derivative is low-passed
+because the tracker's millimetre noise over a 10 ms tick is a large angle rate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from app.control.kinematics import motor_error_scalar
+from app.sim.robot import MotorCommand
+
+Vec3 = tuple[float, float, float]
+Vec4 = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ControlGains:
+    """Hand-tuned defaults that track well in the simulator."""
+
+    kp_steer: float = 4.0  # 1/s at the reference length
+    kd_steer: float = 0.08  # s at the reference length
+    length_ref_m: float = 0.5
+    derivative_tau_s: float = 0.03
+    kp_eversion: float = 3.0  # 1/s
+    ff_passive_per_pa: float = 2.0e-6  # estimate of the passive growth, m/s per Pa over yield
+    pressure_yield_pa: float = 2000.0
+    epsilon: float = 0.3  # redistribution
+
+
+@dataclass(frozen=True, slots=True)
+class ControlState:
+    psi: Vec4 = (0.0, 0.0, 0.0, 0.0)
+    dpsi: Vec3 = (0.0, 0.0, 0.0)
+    primed: bool = False
+
+
+def control_step(
+    state: ControlState,
+    desired: Vec3,
+    tip: Vec3,
+    pressure: float,
+    dt: float,
+    *,
+    gains: ControlGains,
+) -> tuple[ControlState, MotorCommand, Vec4]:
+    """One control period: returns the new state, the motor command and the error psi."""
+    psi = motor_error_scalar(desired, tip, gains.epsilon)
+    length = math.sqrt(tip[0] ** 2 + tip[1] ** 2 + tip[2] ** 2)
+    scale = length / gains.length_ref_m
+    if state.primed:
+        a = 1.0 - math.exp(-dt / gains.derivative_tau_s)
+        dpsi = tuple(
+            dp + a * ((psi[j] - state.psi[j]) / dt - dp) for j, dp in enumerate(state.dpsi)
+        )
+    else:
+        dpsi = (0.0, 0.0, 0.0)
+    kp, kd = gains.kp_steer * scale, gains.kd_steer * scale
+    over = max(pressure - gains.pressure_yield_pa, 0.0)
+    cmd = MotorCommand(
+        kp * psi[0] + kd * dpsi[0],
+        kp * psi[1] + kd * dpsi[1],
+        kp * psi[2] + kd * dpsi[2],
+        gains.kp_eversion * psi[3] - gains.ff_passive_per_pa * over,
+    )
+    return ControlState(psi, (dpsi[0], dpsi[1], dpsi[2]), True), cmd, psi

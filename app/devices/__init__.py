@@ -1,0 +1,1 @@
+"""Input devices and robot backends behind two small interfaces."""

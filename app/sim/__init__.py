@@ -1,0 +1,1 @@
+"""Simulated robot, gripper, items, task layout and synthetic cameras."""

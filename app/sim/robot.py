@@ -1,0 +1,196 @@
+"""Lumped model of the soft-growing manipulator the appendix describes.
+
+The body is a straight everted tube from the steering point to the tip, tilted at the base by
+three cables 120 degrees apart and lengthened by eversion:
+
+* Steering. Motor j turns at velocity w_j (first-order lag, slower and speed-limited as the body
+  grows). Pulling a cable moves the tilt fully along its axis; releasing one moves it only
+  partly (only gravity acts against the routing friction). Pulling with no cable released
+  bunches the fabric at the base (wrinkling ``W``); released cable lets the inflated body
+  smooth it out again. Wrinkling lowers the steering efficiency 1 / (1 + (W / W0)^2).
+* Eversion. Pressure follows its regulator; the body grows at most at the free-growth rate
+  G (P - P_yield) / (1 + L / L_g), as the reel pays out tail, plus a passive creep that the
+  brake does not hold (the feed-forward must cancel it); the reel retracts it by inversion.
+* Contact. Body length beyond the table lies on the table, pushing the tip outward.
+
+All quantities SI, base frame z down. ``step`` is pure and deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from app.control.kinematics import AXES, steering_inverse_scalar
+
+Vec3 = tuple[float, float, float]
+
+_E = tuple((float(AXES[j, 0]), float(AXES[j, 1])) for j in range(3))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RobotParams:
+    """Physical parameters; defaults give a robot like the paper's (0.2 to 1.1 m long)."""
+
+    # steering motors
+    motor_tau_s: float = 0.04  # motor velocity lag at zero length
+    motor_tau_per_m: float = 0.06  # extra lag per metre of body
+    motor_speed_max: float = 0.9  # rad/s at zero length
+    motor_speed_len_m: float = 0.8  # speed limit halves at this length
+    release_efficiency: float = 0.5  # fraction of a released cable's motion that steers
+    tilt_max_rad: float = math.radians(50.0)
+    # wrinkling
+    wrinkle_build: float = 0.15  # wrinkle per rad of pulling with no cable released
+    wrinkle_relief: float = 12.0  # relief rate per rad of released cable (relative)
+    wrinkle_scale: float = 0.25  # W0: efficiency halves at this wrinkle
+    # eversion
+    pressure_op_pa: float = 10000.0
+    pressure_yield_pa: float = 2000.0
+    pressure_tau_s: float = 0.4
+    growth_per_pa: float = 1.5e-5  # m/s per Pa above yield (free growth)
+    growth_len_m: float = 1.0  # free growth halves at this length
+    passive_per_pa: float = 2.0e-6  # m/s per Pa above yield the brake lets through
+    reel_tau_s: float = 0.05
+    reel_speed_max: float = 0.12  # m/s
+    length_min: float = 0.15
+    length_max: float = 1.10
+    # environment
+    table_z: float = 0.70
+
+
+@dataclass(frozen=True, slots=True)
+class MotorCommand:
+    """What the low-level controller sends: three steering motor velocities (rad/s) and the
+    reel velocity (m/s, positive pays out tail so the robot grows)."""
+
+    s1: float = 0.0
+    s2: float = 0.0
+    s3: float = 0.0
+    reel: float = 0.0
+
+    @staticmethod
+    def hold() -> MotorCommand:
+        return _HOLD
+
+
+_HOLD = MotorCommand()
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    t: float
+    tilt_x: float  # tilt vector (rad): direction = azimuth, norm = angle from the z axis
+    tilt_y: float
+    q: Vec3  # motor positions (rad)
+    w: Vec3  # motor velocities (rad/s)
+    wrinkle: float
+    length: float  # everted body length (m)
+    reel: float  # reel velocity (m/s)
+    pressure: float  # Pa
+    tip: Vec3
+
+
+def tip_position(tilt_x: float, tilt_y: float, length: float, table_z: float) -> Vec3:
+    """Tip of a straight body of ``length`` tilted by (tilt_x, tilt_y); excess length lies
+    flat on the table and slides the tip outward."""
+    ang = math.hypot(tilt_x, tilt_y)
+    if ang > 1e-12:
+        cx, cy = tilt_x / ang, tilt_y / ang
+    else:
+        cx, cy = 1.0, 0.0
+    s, c = math.sin(ang), math.cos(ang)
+    z = length * c
+    if z <= table_z:
+        return (length * s * cx, length * s * cy, z)
+    reach = table_z * s / c + (length - table_z / c)
+    return (reach * cx, reach * cy, table_z)
+
+
+def pose_for_tip(tip: Vec3) -> tuple[float, float, float]:
+    """(tilt_x, tilt_y, length) that put a free (off-table) tip at ``tip``."""
+    length = math.sqrt(tip[0] ** 2 + tip[1] ** 2 + tip[2] ** 2)
+    r = math.hypot(tip[0], tip[1])
+    ang = math.atan2(r, tip[2])
+    if r > 0.0:
+        return (ang * tip[0] / r, ang * tip[1] / r, length)
+    return (0.0, 0.0, length)
+
+
+def initial_state(tip: Vec3, *, params: RobotParams) -> RobotState:
+    """At rest, pressurised, with the tip at ``tip`` and the pull-only motor configuration."""
+    tx, ty, length = pose_for_tip(tip)
+    q = steering_inverse_scalar(tx, ty)
+    return RobotState(
+        t=0.0,
+        tilt_x=tx,
+        tilt_y=ty,
+        q=q,
+        w=(0.0, 0.0, 0.0),
+        wrinkle=0.0,
+        length=length,
+        reel=0.0,
+        pressure=params.pressure_op_pa,
+        tip=tip_position(tx, ty, length, params.table_z),
+    )
+
+
+def _lag(value: float, target: float, dt: float, tau: float) -> float:
+    return target + (value - target) * math.exp(-dt / tau)
+
+
+def step(state: RobotState, cmd: MotorCommand, dt: float, *, params: RobotParams) -> RobotState:
+    """Advance the robot by ``dt`` seconds under ``cmd`` (exact first-order lags)."""
+    p = params
+    length = state.length
+    tau = p.motor_tau_s + p.motor_tau_per_m * length
+    wmax = p.motor_speed_max / (1.0 + length / p.motor_speed_len_m)
+    decay = math.exp(-dt / tau)
+    w_new = []
+    for u, w in zip((cmd.s1, cmd.s2, cmd.s3), state.w, strict=True):
+        u = max(-wmax, min(wmax, u))
+        w_new.append(u + (w - u) * decay)
+    w1, w2, w3 = w_new
+    # motor travel this step (trapezoid of the velocity)
+    d1, d2, d3 = (
+        0.5 * (w1 + state.w[0]) * dt,
+        0.5 * (w2 + state.w[1]) * dt,
+        0.5 * (w3 + state.w[2]) * dt,
+    )
+    pulled = max(d1, 0.0) + max(d2, 0.0) + max(d3, 0.0)
+    released = max(-d1, 0.0) + max(-d2, 0.0) + max(-d3, 0.0)
+    wrinkle = state.wrinkle
+    if released <= 1e-9:
+        wrinkle += p.wrinkle_build * pulled
+    else:
+        wrinkle *= math.exp(-p.wrinkle_relief * released)
+    eff = 1.0 / (1.0 + (wrinkle / p.wrinkle_scale) ** 2)
+    re = p.release_efficiency
+    g1 = d1 if d1 >= 0.0 else re * d1
+    g2 = d2 if d2 >= 0.0 else re * d2
+    g3 = d3 if d3 >= 0.0 else re * d3
+    tx = state.tilt_x + eff * (g1 * _E[0][0] + g2 * _E[1][0] + g3 * _E[2][0])
+    ty = state.tilt_y + eff * (g1 * _E[0][1] + g2 * _E[1][1] + g3 * _E[2][1])
+    ang = math.hypot(tx, ty)
+    if ang > p.tilt_max_rad:
+        tx, ty = tx * p.tilt_max_rad / ang, ty * p.tilt_max_rad / ang
+
+    pressure = _lag(state.pressure, p.pressure_op_pa, dt, p.pressure_tau_s)
+    over = max(pressure - p.pressure_yield_pa, 0.0)
+    reel_cmd = max(-p.reel_speed_max, min(p.reel_speed_max, cmd.reel))
+    reel = _lag(state.reel, reel_cmd, dt, p.reel_tau_s)
+    free = p.growth_per_pa * over / (1.0 + length / p.growth_len_m)
+    rate = min(reel + p.passive_per_pa * over, free)
+    length = max(p.length_min, min(p.length_max, length + rate * dt))
+
+    return RobotState(
+        t=state.t + dt,
+        tilt_x=tx,
+        tilt_y=ty,
+        q=(state.q[0] + d1, state.q[1] + d2, state.q[2] + d3),
+        w=(w1, w2, w3),
+        wrinkle=wrinkle,
+        length=length,
+        reel=reel,
+        pressure=pressure,
+        tip=tip_position(tx, ty, length, p.table_z),
+    )

@@ -1,0 +1,43 @@
+"""Motion-capture tip tracker: samples the true tip at its own rate with Gaussian noise.
+
+The controller reads the latest sample (zero-order hold), so at 100 Hz it sees a position up to
+one tracker period old, with millimetre-level noise, like the paper's 270 Hz PhaseSpace system.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TrackerParams:
+    rate_hz: float = 270.0
+    noise_m: float = 0.0005
+
+
+def sample(
+    last: Vec3,
+    *,
+    t0: float,
+    dt: float,
+    tip0: Vec3,
+    tip1: Vec3,
+    params: TrackerParams,
+    rng: random.Random,
+) -> Vec3:
+    """The latest sample in (t0, t0 + dt], interpolating the true tip; ``last`` if none."""
+    k1 = math.floor((t0 + dt) * params.rate_hz + 1e-9)
+    if k1 <= math.floor(t0 * params.rate_hz + 1e-9):
+        return last
+    ts = k1 / params.rate_hz
+    a = min(max((ts - t0) / dt, 0.0), 1.0)
+    n = params.noise_m
+    return (
+        tip0[0] + a * (tip1[0] - tip0[0]) + rng.gauss(0.0, n),
+        tip0[1] + a * (tip1[1] - tip0[1]) + rng.gauss(0.0, n),
+        tip0[2] + a * (tip1[2] - tip0[2]) + rng.gauss(0.0, n),
+    )

@@ -1,0 +1,116 @@
+"""The simulated workspace: robot, gripper, cubes and tip tracker stepped together.
+
+Gymnasium-style: ``reset(seed=...)`` then deterministic ``step``; the same seed and the same
+commands give the same trajectory to the last bit (all randomness comes from one seeded
+``random.Random``).
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field, replace
+
+from app.sim import robot as rb
+from app.sim.gripper import GripperEvent, GripperParams, Item, held_index, step_items
+from app.sim.scene import Scene
+from app.sim.tracker import TrackerParams, sample
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SimParams:
+    """Every simulator parameter in one typed configuration."""
+
+    robot: rb.RobotParams = field(default_factory=rb.RobotParams)
+    gripper: GripperParams = field(default_factory=GripperParams)
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+
+
+@dataclass(frozen=True, slots=True)
+class Observation:
+    """What the controller and the recorder see after a step."""
+
+    t: float
+    tip: Vec3  # tracker measurement
+    tip_true: Vec3
+    pressure: float
+    holding: int | None  # ground truth (a grasp sensor the real system lacked)
+    items: tuple[Vec3, ...]
+    wrinkle: float
+    length: float
+    events: tuple[GripperEvent, ...] = ()
+
+
+class SimWorld:
+    """The simulator behind the robot-backend interface."""
+
+    def __init__(self, *, scene: Scene | None = None, params: SimParams | None = None) -> None:
+        self.scene = scene or Scene()
+        self.params = params or SimParams()
+        self._rng = random.Random(0)
+        self.reset(seed=0)
+
+    def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> Observation:
+        if scene is not None:
+            self.scene = scene
+        self._rng = random.Random(seed)
+        rp = replace(self.params.robot, table_z=self.scene.table_z)
+        self.params = replace(self.params, robot=rp)
+        self.robot = rb.initial_state(self.scene.start_tip, params=rp)
+        self.items = tuple(Item(self.scene.item_center(i)) for i in range(len(self.scene.items)))
+        self._meas = self.robot.tip
+        return self._observe(())
+
+    @property
+    def t(self) -> float:
+        return self.robot.t
+
+    def step(self, cmd: rb.MotorCommand, *, gripper_on: bool, dt: float) -> Observation:
+        before = self.robot
+        self.robot = rb.step(before, cmd, dt, params=self.params.robot)
+        tip0, tip1 = before.tip, self.robot.tip
+        vel = ((tip1[0] - tip0[0]) / dt, (tip1[1] - tip0[1]) / dt, (tip1[2] - tip0[2]) / dt)
+        self.items, events = step_items(
+            self.items,
+            gripper_on=gripper_on,
+            tip=tip1,
+            tip_vel=vel,
+            t=before.t,
+            dt=dt,
+            cube=self.scene.cube_size,
+            table_z=self.scene.table_z,
+            params=self.params.gripper,
+            rng=self._rng,
+        )
+        self._meas = sample(
+            self._meas,
+            t0=before.t,
+            dt=dt,
+            tip0=tip0,
+            tip1=tip1,
+            params=self.params.tracker,
+            rng=self._rng,
+        )
+        return self._observe(tuple(events))
+
+    def _observe(self, events: tuple[GripperEvent, ...]) -> Observation:
+        r = self.robot
+        return Observation(
+            t=r.t,
+            tip=self._meas,
+            tip_true=r.tip,
+            pressure=r.pressure,
+            holding=held_index(self.items),
+            items=tuple(it.pos for it in self.items),
+            wrinkle=r.wrinkle,
+            length=r.length,
+            events=events,
+        )
+
+    def item_status(self) -> tuple[str, ...]:
+        return tuple(it.status for it in self.items)
+
+    def all_settled(self) -> bool:
+        """No cube in the gripper or in the air."""
+        return all(it.status == "table" for it in self.items)

@@ -1,0 +1,1 @@
+"""Trials, schedules, recording, metrics, questionnaires, export, plots and studies."""

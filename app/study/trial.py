@@ -1,0 +1,108 @@
+"""Headless trials: a simulated operator, the tick and the simulator, faster than real time."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from app.control.paradigms import Paradigm
+from app.control.tick import ControlConfig, TickInput, initial, tick
+from app.devices.base import OperatorView
+from app.devices.sim_robot import SimulatedRobot
+from app.operators.human import PROFILES, SimulatedOperator
+from app.sim.world import SimParams
+from app.study.metrics import Metrics, compute
+from app.study.samples import Sample
+
+OPERATOR_SEED_OFFSET = 1_000_003  # the operator's stream differs from the world's
+
+
+@dataclass(frozen=True, slots=True)
+class TrialResult:
+    paradigm: Paradigm
+    operator: str
+    seed: int
+    rate_hz: float
+    metrics: Metrics
+    samples: list[Sample] = field(repr=False)
+
+    def summary(self) -> dict[str, object]:
+        """The JSON object ``sgm simulate --json`` prints."""
+        return {
+            "paradigm": self.paradigm.name,
+            "alpha": list(self.paradigm.alpha),
+            "guidance": self.paradigm.guidance,
+            "operator": self.operator,
+            "seed": self.seed,
+            "rate_hz": self.rate_hz,
+            **self.metrics.to_dict(),
+        }
+
+
+def run_trial(
+    paradigm: Paradigm,
+    *,
+    operator: str = "expert",
+    seed: int = 0,
+    rate_hz: float = 100.0,
+    max_time_s: float = 300.0,
+    config: ControlConfig | None = None,
+    sim: SimParams | None = None,
+) -> TrialResult:
+    """Run one whole two-item trial; deterministic given its arguments."""
+    if rate_hz <= 0:
+        raise ValueError("rate_hz must be positive")
+    cfg = config or ControlConfig()
+    dt = 1.0 / rate_hz
+    world = SimulatedRobot(scene=cfg.scene, params=sim)
+    obs = world.reset(seed=seed)
+    human = SimulatedOperator(PROFILES[operator], scene=cfg.scene)
+    human.reset(seed=seed + OPERATOR_SEED_OFFSET)
+    state = initial(cfg, tip=obs.tip, paradigm=paradigm)
+    controls = (paradigm.alpha[0] < 1.0, paradigm.alpha[1] < 1.0, paradigm.alpha[2] < 1.0)
+    force_device = (0.0, 0.0, 0.0)
+    samples: list[Sample] = []
+    completed = False
+    for k in range(int(max_time_s * rate_hz) + 1):
+        t = k * dt
+        view = OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force_device)
+        cmd = human.act(view, dt)
+        inp = TickInput(
+            vector=cmd.vector,
+            mode=cmd.mode,
+            device=cmd.device,
+            gripper=cmd.gripper,
+            grasped=cmd.grasped,
+            tip=obs.tip,
+            pressure=obs.pressure,
+            holding_truth=obs.holding,
+        )
+        state, out = tick(state, inp, dt, config=cfg)
+        force_device = out.force_device
+        samples.append(
+            Sample(
+                t=t,
+                tip=obs.tip,
+                tip_true=obs.tip_true,
+                desired=out.desired,
+                command=state.cmd,
+                device=cmd.vector,
+                force=out.force,
+                goal=out.goal,
+                phase=out.phase,
+                item=out.item,
+                gripper=cmd.gripper,
+                grasped=cmd.grasped,
+                holding=obs.holding,
+                items=obs.items,
+                item_status=world.item_status(),
+                paradigm=paradigm.name,
+                alpha=state.alpha,
+                stiffness=out.stiffness,
+            )
+        )
+        if out.phase == "done" and world.all_settled():
+            completed = True
+            break
+        obs = world.step(out.motor, gripper_on=cmd.gripper, dt=dt)
+    metrics = compute(samples, cfg.scene, completed=completed)
+    return TrialResult(paradigm, operator, seed, rate_hz, metrics, samples)
