@@ -1,0 +1,140 @@
+"""The ``sgm`` command: serve the console, run headless trials and studies, locate items.
+
+Each subcommand lives next to what it drives and registers itself here; bad input gets one line
+on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+from app.control.paradigms import GUIDANCE_MODES, SLUGS, ParadigmError, blended, preset
+
+# modules that add their own subcommands with ``add_parser(subparsers)``
+_PLUGINS = ("app.api.cli", "app.vision.cli", "app.study.cli")
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit code 2."""
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers like 0,0,1, got {text!r}") from None
+    return values
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
+def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("simulate", help="run one headless two-item trial with a simulated operator")
+    p.add_argument("--paradigm", default=None, help=f"one of: {', '.join(SLUGS)}")
+    p.add_argument("--alpha", type=_floats, help="blended: per-axis autonomy X,Y,Z in [0, 1]")
+    p.add_argument("--guidance", default="none", help=f"with --alpha: {', '.join(GUIDANCE_MODES)}")
+    p.add_argument("--operator", default="expert", choices=("expert", "naive"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate", type=_positive, default=100.0, help="control rate, Hz")
+    p.add_argument("--max-time", type=_positive, default=300.0, help="give up after S seconds")
+    p.add_argument("--scene", help="scene file (JSON); default: the paper's layout")
+    p.add_argument("--samples", metavar="CSV", help="write the recorded samples to this CSV file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_simulate)
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from app.control.tick import ControlConfig
+    from app.sim.scene import load_scene
+    from app.study.samples import to_csv
+    from app.study.trial import run_trial
+
+    try:
+        if args.alpha is not None:
+            if args.paradigm is not None:
+                raise CliError("give either --paradigm or --alpha, not both")
+            paradigm = blended(args.alpha, args.guidance)
+        else:
+            paradigm = preset(args.paradigm or "full-teleoperation")
+        scene = load_scene(args.scene) if args.scene else None
+    except (ParadigmError, ValueError, OSError) as exc:
+        raise CliError(str(exc).splitlines()[0]) from None
+    config = ControlConfig(scene=scene) if scene is not None else ControlConfig()
+    result = run_trial(
+        paradigm,
+        operator=args.operator,
+        seed=args.seed,
+        rate_hz=args.rate,
+        max_time_s=args.max_time,
+        config=config,
+    )
+    if args.samples:
+        with open(args.samples, "w") as fh:
+            fh.write(to_csv(result.samples, len(config.scene.items)))
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        m = result.metrics
+        err = ", ".join("-" if e is None else f"{e:.1f}" for e in m.placement_error_mm)
+        print(f"{paradigm.name} ({args.operator}, seed {args.seed}): ", end="")
+        print("completed" if m.completed else "NOT completed", end="")
+        print(f" in {m.execution_time_s:.1f} s; placement error {err} mm;", end="")
+        print(f" path {m.trajectory_length_m:.2f} m; assistance {m.assistance_mean_n:.2f} N")
+    return 0
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """Usage errors as one line (``--help`` still shows the full usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(
+        prog="sgm", description="Soft-growing robot shared-control teleoperation console."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_simulate(sub)
+    for name in _PLUGINS:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except CliError as exc:
+        print(f"sgm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"sgm {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
