@@ -12,7 +12,7 @@ import json
 import math
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, ParadigmError, blended, preset
 
@@ -42,7 +42,7 @@ def _positive(text: str) -> float:
     return v
 
 
-def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     p = sub.add_parser("simulate", help="run one headless two-item trial with a simulated operator")
     p.add_argument("--paradigm", default=None, help=f"one of: {', '.join(SLUGS)}")
     p.add_argument("--alpha", type=_floats, help="blended: per-axis autonomy X,Y,Z in [0, 1]")
