@@ -1,0 +1,229 @@
+"""Workspace scan service: calibrate each camera, find each object, fuse, report.
+
+Pure functions over in-memory inputs (camera file model or bytes, encoded image bytes or
+arrays), so the CLI and the REST API share them. Typical use::
+
+    result = locate([CameraInput.from_bytes(cam_json, png, depth_png, name="cam_1"), ...])
+    scene = apply_to_scene(scene, result)
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.sim.cameras import RenderedView, render_rig
+from app.sim.scene import Scene
+from app.vision.annotate import annotate
+from app.vision.calibration import Calibration, calibrate
+from app.vision.camera_file import CameraFile, parse_camera_file
+from app.vision.detection import Blob, find_blob, to_hsv
+from app.vision.errors import ImageReadError
+from app.vision.fusion import FusedPosition, fuse
+from app.vision.images import decode_depth, decode_image
+from app.vision.positioning import CameraEstimate, estimate_position
+
+F64 = NDArray[np.float64]
+
+__all__ = [
+    "CameraInput",
+    "CameraReport",
+    "Detection",
+    "ScanResult",
+    "annotate",
+    "apply_to_scene",
+    "locate",
+    "scan_simulated",
+]
+
+
+@dataclass(frozen=True)
+class CameraInput:
+    """One camera's inputs: its camera file, colour image and optional aligned depth."""
+
+    camera: CameraFile
+    image: bytes | NDArray[np.uint8]
+    depth: bytes | NDArray[np.uint16] | None = None
+    name: str = "camera"
+
+    @classmethod
+    def from_bytes(
+        cls,
+        camera_json: bytes | str,
+        image: bytes,
+        depth: bytes | None = None,
+        *,
+        name: str = "camera",
+    ) -> CameraInput:
+        """Parse the camera file too (raises ``CameraFileError`` naming the bad field)."""
+        return cls(
+            camera=parse_camera_file(camera_json, source=f"camera file of {name}"),
+            image=image,
+            depth=depth,
+            name=name,
+        )
+
+
+@dataclass(frozen=True)
+class Detection:
+    """What one camera made of one object."""
+
+    blob: Blob | None
+    estimate: CameraEstimate | None
+    status: str  # "used", "outlier", "not seen" or why the view was rejected
+
+
+@dataclass(frozen=True)
+class CameraReport:
+    """One camera's calibration and detections (kept for drawing and diagnostics)."""
+
+    name: str
+    camera: CameraFile
+    calibration: Calibration
+    detections: dict[str, Detection]
+
+    @property
+    def reprojection_error_px(self) -> float:
+        return self.calibration.reprojection_error_px
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "reprojection_error_px": round(self.reprojection_error_px, 4),
+            "position_m": [round(float(v), 5) for v in self.calibration.base_T_cam[:3, 3]],
+            "objects": {k: d.status for k, d in self.detections.items()},
+        }
+
+
+@dataclass(frozen=True)
+class ScanResult:
+    """Located objects (base frame, metres), per-camera reports and what was not found."""
+
+    objects: dict[str, FusedPosition]
+    cameras: list[CameraReport]
+    missing: list[str] = field(default_factory=list)
+
+    def positions(self) -> dict[str, tuple[float, float, float]]:
+        """Each located object's x, y and the z of its detected face."""
+        return {
+            k: (float(p.position[0]), float(p.position[1]), float(p.position[2]))
+            for k, p in self.objects.items()
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dict, as printed by ``sgm vision locate --json``."""
+        return {
+            "objects": {k: [round(v, 6) for v in xyz] for k, xyz in self.positions().items()},
+            "cameras": [c.to_json() for c in self.cameras],
+            "missing": list(self.missing),
+            "details": {
+                k: {
+                    "cameras_used": [self.cameras[i].name for i in p.used],
+                    "cameras_dropped": [self.cameras[i].name for i in p.dropped],
+                    "spread_mm": round(1000 * p.spread_m, 3),
+                    "z_from_depth": p.z_from_depth,
+                }
+                for k, p in self.objects.items()
+            },
+        }
+
+    def dumps(self) -> str:
+        return json.dumps(self.to_json(), indent=2)
+
+
+def _scan_camera(cam: CameraInput) -> tuple[CameraReport, list[tuple[str, CameraEstimate]]]:
+    image = decode_image(cam.image, name=cam.name)
+    size = cam.camera.image_size
+    if size is not None and (image.shape[1], image.shape[0]) != tuple(size):
+        raise ImageReadError(
+            f"image {cam.name} is {image.shape[1]}x{image.shape[0]} but its camera file says "
+            f"image_size {size[0]}x{size[1]}; use the image the camera was calibrated for"
+        )
+    depth = None
+    if cam.depth is not None:
+        depth = decode_depth(cam.depth, name=f"{cam.name} depth", shape=image.shape[:2])
+    cal = calibrate(image, cam.camera, image_name=cam.name)
+    hsv = to_hsv(image)
+    detections: dict[str, Detection] = {}
+    estimates: list[tuple[str, CameraEstimate]] = []
+    for obj_name, spec in cam.camera.objects.items():
+        blob = find_blob(hsv, spec)
+        if blob is None:
+            detections[obj_name] = Detection(blob=None, estimate=None, status="not seen")
+            continue
+        est = estimate_position(blob, spec, cal, cam.camera, depth_m=depth)
+        detections[obj_name] = Detection(blob=blob, estimate=est, status=est.rejected or "seen")
+        estimates.append((obj_name, est))
+    report = CameraReport(name=cam.name, camera=cam.camera, calibration=cal, detections=detections)
+    return report, estimates
+
+
+def locate(cameras: Sequence[CameraInput]) -> ScanResult:
+    """Locate every object listed in any camera file.
+
+    An object no camera sees (or only sees cut off or with an implausible blob) is listed in
+    ``missing``; the others are still located.
+
+    Raises:
+        VisionError: a camera file, image or depth is unusable, or a board is not found; the
+            message names the camera and what to fix.
+    """
+    if not cameras:
+        raise ValueError("locate needs at least one camera")
+    reports: list[CameraReport] = []
+    per_object: dict[str, list[tuple[int, CameraEstimate]]] = {}
+    names: list[str] = []
+    for idx, cam in enumerate(cameras):
+        report, estimates = _scan_camera(cam)
+        reports.append(report)
+        for obj_name in cam.camera.objects:
+            if obj_name not in names:
+                names.append(obj_name)
+        for obj_name, est in estimates:
+            per_object.setdefault(obj_name, []).append((idx, est))
+    objects: dict[str, FusedPosition] = {}
+    for obj_name in names:
+        fused = fuse(per_object.get(obj_name, []))
+        if fused is not None:
+            objects[obj_name] = fused
+            for i in fused.used:
+                _set_status(reports[i], obj_name, "used")
+            for i in fused.dropped:
+                _set_status(reports[i], obj_name, "outlier")
+    missing = [n for n in names if n not in objects]
+    return ScanResult(objects=objects, cameras=reports, missing=missing)
+
+
+def _set_status(report: CameraReport, name: str, status: str) -> None:
+    d = report.detections[name]
+    report.detections[name] = Detection(blob=d.blob, estimate=d.estimate, status=status)
+
+
+def apply_to_scene(scene: Scene, result: ScanResult) -> Scene:
+    """The scene with every located item/target moved to its scanned xy; the rest (objects
+    not found, names the scene does not have) is left as it was."""
+    known = {o.name for o in (*scene.items, *scene.targets)}
+    moved = {k: (xyz[0], xyz[1]) for k, xyz in result.positions().items() if k in known}
+    return scene.with_positions(moved)
+
+
+def scan_simulated(
+    scene: Scene, *, seed: int = 0, use_depth: bool = True
+) -> tuple[ScanResult, list[RenderedView]]:
+    """Render the simulated four-camera rig looking at ``scene`` and scan it."""
+    views = render_rig(scene, seed=seed)
+    inputs = [
+        CameraInput(
+            camera=v.camera_file,
+            image=v.image,
+            depth=v.depth_mm if use_depth else None,
+            name=v.camera.name,
+        )
+        for v in views
+    ]
+    return locate(inputs), views
