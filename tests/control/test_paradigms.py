@@ -1,0 +1,125 @@
+"""Each preset's composition of d from c and g, blending, and bumpless switching."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from app.control.paradigms import PRESETS, SLUGS, ParadigmError, blend, blended, preset
+from app.control.tick import ControlConfig, TickInput, initial, switch, tick
+
+CFG = ControlConfig()
+TIP = CFG.scene.start_tip
+
+
+def test_the_six_presets() -> None:
+    assert SLUGS == (
+        "full-teleoperation",
+        "assist-as-needed",
+        "fixed-assistance",
+        "msae",
+        "asme",
+        "mostly-autonomous",
+    )
+    c, g = (1.0, 2.0, 3.0), (10.0, 20.0, 30.0)
+    expect = {
+        "full-teleoperation": c,
+        "assist-as-needed": c,
+        "fixed-assistance": c,
+        "msae": (1.0, 2.0, 30.0),
+        "asme": (10.0, 20.0, 3.0),
+        "mostly-autonomous": g,
+    }
+    for slug, d in expect.items():
+        assert blend(PRESETS[slug].alpha, g, c) == d, slug
+    assert PRESETS["msae"].eversion_automated and PRESETS["mostly-autonomous"].eversion_automated
+    assert not PRESETS["asme"].eversion_automated
+
+
+def test_blended_and_errors() -> None:
+    assert blended([1, 1, 0], "none").name == "asme"
+    p = blended([0.5, 0.5, 0.2], "fixed")
+    assert (p.name, p.alpha, p.guidance) == ("blended", (0.5, 0.5, 0.2), "fixed")
+    assert blend(p.alpha, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)) == (0.5, 0.5, 0.2)
+    for bad in ([0, 0], [0, 1.5, 0], [math.nan, 0, 0], [-0.1, 0, 0]):
+        with pytest.raises(ParadigmError):
+            blended(bad)
+    with pytest.raises(ParadigmError, match="unknown paradigm"):
+        preset("teleport")
+    with pytest.raises(ParadigmError, match="guidance"):
+        blended([0, 0, 0], "magic")
+
+
+def _run(state, ticks: int, vector=(0.0, 0.0, 0.0)):  # type: ignore[no-untyped-def]
+    ds = []
+    for _ in range(ticks):
+        state, out = tick(state, TickInput(vector=vector, tip=state.desired), 0.01, config=CFG)
+        ds.append(out.desired)
+    return state, ds
+
+
+def _max_jump(ds: list[tuple[float, float, float]]) -> float:
+    return max(math.dist(a, b) for a, b in zip(ds, ds[1:], strict=False))
+
+
+@pytest.mark.parametrize("src", SLUGS)
+@pytest.mark.parametrize("dst", SLUGS)
+def test_switching_is_bumpless(src: str, dst: str) -> None:
+    s = initial(CFG, tip=TIP, paradigm=PRESETS[src])
+    # drive away from the goal for a while so c and the autonomous command differ
+    s, before = _run(s, 150, vector=(0.03, 0.03, -0.02))
+    s = switch(s, PRESETS[dst])
+    s, after = _run(s, 150, vector=(0.03, 0.03, -0.02))
+    ds = before[-5:] + after
+    # per tick, d moves no more than the fastest of its sources: 0.1 m/s autonomy, 0.06 m/s
+    # operator, plus the blend of the two over a 0.5 s ramp
+    assert _max_jump(ds) < 0.006, f"{src} -> {dst}: jump {_max_jump(ds):.4f} m"
+
+
+def test_autonomous_axes_move_at_bounded_speed_toward_the_goal() -> None:
+    s = initial(CFG, tip=TIP, paradigm=PRESETS["mostly-autonomous"])
+    s, ds = _run(s, 400)
+    goal = CFG.scene.item_grasp_point(0)
+    assert math.dist(ds[-1], goal) < 1e-9
+    speeds = [math.dist(a, b) / 0.01 for a, b in zip(ds, ds[1:], strict=False)]
+    assert max(speeds) <= math.hypot(0.1, 0.1) + 1e-9
+
+
+def test_guidance_force_only_for_the_assistive_paradigms() -> None:
+    far = (0.2, 0.2, 0.5)
+    for slug in SLUGS:
+        s = initial(CFG, tip=far, paradigm=PRESETS[slug])
+        f = 0.0
+        for _ in range(300):  # 3 s steady: assist-as-needed kicks in after xi_S = 1 s
+            s, out = tick(s, TickInput(tip=far), 0.01, config=CFG)
+            f = math.sqrt(sum(x * x for x in out.force))
+        assert (f > 0.5) == (slug in ("assist-as-needed", "fixed-assistance")), (slug, f)
+
+
+def test_watchdog_hold_freezes_the_desired_position() -> None:
+    s = initial(CFG, tip=TIP, paradigm=PRESETS["mostly-autonomous"])
+    s, _ = _run(s, 50)
+    d0 = s.desired
+    for _ in range(50):
+        s, out = tick(s, TickInput(hold=True, tip=TIP), 0.01, config=CFG)
+        assert out.desired == d0 and out.force == (0.0, 0.0, 0.0)
+
+
+def test_position_mode_maps_and_reclutches() -> None:
+    s = initial(CFG, tip=TIP)
+    s, out = tick(s, TickInput(vector=(0.0, 0.0, 0.0), mode="position", tip=TIP), 0.01, config=CFG)
+    assert math.dist(out.desired, TIP) < 1e-12  # entering position mode keeps c where it was
+    s, out = tick(s, TickInput(vector=(0.01, 0.0, 0.0), mode="position", tip=TIP), 0.01, config=CFG)
+    expected = 4.0 * (0.01 - 0.001)  # scale 4, deadzone 1 mm
+    assert out.desired[0] == pytest.approx(TIP[0] + expected)
+
+
+def test_force_goes_back_in_the_device_frame_saturated() -> None:
+    from app.control.mapping import DeviceMapping, to_device_force, to_robot
+
+    m = DeviceMapping(axes=(2, 0, 1), signs=(-1.0, 1.0, 1.0), f_max=7.0)
+    assert to_robot((1.0, 2.0, 3.0), m) == (-3.0, 1.0, 2.0)
+    f = to_device_force((-6.0, 6.0, 0.0), m)
+    assert math.isclose(math.sqrt(sum(x * x for x in f)), 7.0)
+    assert f[2] > 0 and f[0] > 0 and f[1] == 0.0

@@ -1,0 +1,107 @@
+"""Simulator and closed loop: tracking, wrinkling and redistribution, eversion, determinism."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from app.control.lowlevel import ControlGains, ControlState, control_step
+from app.sim import robot as rb
+from app.sim.scene import Scene
+from app.sim.world import SimWorld
+
+SCENE = Scene()
+LAYOUT = [
+    *(SCENE.item_grasp_point(i) for i in range(2)),
+    *(SCENE.target_place_point(i) for i in range(2)),
+    (0.0, 0.0, 0.45),
+    (0.2, 0.2, 0.6),
+    (-0.25, 0.1, 0.66),
+]
+
+
+def drive(
+    targets: list[tuple[float, float, float]], *, gains: ControlGains, seconds: float = 6.0
+) -> tuple[list[float], rb.RobotState]:
+    """Closed loop from the start pose through ``targets``; final error (m) per target."""
+    world = SimWorld(scene=SCENE)
+    obs = world.reset(seed=0)
+    cs = ControlState()
+    errors = []
+    for d in targets:
+        for _ in range(int(seconds * 100)):
+            cs, cmd, _ = control_step(cs, d, obs.tip, obs.pressure, 0.01, gains=gains)
+            obs = world.step(cmd, gripper_on=False, dt=0.01)
+        errors.append(math.dist(obs.tip_true, d))
+    return errors, world.robot
+
+
+@pytest.mark.parametrize("target", LAYOUT)
+def test_closed_loop_reaches_any_point_of_the_layout_within_5_mm(target: tuple) -> None:
+    errors, _ = drive([target], gains=ControlGains())
+    assert errors[0] < 0.005, f"{1000 * errors[0]:.2f} mm from {target}"
+
+
+def test_redistribution_prevents_wrinkling_that_pull_only_builds_up() -> None:
+    back_and_forth = [SCENE.item_grasp_point(0), SCENE.target_place_point(1)] * 4
+    err_03, robot_03 = drive(back_and_forth, gains=ControlGains(epsilon=0.3), seconds=4.0)
+    err_00, robot_00 = drive(back_and_forth, gains=ControlGains(epsilon=0.0), seconds=4.0)
+    assert robot_00.wrinkle > 10 * max(robot_03.wrinkle, 0.01)
+    assert max(err_03) < 0.005, err_03
+    # with pull-only steering the later moves no longer reach their targets
+    assert sum(err_00[-4:]) / 4 > 0.02, err_00
+    assert sum(err_00[-4:]) > 5 * sum(err_00[:2]) + 0.01
+
+
+def test_feed_forward_cancels_passive_growth() -> None:
+    target = (0.0, 0.0, 0.55)
+    with_ff, _ = drive([target], gains=ControlGains())
+    without, _ = drive([target], gains=ControlGains(ff_passive_per_pa=0.0))
+    assert with_ff[0] < 0.001
+    assert without[0] > 3 * with_ff[0]
+
+
+def test_growth_rate_follows_pressure_and_slows_with_length() -> None:
+    p = rb.RobotParams()
+    fast = rb.initial_state((0.0, 0.0, 0.3), params=p)
+    slow = rb.initial_state((0.0, 0.0, 0.9), params=p)
+    cmd = rb.MotorCommand(reel=1.0)  # pay out as fast as the reel can
+    for _ in range(100):
+        fast = rb.step(fast, cmd, 0.01, params=p)
+        slow = rb.step(slow, cmd, 0.01, params=p)
+    assert fast.length - 0.3 > slow.length - 0.9 > 0.0
+
+
+def test_release_moves_less_than_pull() -> None:
+    p = rb.RobotParams()
+    s0 = rb.initial_state((0.1, 0.0, 0.5), params=p)
+    pull = release = s0
+    for _ in range(20):
+        pull = rb.step(pull, rb.MotorCommand(s3=0.2), 0.01, params=p)
+        release = rb.step(release, rb.MotorCommand(s3=-0.2), 0.01, params=p)
+    assert abs(release.tilt_x - s0.tilt_x) < abs(pull.tilt_x - s0.tilt_x) * 0.7
+
+
+def test_table_stops_the_tip() -> None:
+    tip = rb.tip_position(0.3, 0.0, 1.0, 0.7)
+    assert tip[2] == 0.7 and tip[0] > 0.7 * math.tan(0.3)
+
+
+def test_same_seed_same_trajectory_to_the_last_bit() -> None:
+    def run(seed: int) -> list[tuple[float, ...]]:
+        world = SimWorld(scene=SCENE)
+        obs = world.reset(seed=seed)
+        cs = ControlState()
+        rng = random.Random(5)
+        out = []
+        for _ in range(300):
+            d = (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), 0.6)
+            cs, cmd, _ = control_step(cs, d, obs.tip, obs.pressure, 0.01, gains=ControlGains())
+            obs = world.step(cmd, gripper_on=True, dt=0.01)
+            out.append((*obs.tip, *obs.tip_true, *obs.items[0]))
+        return out
+
+    assert run(3) == run(3)
+    assert run(3) != run(4)  # the seed matters (tracker noise)

@@ -1,0 +1,75 @@
+"""The sgm command: simulate, its JSON, its samples CSV, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.sim.scene import Scene
+from app.study.metrics import compute
+from app.study.samples import from_csv
+
+
+def sgm(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=120
+    )
+
+
+def test_simulate_json_and_samples(tmp_path: Path) -> None:
+    csv_path = tmp_path / "s.csv"
+    r = sgm("simulate", "--paradigm", "asme", "--seed", "2", "--json", "--samples", str(csv_path))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for key in (
+        "paradigm",
+        "operator",
+        "seed",
+        "completed",
+        "execution_time_s",
+        "placement_error_mm",
+        "placement_error_mean_mm",
+        "trajectory_length_m",
+        "assistance_mean_n",
+        "precision_m",
+        "phase_times_s",
+    ):
+        assert key in out
+    assert out["paradigm"] == "asme" and out["completed"] is True
+    again = sgm("simulate", "--paradigm", "asme", "--seed", "2", "--json")
+    assert again.stdout == r.stdout  # same seed, same output, to the last digit
+    # the metrics module gives the same numbers from the CSV
+    m = compute(from_csv(csv_path.read_text()), Scene(), completed=True).to_dict()
+    assert m["execution_time_s"] == out["execution_time_s"]
+    assert m["placement_error_mm"] == out["placement_error_mm"]
+    assert m["trajectory_length_m"] == out["trajectory_length_m"]
+
+
+def test_blended_run() -> None:
+    r = sgm("simulate", "--alpha", "0.5,0.5,1", "--guidance", "fixed", "--json", "--max-time", "5")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["paradigm"] == "blended" and out["guidance"] == "fixed"
+    assert out["completed"] is False  # 5 s is not enough
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--paradigm", "teleport"], "unknown paradigm"),
+        (["--alpha", "0,1.5,0"], "[0, 1]"),
+        (["--alpha", "0,x,0"], "expected numbers"),
+        (["--rate", "-5"], "positive"),
+        (["--rate", "nan"], "positive"),
+        (["--paradigm", "asme", "--alpha", "0,0,1"], "not both"),
+    ],
+)
+def test_bad_input_gets_one_line_and_nonzero_exit(args: list[str], needle: str) -> None:
+    r = sgm("simulate", *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
