@@ -11,6 +11,7 @@ final cube positions to their targets (m).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -100,7 +101,7 @@ def compute(samples: Sequence[Sample], scene: Scene, *, completed: bool | None =
 
     # time spent per item in each phase
     per_item: list[dict[str, float]] = [{} for _ in range(n)]
-    for prev, cur in zip(samples, samples[1:], strict=False):
+    for prev, cur in itertools.pairwise(samples):
         if prev.phase != "done":
             d = per_item[prev.item - 1]
             d[prev.phase] = d.get(prev.phase, 0.0) + (cur.t - prev.t)

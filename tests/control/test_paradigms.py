@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -60,7 +61,7 @@ def _run(state, ticks: int, vector=(0.0, 0.0, 0.0)):  # type: ignore[no-untyped-
 
 
 def _max_jump(ds: list[tuple[float, float, float]]) -> float:
-    return max(math.dist(a, b) for a, b in zip(ds, ds[1:], strict=False))
+    return max(math.dist(a, b) for a, b in itertools.pairwise(ds))
 
 
 @pytest.mark.parametrize("src", SLUGS)
@@ -82,7 +83,7 @@ def test_autonomous_axes_move_at_bounded_speed_toward_the_goal() -> None:
     s, ds = _run(s, 400)
     goal = CFG.scene.item_grasp_point(0)
     assert math.dist(ds[-1], goal) < 1e-9
-    speeds = [math.dist(a, b) / 0.01 for a, b in zip(ds, ds[1:], strict=False)]
+    speeds = [math.dist(a, b) / 0.01 for a, b in itertools.pairwise(ds)]
     assert max(speeds) <= math.hypot(0.1, 0.1) + 1e-9
 
 
