@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from itertools import pairwise
 
 import pytest
 from hypothesis import given
@@ -20,7 +21,7 @@ def test_every_paradigm_appears_trials_per_paradigm_times_in_one_block(
     assert Counter(s.paradigm for s in slots) == {p: reps for p in paradigms}
     assert [s.index for s in slots] == list(range(len(slots)))
     # blocked: the paradigm changes exactly len(paradigms) - 1 times
-    changes = sum(1 for a, b in zip(slots, slots[1:], strict=False) if a.paradigm != b.paradigm)
+    changes = sum(1 for a, b in pairwise(slots) if a.paradigm != b.paradigm)
     assert changes == len(paradigms) - 1
     assert [s.repetition for s in slots[:reps]] == list(range(reps))
 

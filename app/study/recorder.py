@@ -1,0 +1,126 @@
+"""Writes samples and events to the database off the control loop.
+
+The runtime calls :meth:`Recorder.sample` once per tick; that only appends to a deque (O(1), no
+lock, no I/O). A background thread drains the deque every ``flush_s`` seconds in one transaction,
+so a server killed mid-trial loses at most the samples of the last flush interval, and the
+control loop never waits on the disk.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import threading
+from collections import deque
+from typing import Any
+
+from sqlalchemy import insert
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.study.db import EventRow, insert_samples, transaction
+from app.study.samples import Sample
+
+log = logging.getLogger(__name__)
+MAX_RETRIES = 20  # a database away for ~5 s is waited for; after that the batch is dropped
+
+
+class Recorder:
+    """Batches samples and events of the trial being recorded into the database."""
+
+    def __init__(self, factory: sessionmaker[Session], *, flush_s: float = 0.25) -> None:
+        if not 0 < flush_s <= 1.0:
+            raise ValueError("flush_s: must be in (0, 1] s so a crash loses at most a second")
+        self._factory = factory
+        self._flush_s = flush_s
+        self._samples: deque[tuple[int, int, Sample]] = deque()
+        self._events: deque[tuple[int | None, str, str]] = deque()
+        # (trial id, its sequence counter), swapped as one attribute so the control thread
+        # never pairs one trial's id with another's counter
+        self._cur: tuple[int, itertools.count[int]] | None = None
+        self._failures = 0
+        self._stop = threading.Event()
+        self._lock = threading.Lock()  # serialises flushes (thread vs. explicit flush())
+        self._thread: threading.Thread | None = None
+        self.written = 0
+        self.errors = 0
+
+    # lifecycle --------------------------------------------------------------------------------
+    def start(self) -> None:
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name="sgm-recorder", daemon=True)
+            self._thread.start()
+
+    def close(self) -> None:
+        """Stop the thread after writing everything still queued."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self.flush()
+
+    @property
+    def trial_id(self) -> int | None:
+        cur = self._cur
+        return None if cur is None else cur[0]
+
+    def begin(self, trial_id: int, *, first_seq: int = 0) -> None:
+        """Record every following sample under ``trial_id``."""
+        self._cur = (trial_id, itertools.count(first_seq))
+
+    def end(self) -> None:
+        """Stop recording and write what is queued before returning."""
+        self._cur = None
+        self.flush()
+
+    # sinks (called from the control loop) -----------------------------------------------------
+    def sample(self, s: Sample) -> None:
+        cur = self._cur
+        if cur is not None:
+            self._samples.append((cur[0], next(cur[1]), s))
+
+    def event(self, kind: str, data: dict[str, Any]) -> None:
+        self._events.append((self.trial_id, kind, json.dumps(data, default=str)))
+
+    # writing ----------------------------------------------------------------------------------
+    def flush(self) -> int:
+        """Write everything queued now; returns the number of samples written."""
+        with self._lock:
+            rows: list[tuple[int, int, Sample]] = []
+            while self._samples:
+                rows.append(self._samples.popleft())
+            events: list[tuple[int | None, str, str]] = []
+            while self._events:
+                events.append(self._events.popleft())
+            if not rows and not events:
+                return 0
+            try:
+                with transaction(self._factory) as s:
+                    insert_samples(s, rows)
+                    if events:
+                        s.execute(
+                            insert(EventRow),
+                            [{"trial_id": t, "kind": k, "data": d} for t, k, d in events],
+                        )
+            except Exception:
+                self.errors += 1
+                self._failures += 1
+                if self._failures >= MAX_RETRIES:
+                    log.exception(
+                        "recorder: dropping %d samples after repeated failures", len(rows)
+                    )
+                    self._failures = 0
+                    return 0
+                # keep the data for the next try rather than dropping it
+                self._samples.extendleft(reversed(rows))
+                self._events.extendleft(reversed(events))
+                log.exception("recorder: write failed, retrying at the next flush")
+                return 0
+            self._failures = 0
+            self.written += len(rows)
+            return len(rows)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._flush_s):
+            self.flush()
