@@ -55,8 +55,12 @@ def control_step(
     scale = length / gains.length_ref_m
     if state.primed:
         a = 1.0 - math.exp(-dt / gains.derivative_tau_s)
-        dpsi = tuple(
-            dp + a * ((psi[j] - state.psi[j]) / dt - dp) for j, dp in enumerate(state.dpsi)
+        p0, q0 = state.psi, state.dpsi
+        inv = 1.0 / dt
+        dpsi = (
+            q0[0] + a * ((psi[0] - p0[0]) * inv - q0[0]),
+            q0[1] + a * ((psi[1] - p0[1]) * inv - q0[1]),
+            q0[2] + a * ((psi[2] - p0[2]) * inv - q0[2]),
         )
     else:
         dpsi = (0.0, 0.0, 0.0)
@@ -68,4 +72,4 @@ def control_step(
         kp * psi[2] + kd * dpsi[2],
         gains.kp_eversion * psi[3] - gains.ff_passive_per_pa * over,
     )
-    return ControlState(psi, (dpsi[0], dpsi[1], dpsi[2]), True), cmd, psi
+    return ControlState(psi, dpsi, True), cmd, psi

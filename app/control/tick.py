@@ -153,9 +153,21 @@ def tick(
     tip = inp.tip
     # tip velocity (low-passed) for damping and the readouts
     a_v = 1.0 - math.exp(-dt / cfg.velocity_tau_s)
-    raw_v = tuple((tip[i] - state.tip[i]) / dt for i in range(3)) if state.tick else ZERO
-    vel = tuple(state.velocity[i] + a_v * (raw_v[i] - state.velocity[i]) for i in range(3))
-    velocity: Vec3 = (vel[0], vel[1], vel[2])
+    v0 = state.velocity
+    if state.tick:
+        inv = 1.0 / dt
+        rx, ry, rz = (
+            (tip[0] - state.tip[0]) * inv,
+            (tip[1] - state.tip[1]) * inv,
+            (tip[2] - state.tip[2]) * inv,
+        )
+    else:
+        rx = ry = rz = 0.0
+    velocity: Vec3 = (
+        v0[0] + a_v * (rx - v0[0]),
+        v0[1] + a_v * (ry - v0[1]),
+        v0[2] + a_v * (rz - v0[2]),
+    )
 
     # goal selection
     grasped = (inp.holding_truth is not None) if cfg.use_grasp_sensor else inp.grasped
@@ -195,8 +207,12 @@ def tick(
             cmd = prev_d
         else:
             g = mapping.rate_gain * dt
-            c0 = tuple(prev_d[i] if alpha[i] >= 1.0 else state.cmd[i] for i in range(3))
-            cmd = (c0[0] + g * dev[0], c0[1] + g * dev[1], c0[2] + g * dev[2])
+            c = state.cmd
+            cmd = (
+                (prev_d[0] if alpha[0] >= 1.0 else c[0]) + g * dev[0],
+                (prev_d[1] if alpha[1] >= 1.0 else c[1]) + g * dev[1],
+                (prev_d[2] if alpha[2] >= 1.0 else c[2]) + g * dev[2],
+            )
     cmd = _clamp(cmd, cfg.workspace)
 
     # autonomous command and the blend

@@ -145,17 +145,14 @@ def step(state: RobotState, cmd: MotorCommand, dt: float, *, params: RobotParams
     tau = p.motor_tau_s + p.motor_tau_per_m * length
     wmax = p.motor_speed_max / (1.0 + length / p.motor_speed_len_m)
     decay = math.exp(-dt / tau)
-    w_new = []
-    for u, w in zip((cmd.s1, cmd.s2, cmd.s3), state.w, strict=True):
-        u = max(-wmax, min(wmax, u))
-        w_new.append(u + (w - u) * decay)
-    w1, w2, w3 = w_new
+    u1 = max(-wmax, min(wmax, cmd.s1))
+    u2 = max(-wmax, min(wmax, cmd.s2))
+    u3 = max(-wmax, min(wmax, cmd.s3))
+    o1, o2, o3 = state.w
+    w1, w2, w3 = u1 + (o1 - u1) * decay, u2 + (o2 - u2) * decay, u3 + (o3 - u3) * decay
     # motor travel this step (trapezoid of the velocity)
-    d1, d2, d3 = (
-        0.5 * (w1 + state.w[0]) * dt,
-        0.5 * (w2 + state.w[1]) * dt,
-        0.5 * (w3 + state.w[2]) * dt,
-    )
+    h = 0.5 * dt
+    d1, d2, d3 = (w1 + o1) * h, (w2 + o2) * h, (w3 + o3) * h
     pulled = max(d1, 0.0) + max(d2, 0.0) + max(d3, 0.0)
     released = max(-d1, 0.0) + max(-d2, 0.0) + max(-d3, 0.0)
     wrinkle = state.wrinkle
