@@ -1,0 +1,246 @@
+"""Run a study's trials: in this process, on a local process pool, or on a Dask cluster.
+
+Every run is a plain, picklable :class:`RunSpec` and a pure function of it (the simulator and the
+simulated operator are seeded from it), so results are identical wherever they run. Finished
+runs are appended to a cache (one JSON line per run, keyed by a hash of the run spec, written
+with a single ``write`` on an append-only file and flushed), so a study stopped by Ctrl-C or a
+crash resumes with only the missing runs; a torn last line is ignored.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from app.control.paradigms import blended
+from app.control.tick import ControlConfig
+from app.sim.world import SimParams
+from app.study.design import plan
+from app.study.spec import StudySpec, Value, apply
+
+Record = dict[str, Any]
+CACHE_VERSION = 1  # bump when a change to the simulator or metrics invalidates cached runs
+
+
+@dataclass(frozen=True, slots=True)
+class RunSpec:
+    """Everything one run depends on (and nothing else)."""
+
+    index: int
+    cell: int
+    rep: int
+    paradigm: str
+    alpha: tuple[float, float, float]
+    guidance: str
+    operator: str
+    seed: int
+    params: tuple[tuple[str, Value], ...] = ()  # parameter path -> value (fixed + factors)
+    levels: tuple[tuple[str, Value], ...] = ()  # the factor part of ``params``
+
+    def key(self) -> str:
+        """Content hash: the same trial gets the same key in any study, at any position."""
+        body = [CACHE_VERSION, list(self.alpha), self.guidance, self.operator, self.seed]
+        body.append(sorted([p, v] for p, v in self.params))
+        text = json.dumps(body, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def run_specs(spec: StudySpec) -> list[RunSpec]:
+    """The study's runs as picklable specs, in design order."""
+    out: list[RunSpec] = []
+    for r in plan(spec):
+        params = {**spec.fixed, **dict(r.cell.levels)}
+        out.append(
+            RunSpec(
+                index=r.index,
+                cell=r.cell.index,
+                rep=r.rep,
+                paradigm=r.cell.paradigm.name,
+                alpha=r.cell.paradigm.alpha,
+                guidance=r.cell.paradigm.guidance,
+                operator=r.cell.operator,
+                seed=r.seed,
+                params=tuple(params.items()),
+                levels=r.cell.levels,
+            )
+        )
+    return out
+
+
+def execute(run: RunSpec) -> Record:
+    """Run one trial (top-level so that process pools and Dask can pickle it)."""
+    from app.study.trial import run_trial
+
+    config, sim, fields = apply(ControlConfig(), SimParams(), dict(run.params))
+    result = run_trial(
+        blended(list(run.alpha), run.guidance),
+        operator=run.operator,
+        seed=run.seed,
+        rate_hz=float(fields["rate_hz"]),
+        max_time_s=float(fields["max_time_s"]),
+        config=config,
+        sim=sim,
+    )
+    return {"key": run.key(), "run": asdict(run), "summary": result.summary()}
+
+
+# --- cache -------------------------------------------------------------------------------------
+
+
+def load_cache(path: Path) -> dict[str, Record]:
+    """Cached records by key; lines that do not parse (a torn last write) are skipped."""
+    out: dict[str, Record] = {}
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return out
+    for line in text.splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and "key" in rec and "summary" in rec:
+            out[rec["key"]] = rec
+    return out
+
+
+class _Cache:
+    """Append-only JSON lines; each record goes out in one write and is flushed to disk."""
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self._fd: int | None = None
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            # a torn line from an earlier crash must not swallow the next record
+            size = os.fstat(self._fd).st_size
+            if size and not path.read_bytes().endswith(b"\n"):
+                os.write(self._fd, b"\n")
+
+    def add(self, rec: Record) -> None:
+        if self._fd is not None:
+            os.write(self._fd, (json.dumps(rec, separators=(",", ":")) + "\n").encode())
+            os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+# --- execution ---------------------------------------------------------------------------------
+
+
+@dataclass
+class Outcome:
+    """The records in design order, and how many runs this call actually executed."""
+
+    records: list[Record]
+    executed: int
+    cached: int
+    backend: str = field(default="local")
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["app.study.engine", "app.study.trial"])
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+
+
+def _run_local(
+    todo: Sequence[RunSpec], workers: int, done: Callable[[Record], None]
+) -> None:
+    if workers <= 1 or len(todo) <= 1:
+        for run in todo:
+            done(execute(run))
+        return
+    pool = _pool(min(workers, len(todo)))
+    try:
+        pending: set[Future[Record]] = {pool.submit(execute, r) for r in todo}
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                done(fut.result())
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_dask(todo: Sequence[RunSpec], scheduler: Any, done: Callable[[Record], None]) -> None:
+    from dask.distributed import Client, as_completed
+
+    client = Client(scheduler) if isinstance(scheduler, str) else scheduler
+    try:
+        futures = client.map(execute, list(todo), pure=False)
+        try:
+            for _fut, rec in as_completed(futures, with_results=True):
+                done(rec)
+        finally:
+            client.cancel(futures)
+    finally:
+        if isinstance(scheduler, str):
+            client.close()
+
+
+def run(
+    runs: Iterable[RunSpec],
+    *,
+    workers: int | None = None,
+    scheduler: Any = None,
+    cache: Path | None = None,
+    progress: bool = False,
+    on_result: Callable[[Record], None] | None = None,
+) -> Outcome:
+    """Execute the runs not already in ``cache``; returns every record in run order.
+
+    ``scheduler`` is a Dask scheduler address (``tcp://host:port``) or a ``dask.distributed``
+    Client; without it, ``workers`` processes (default: the CPU count) run the trials.
+    ``on_result`` sees each new record after it is cached (an exception there stops the study,
+    with everything finished so far kept).
+    """
+    runs = list(runs)
+    cached = load_cache(cache) if cache is not None else {}
+    by_key = {r.key(): cached[r.key()] for r in runs if r.key() in cached}
+    unique: dict[str, RunSpec] = {}  # duplicate specs (same content, other index) run once
+    for r in runs:
+        if r.key() not in by_key:
+            unique.setdefault(r.key(), r)
+    store = _Cache(cache)
+    bar = tqdm(total=len(runs), initial=len(by_key), unit="run", disable=not progress)
+    executed = 0
+
+    def done(rec: Record) -> None:
+        nonlocal executed
+        rec = json.loads(json.dumps(rec))  # the same types whether fresh or from the cache
+        store.add(rec)
+        by_key[rec["key"]] = rec
+        executed += 1
+        bar.update(1)
+        if on_result is not None:
+            on_result(rec)
+
+    backend = "local"
+    try:
+        if scheduler is not None:
+            backend = "dask"
+            _run_dask(list(unique.values()), scheduler, done)
+        else:
+            _run_local(list(unique.values()), workers or os.cpu_count() or 1, done)
+    finally:
+        bar.close()
+        store.close()
+    records = []
+    for r in runs:
+        rec = dict(by_key[r.key()])
+        rec["run"] = json.loads(json.dumps(asdict(r)))  # position in this study (a cached run may come from another)
+        records.append(rec)
+    return Outcome(records, executed, len(runs) - executed, backend)

@@ -1,0 +1,258 @@
+"""The study file: which runs a study makes, over which parameters, analysed how.
+
+A study file is TOML. It names the paradigms (presets or explicit per-axis alphas), the simulated
+operators, the factors (a dotted parameter path and its levels), the repetitions, the metrics and
+the analysis. Parameter paths reach any field of ``ControlConfig`` (``aan.k_max``,
+``gains.epsilon``, ``mappings.haptic.f_max``), of ``SimParams`` under ``sim.``
+(``sim.tracker.noise_m``) and the run's own ``rate_hz`` and ``max_time_s``. pydantic validates the
+parsed file, so a mistake names its field; an unknown path lists the valid ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from app.control.paradigms import GUIDANCE_MODES, SLUGS, Paradigm, ParadigmError, blended, preset
+from app.control.tick import ControlConfig
+from app.sim.world import SimParams
+
+Value = float | int | bool | str
+METRICS: tuple[str, ...] = (
+    "execution_time_s",
+    "trajectory_length_m",
+    "assistance_mean_n",
+    "precision_m",
+    "placement_error_mean_mm",
+)
+RUN_FIELDS: dict[str, Value] = {"rate_hz": 100.0, "max_time_s": 300.0}
+STUDIES_DIR = Path(__file__).resolve().parent.parent / "data" / "studies"
+
+
+class StudyError(ValueError):
+    """A study file that cannot be run; the message names the field."""
+
+
+def _walk(obj: object, prefix: str) -> Iterator[tuple[str, Value]]:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        for f in dataclasses.fields(obj):
+            yield from _walk(getattr(obj, f.name), f"{prefix}{f.name}.")
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _walk(v, f"{prefix}{k}.")
+    elif isinstance(obj, bool | int | float | str):
+        yield prefix[:-1], obj
+
+
+def parameter_paths() -> dict[str, Value]:
+    """Every settable parameter path and its default (tuples and the scene are not factors)."""
+    paths: dict[str, Value] = dict(RUN_FIELDS)
+    paths.update(_walk(ControlConfig(), ""))
+    paths.update(_walk(SimParams(), "sim."))
+    return paths
+
+
+def _set(obj: Any, parts: list[str], value: Value) -> Any:
+    head, rest = parts[0], parts[1:]
+    if isinstance(obj, dict):
+        new = dict(obj)
+        new[head] = _set(obj[head], rest, value) if rest else value
+        return new
+    child = _set(getattr(obj, head), rest, value) if rest else value
+    return dataclasses.replace(obj, **{head: child})
+
+
+def apply(
+    config: ControlConfig, sim: SimParams, overrides: dict[str, Value]
+) -> tuple[ControlConfig, SimParams, dict[str, Value]]:
+    """The configuration with ``overrides`` set (dataclasses.replace down each path).
+
+    Returns the control config, the simulator parameters and the run fields (rate, max time).
+    """
+    valid = parameter_paths()
+    run = dict(RUN_FIELDS)
+    for path, value in overrides.items():
+        if path not in valid:
+            raise StudyError(unknown_path(path, valid))
+        if path in RUN_FIELDS:
+            run[path] = value
+        elif path.startswith("sim."):
+            sim = _set(sim, path.split(".")[1:], value)
+        else:
+            config = _set(config, path.split("."), value)
+    return config, sim, run
+
+
+def unknown_path(path: str, valid: dict[str, Value]) -> str:
+    head = path.split(".")[0]
+    near = [p for p in valid if p.split(".")[0] == head] or list(valid)
+    return f"unknown parameter path {path!r}; valid paths: {', '.join(near)}"
+
+
+def _check_value(path: str, value: Value, default: Value) -> Value:
+    """Coerce ints to floats where the default is a float; reject other type mismatches."""
+    if isinstance(default, bool) or isinstance(value, bool):
+        if not (isinstance(default, bool) and isinstance(value, bool)):
+            raise ValueError(f"{path}: expected {type(default).__name__}, got {value!r}")
+        return value
+    if isinstance(default, float) and isinstance(value, int):
+        return float(value)
+    if type(value) is not type(default):
+        raise ValueError(f"{path}: expected {type(default).__name__}, got {value!r}")
+    return value
+
+
+class ParadigmSpec(BaseModel):
+    """A paradigm as explicit per-axis autonomy plus guidance (the blended paradigm)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    alpha: tuple[float, float, float]
+    guidance: str = "none"
+
+    @field_validator("guidance")
+    @classmethod
+    def _guidance(cls, v: str) -> str:
+        if v not in GUIDANCE_MODES:
+            raise ValueError(f"choose one of {', '.join(GUIDANCE_MODES)}")
+        return v
+
+
+class Factor(BaseModel):
+    """One factor: a parameter path and the levels it takes (low first for two-level factors)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    path: str
+    name: str = ""  # short name used in the analysis; defaults to the path's last part
+    label: str = ""  # how a report writes it, e.g. "f_MAX"
+    unit: str = ""
+    levels: Annotated[list[Value], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _check(self) -> Factor:
+        valid = parameter_paths()
+        if self.path not in valid:
+            raise ValueError(unknown_path(self.path, valid))
+        levels = [_check_value(self.path, v, valid[self.path]) for v in self.levels]
+        if len(set(levels)) != len(levels):
+            raise ValueError(f"{self.path}: levels must be distinct")
+        object.__setattr__(self, "levels", levels)
+        if not self.name:
+            object.__setattr__(self, "name", self.path.split(".")[-1])
+        if not self.name.isidentifier():
+            raise ValueError(f"name {self.name!r} must be an identifier (letters, digits, _)")
+        if not self.label:
+            object.__setattr__(self, "label", self.name)
+        return self
+
+
+class StudySpec(BaseModel):
+    """A whole study; see docs/studies.md for the file format."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+    description: str = ""
+    seed: int = 0
+    reps: Annotated[int, Field(ge=1, le=10_000)] = 1
+    seeding: Literal["independent", "paired"] = "independent"
+    paradigms: Annotated[list[str | ParadigmSpec], Field(min_length=1)] = ["full-teleoperation"]
+    operators: Annotated[list[Literal["expert", "naive"]], Field(min_length=1)] = ["expert"]
+    factors: list[Factor] = []
+    fixed: dict[str, Value] = {}  # parameters set for every run
+    metrics: Annotated[list[str], Field(min_length=1)] = list(METRICS[:4])
+    analysis: Literal["none", "anova", "compare"] = "none"
+    claims: Literal["none", "paper-tuning", "paper-comparison"] = "none"
+    alpha_level: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.05
+
+    @field_validator("paradigms")
+    @classmethod
+    def _paradigms(cls, v: list[str | ParadigmSpec]) -> list[str | ParadigmSpec]:
+        for p in v:
+            if isinstance(p, str) and p not in SLUGS:
+                raise ValueError(f"unknown paradigm {p!r}; choose from {', '.join(SLUGS)}")
+        return v
+
+    @field_validator("metrics")
+    @classmethod
+    def _metrics(cls, v: list[str]) -> list[str]:
+        for m in v:
+            if m not in METRICS:
+                raise ValueError(f"unknown metric {m!r}; choose from {', '.join(METRICS)}")
+        return v
+
+    @field_validator("fixed")
+    @classmethod
+    def _fixed(cls, v: dict[str, Value]) -> dict[str, Value]:
+        valid = parameter_paths()
+        out: dict[str, Value] = {}
+        for path, value in v.items():
+            if path not in valid:
+                raise ValueError(unknown_path(path, valid))
+            out[path] = _check_value(path, value, valid[path])
+        return out
+
+    @model_validator(mode="after")
+    def _check(self) -> StudySpec:
+        names = [f.name for f in self.factors]
+        if len(set(names)) != len(names):
+            raise ValueError("factors: names must be unique (set name = ... to tell them apart)")
+        paths = [f.path for f in self.factors]
+        if len(set(paths)) != len(paths):
+            raise ValueError("factors: each parameter path may appear once")
+        if self.analysis == "anova":
+            if not self.factors:
+                raise ValueError("analysis = 'anova' needs at least one factor")
+            bad = [f.name for f in self.factors if len(f.levels) != 2]
+            if bad:
+                raise ValueError(f"analysis = 'anova' needs two levels per factor: {bad}")
+            if self.reps < 2 and len(self.factors) > 1:
+                raise ValueError("analysis = 'anova' needs reps >= 2 for an error term")
+        return self
+
+    def paradigm_objects(self) -> list[Paradigm]:
+        out: list[Paradigm] = []
+        for p in self.paradigms:
+            try:
+                out.append(preset(p) if isinstance(p, str) else blended(p.alpha, p.guidance))
+            except ParadigmError as exc:
+                raise StudyError(f"paradigms: {exc}") from None
+        return out
+
+
+def _first_error(exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    where = ".".join(str(p) for p in err["loc"]) or "study"
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    return f"{where}: {msg}"
+
+
+def parse_study(data: dict[str, Any], *, source: str = "study") -> StudySpec:
+    """A validated study from parsed TOML; :class:`StudyError` names the offending field."""
+    try:
+        return StudySpec.model_validate(data)
+    except ValidationError as exc:
+        raise StudyError(f"{source}: {_first_error(exc)}") from None
+
+
+def load_study(path: str | Path) -> StudySpec:
+    """Read and validate a study file (TOML)."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise StudyError(f"cannot read study file {p}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise StudyError(f"{p}: not valid TOML: {exc}") from None
+    return parse_study(data, source=str(p))
+
+
+def builtin(name: str) -> StudySpec:
+    """One of the shipped studies (``tune``, ``compare``)."""
+    return load_study(STUDIES_DIR / f"{name}.toml")
