@@ -14,7 +14,6 @@ OpenCV: x right, y down, z along the optical axis.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,8 +23,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from app.sim.scene import Scene
-from app.vision.camera_file import Board, CameraFile, Intrinsics, ObjectSpec, hsv_ranges_for_colors
-from app.vision.geometry import invert_rigid, project
+from app.vision.camera_file import (
+    CameraFile,
+    Intrinsics,
+    ObjectSpec,
+    dumps_compact,
+    hsv_ranges_for_colors,
+    save_camera_file,
+)
+from app.vision.geometry import UNDISTORT_CRITERIA, invert_rigid, project
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -149,11 +155,12 @@ class Lighting:
 
 def random_lighting(rng: np.random.Generator) -> Lighting:
     """Mild random lighting, as varies between cameras and sessions."""
+    wb = rng.uniform(0.97, 1.03, size=3)
     return Lighting(
         gain=float(rng.uniform(0.85, 1.15)),
         offset=float(rng.uniform(-8.0, 8.0)),
         gradient=(float(rng.uniform(-0.15, 0.15)), float(rng.uniform(-0.15, 0.15))),
-        white_balance=tuple(float(v) for v in rng.uniform(0.97, 1.03, size=3)),  # type: ignore[arg-type]
+        white_balance=(float(wb[0]), float(wb[1]), float(wb[2])),
         blur_sigma=float(rng.uniform(0.6, 1.0)),
         noise_sigma=float(rng.uniform(1.5, 3.0)),
     )
@@ -198,17 +205,18 @@ def camera_file_for(
         objects[o.name] = ObjectSpec(
             hsv_low=lo, hsv_high=hi, height_m=0.0, shape="disc", footprint_m=2 * scene.target_radius
         )
-    pose = board.base_T_board(scene.table_z)
-    return CameraFile(
-        name=camera.name,
-        image_size=(camera.width, camera.height),
-        intrinsics=camera.intrinsics,
-        board=Board(
-            inner_corners=board.inner_corners,
-            square_m=board.square_m,
-            base_T_board=tuple(tuple(float(v) for v in row) for row in pose),  # type: ignore[arg-type]
-        ),
-        objects=objects,
+    return CameraFile.model_validate(
+        {
+            "name": camera.name,
+            "image_size": (camera.width, camera.height),
+            "intrinsics": camera.intrinsics,
+            "board": {
+                "inner_corners": board.inner_corners,
+                "square_m": board.square_m,
+                "base_T_board": board.base_T_board(scene.table_z).tolist(),
+            },
+            "objects": objects,
+        }
     )
 
 
@@ -238,6 +246,22 @@ def _crop(camera: SimCamera, points_base: F64, margin: int = 3) -> tuple[slice, 
     return slice(r0, r1), slice(c0, c1)
 
 
+def _pixel_rays(k: Intrinsics, us: ArrayLike, vs: ArrayLike) -> tuple[F32, F32]:
+    """Normalised ray coordinates x', y' for the pixel grid ``us`` x ``vs`` (columns, rows),
+    broadcastable to (len(vs), len(us)); through the lens distortion if there is any."""
+    u = np.asarray(us, dtype=np.float64)
+    v = np.asarray(vs, dtype=np.float64)
+    if not any(k.dist):
+        return (
+            ((u - k.cx) / k.fx).astype(np.float32)[None, :],
+            ((v - k.cy) / k.fy).astype(np.float32)[:, None],
+        )
+    grid = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 1, 2)
+    und = cv2.undistortPoints(grid, k.matrix(), k.dist_array(), criteria=UNDISTORT_CRITERIA)
+    xy = np.asarray(und, dtype=np.float32).reshape(len(v), len(u), 2)
+    return xy[..., 0], xy[..., 1]
+
+
 class _Canvas:
     """Per-pixel rays of one camera and the colour/depth buffers being drawn into."""
 
@@ -246,10 +270,9 @@ class _Canvas:
         self.camera = camera
         self.rot = camera.base_T_cam[:3, :3]
         self.eye = camera.base_T_cam[:3, 3]
-        xs = ((np.arange(camera.width) - k.cx) / k.fx).astype(np.float32)
-        ys = ((np.arange(camera.height) - k.cy) / k.fy).astype(np.float32)
+        xs, ys = _pixel_rays(k, np.arange(camera.width), np.arange(camera.height))
         r = self.rot.astype(np.float32)
-        self.d = [r[i, 0] * xs[None, :] + r[i, 1] * ys[:, None] + r[i, 2] for i in range(3)]
+        self.d = [r[i, 0] * xs + r[i, 1] * ys + r[i, 2] for i in range(3)]
         self.color = np.zeros((camera.height, camera.width, 3), dtype=np.float32)
         self.depth = np.full((camera.height, camera.width), np.inf, dtype=np.float32)
 
@@ -350,9 +373,9 @@ def _draw_box(
     sub = (np.arange(n) + 0.5) / n - 0.5
     uu = (np.arange(cols.start, cols.stop)[:, None] + sub[None, :]).ravel()
     vv = (np.arange(rows.start, rows.stop)[:, None] + sub[None, :]).ravel()
-    xs, ys = (uu - k.cx) / k.fx, (vv - k.cy) / k.fy
+    xs, ys = _pixel_rays(k, uu, vv)
     # ray directions in the box frame, shape (H*n, W*n, 3); o + t d with t = z-depth
-    d_cam = np.stack(np.broadcast_arrays(xs[None, :], ys[:, None], np.ones(1)[None, :]), axis=-1)
+    d_cam = np.stack(np.broadcast_arrays(xs, ys, np.ones((1, 1))), axis=-1).astype(np.float64)
     rot = rz.T @ cv.rot
     d = d_cam @ rot.T
     o = rz.T @ (cv.eye - center)
@@ -500,9 +523,9 @@ def write_sim_dataset(
             out / f"{stem}.png",
             out / f"{stem}_depth.png",
         )
-        cam_path.write_text(view.camera_file.model_dump_json(indent=2, exclude_none=True) + "\n")
+        save_camera_file(view.camera_file, cam_path)
         img_path.write_bytes(view.image_png())
         depth_path.write_bytes(view.depth_png())
         paths.append((cam_path, img_path, depth_path))
-    (out / "scene.json").write_text(json.dumps(scene.model_dump(mode="json"), indent=2) + "\n")
+    (out / "scene.json").write_text(dumps_compact(scene.model_dump(mode="json")) + "\n")
     return paths

@@ -14,6 +14,7 @@ this, plus the cameras being on the -z side, fixes the board frame without ambig
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -183,6 +184,22 @@ def parse_camera_file(
         msg = err["msg"].removeprefix("Value error, ")
         more = f" (and {exc.error_count() - 1} more problem(s))" if exc.error_count() > 1 else ""
         raise CameraFileError(f"{source}: field '{field}': {msg}{more}", field=field) from exc
+
+
+def dumps_compact(data: Any) -> str:
+    """JSON with ``indent=2`` but lists of numbers on one line (matrices stay readable)."""
+    text = json.dumps(data, indent=2)
+    return re.sub(
+        r"\[\s*([-+0-9.eE]+(?:,\s*[-+0-9.eE]+)*)\s*\]",
+        lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]",
+        text,
+    )
+
+
+def save_camera_file(camera: CameraFile, path: str | Path) -> None:
+    """Write a camera file (optional fields left out when unset)."""
+    data = camera.model_dump(mode="json", exclude_none=True)
+    Path(path).write_text(dumps_compact(data) + "\n")
 
 
 def load_camera_file(path: str | Path) -> CameraFile:

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, NoReturn, TextIO
 
 from app.vision.errors import ImageReadError, VisionError
 
@@ -60,12 +60,14 @@ class _DepthAction(argparse.Action):
         setattr(namespace, self.dest, views)
 
 
-def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def add_parser(subparsers: argparse._SubParsersAction[Any]) -> None:
     """Add ``vision`` (with ``locate`` and ``render-sim``) to the main CLI."""
     vision = subparsers.add_parser(
         "vision", help="workspace scan: locate the cubes and targets with calibrated cameras"
     )
-    sub = vision.add_subparsers(dest="vision_command", metavar="{locate,render-sim}", required=True)
+    sub = vision.add_subparsers(
+        dest="vision_command", metavar="{locate,render-sim,accuracy-sim}", required=True
+    )
 
     loc = sub.add_parser(
         "locate",
@@ -100,6 +102,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     sim.add_argument("--seed", type=int, default=0, help="noise and lighting seed (default 0)")
     sim.add_argument("--scene", type=Path, help="scene JSON (default: the standard layout)")
     sim.set_defaults(func=_cmd_render_sim)
+
+    acc = sub.add_parser(
+        "accuracy-sim",
+        help="measure the scan's accuracy on random simulated layouts",
+    )
+    acc.add_argument("--layouts", type=int, default=10, help="number of layouts (default 10)")
+    acc.add_argument("--seed", type=int, default=0)
+    acc.set_defaults(func=_cmd_accuracy_sim)
 
 
 def _fail(message: str) -> int:
@@ -184,9 +194,26 @@ def _cmd_render_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_accuracy_sim(args: argparse.Namespace) -> int:
+    from app.vision.sim_accuracy import measure_accuracy
+
+    if args.layouts < 1:
+        return _fail("--layouts must be at least 1")
+    for line in measure_accuracy(layouts=args.layouts, seed=args.seed).lines():
+        print(line)
+    return 0
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """Usage errors on one line, as the main ``sgm`` parser does."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``vision ...`` standalone; returns the exit code instead of exiting."""
-    parser = argparse.ArgumentParser(prog="sgm")
+    parser = _OneLineParser(prog="sgm")
     add_parser(parser.add_subparsers(dest="command", required=True))
     try:
         args = parser.parse_args(list(argv) if argv is not None else None)

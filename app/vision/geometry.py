@@ -10,6 +10,9 @@ from app.vision.camera_file import Intrinsics
 
 Array = NDArray[np.float64]
 
+# OpenCV's default is a fixed 5 iterations, visibly short of convergence in image corners.
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-10)
+
 
 def invert_rigid(t: ArrayLike) -> Array:
     """Inverse of a 4x4 rigid transform, without a general matrix inverse."""
@@ -54,7 +57,10 @@ def normalized_rays(pixels: ArrayLike, intrinsics: Intrinsics) -> Array:
         xy = (px - [intrinsics.cx, intrinsics.cy]) / [intrinsics.fx, intrinsics.fy]
     else:
         und = cv2.undistortPoints(
-            px.reshape(-1, 1, 2), intrinsics.matrix(), intrinsics.dist_array()
+            px.reshape(-1, 1, 2),
+            intrinsics.matrix(),
+            intrinsics.dist_array(),
+            criteria=UNDISTORT_CRITERIA,
         )
         xy = np.asarray(und, dtype=np.float64).reshape(-1, 2)
     return np.hstack([xy, np.ones((len(xy), 1))])

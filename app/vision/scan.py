@@ -9,7 +9,6 @@ arrays), so the CLI and the REST API share them. Typical use::
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,7 +20,7 @@ from app.sim.cameras import RenderedView, render_rig
 from app.sim.scene import Scene
 from app.vision.annotate import annotate
 from app.vision.calibration import Calibration, calibrate
-from app.vision.camera_file import CameraFile, parse_camera_file
+from app.vision.camera_file import CameraFile, dumps_compact, parse_camera_file
 from app.vision.detection import Blob, find_blob, to_hsv
 from app.vision.errors import ImageReadError
 from app.vision.fusion import FusedPosition, fuse
@@ -133,7 +132,7 @@ class ScanResult:
         }
 
     def dumps(self) -> str:
-        return json.dumps(self.to_json(), indent=2)
+        return dumps_compact(self.to_json())
 
 
 def _scan_camera(cam: CameraInput) -> tuple[CameraReport, list[tuple[str, CameraEstimate]]]:

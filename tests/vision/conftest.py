@@ -9,21 +9,14 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from numpy.typing import NDArray
 
-from app.sim.cameras import RenderedView, SimBoard, render_rig
+from app.sim.cameras import RenderedView, render_rig
 from app.sim.scene import Scene
 from app.vision.scan import CameraInput, ScanResult
+from app.vision.sim_accuracy import random_layout, truth
 
 XY_TOL_M = 0.003
 Z_TOL_M = 0.005
-
-
-def truth(scene: Scene) -> dict[str, NDArray[np.float64]]:
-    """Where each object's detected face is: cube top-face centre, target centre."""
-    out = {o.name: np.array([*o.xy, scene.table_z - scene.cube_size]) for o in scene.items}
-    out.update({o.name: np.array([*o.xy, scene.table_z]) for o in scene.targets})
-    return out
 
 
 def inputs(views: Sequence[RenderedView], *, depth: bool = True) -> list[CameraInput]:
@@ -60,35 +53,6 @@ def assert_accurate(result: ScanResult, scene: Scene, *, check_z: bool, label: s
         assert exy <= 1000 * XY_TOL_M, msg
         if check_z:
             assert ez <= 1000 * Z_TOL_M, msg
-
-
-def random_layout(
-    rng: np.random.Generator, scene: Scene, *, board: SimBoard | None = None
-) -> Scene:
-    """Objects at random within |x|, |y| <= 0.25 m, clear of the board and of each other.
-
-    Cubes keep 5 cm from the board's paper so they cannot hide its corners from a camera.
-    """
-    board = board or SimBoard()
-    hx, hy = board.paper_half_extent()
-    placed: dict[str, tuple[float, float]] = {}
-    objs = [(o.name, 0.05) for o in scene.items] + [
-        (o.name, scene.target_radius + 0.01) for o in scene.targets
-    ]
-    for name, clearance in objs:
-        for _ in range(10_000):
-            x, y = (float(v) for v in rng.uniform(-0.25, 0.25, size=2))
-            if (
-                abs(x - board.center_xy[0]) < hx + clearance
-                and abs(y - board.center_xy[1]) < hy + clearance
-            ):
-                continue
-            if all(np.hypot(x - px, y - py) >= 0.09 for px, py in placed.values()):
-                placed[name] = (x, y)
-                break
-        else:  # pragma: no cover
-            raise RuntimeError("could not place objects")
-    return scene.with_positions(placed)
 
 
 @pytest.fixture(scope="session")

@@ -122,3 +122,17 @@ def test_depth_must_follow_a_camera(simset: Path, capsys: pytest.CaptureFixture[
         == 2
     )
     assert "two --depth" in capsys.readouterr().err
+
+
+def test_accuracy_sim_reports(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["vision", "accuracy-sim", "--layouts", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "xy error: max" in out and "objects missing: 0" in out
+    assert main(["vision", "accuracy-sim", "--layouts", "0"]) == 2
+
+
+def test_render_sim_bad_scene_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "scene.json"
+    bad.write_text('{"cube_size": -1}')
+    assert main(["vision", "render-sim", str(tmp_path / "out"), "--scene", str(bad)]) == 2
+    assert "cube_size" in _one_line_error(capsys)

@@ -13,8 +13,9 @@ import cv2
 import numpy as np
 import pytest
 
-from app.sim.cameras import Lighting, RenderedView, render_rig
+from app.sim.cameras import Lighting, RenderedView, default_rig, render_rig
 from app.sim.scene import Scene
+from app.vision.camera_file import Intrinsics
 from app.vision.errors import ImageReadError
 from app.vision.scan import CameraInput, annotate, apply_to_scene, locate, scan_simulated
 
@@ -48,6 +49,14 @@ def test_random_layouts_with_turned_cubes(
     views = render_rig(moved, seed=layout_seed, yaws=yaws)
     result = locate(kit.inputs(views))
     kit.assert_accurate(result, moved, check_z=True, label=f"layout {layout_seed} yaws {yaws}")
+
+
+def test_lens_distortion_is_modelled(scene: Scene, kit: SimpleNamespace) -> None:
+    lens = Intrinsics(fx=900, fy=900, cx=640, cy=360, dist=(-0.08, 0.03, 0.0005, -0.0003, 0.0))
+    views = render_rig(scene, seed=51, cameras=default_rig(intrinsics=lens))
+    result = locate(kit.inputs(views))
+    kit.assert_accurate(result, scene, check_z=True, label="distorted lens")
+    assert all(c.reprojection_error_px < 0.2 for c in result.cameras)
 
 
 @pytest.mark.parametrize(
