@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -38,7 +38,7 @@ class Term:
         return asdict(self)
 
 
-def coded(frame: pd.DataFrame, factors: Sequence[str], lows: dict[str, object]) -> pd.DataFrame:
+def coded(frame: pd.DataFrame, factors: Sequence[str], lows: Mapping[str, object]) -> pd.DataFrame:
     """The factor columns as -1 (the low level) / +1 (anything else)."""
     out = pd.DataFrame(index=frame.index)
     for f in factors:
@@ -51,7 +51,7 @@ def fit(
     *,
     metric: str,
     factors: Sequence[str],
-    lows: dict[str, object] | None = None,
+    lows: Mapping[str, object] | None = None,
     interactions: bool = True,
 ) -> list[Term]:
     """The ANOVA table of one metric over two-level ``factors`` (rows with NaN dropped)."""
@@ -105,7 +105,7 @@ def table(
     *,
     metrics: Sequence[str],
     factors: Sequence[str],
-    lows: dict[str, object] | None = None,
+    lows: Mapping[str, object] | None = None,
 ) -> list[Term]:
     """The ANOVA of every metric, concatenated."""
     out: list[Term] = []

@@ -157,9 +157,7 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
 
 
-def _run_local(
-    todo: Sequence[RunSpec], workers: int, done: Callable[[Record], None]
-) -> None:
+def _run_local(todo: Sequence[RunSpec], workers: int, done: Callable[[Record], None]) -> None:
     if workers <= 1 or len(todo) <= 1:
         for run in todo:
             done(execute(run))
@@ -241,6 +239,8 @@ def run(
     records = []
     for r in runs:
         rec = dict(by_key[r.key()])
-        rec["run"] = json.loads(json.dumps(asdict(r)))  # position in this study (a cached run may come from another)
+        rec["run"] = json.loads(
+            json.dumps(asdict(r))
+        )  # position in this study (a cached run may come from another)
         records.append(rec)
     return Outcome(records, executed, len(runs) - executed, backend)

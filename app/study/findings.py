@@ -74,8 +74,11 @@ def tuning(terms: Sequence[Term], frame: pd.DataFrame, *, alpha: float = 0.05) -
 
     claim(
         "f_MAX high cuts completion time T and trajectory length L and raises assistance H",
-        [_signed(terms, T, "f_max", -1, alpha), _signed(terms, L, "f_max", -1, alpha)]
-        + [_signed(terms, H, "f_max", +1, alpha)],
+        [
+            _signed(terms, T, "f_max", -1, alpha),
+            _signed(terms, L, "f_max", -1, alpha),
+            _signed(terms, H, "f_max", +1, alpha),
+        ],
     )
     claim(
         "xi_A and xi_S low cut completion time T and trajectory length L",
@@ -176,7 +179,9 @@ class PairedTest:
             # no variance in the differences: the t statistic is undefined
             self.p = 0.0 if (d[0] < 0) == (self.alternative == "less") and d[0] != 0 else 1.0
         else:
-            self.p = float(stats.ttest_rel(joined["a"], joined["b"], alternative=self.alternative).pvalue)
+            self.p = float(
+                stats.ttest_rel(joined["a"], joined["b"], alternative=self.alternative).pvalue
+            )
         if np.any(d != 0):
             w = stats.wilcoxon(joined["a"], joined["b"], alternative=self.alternative)
             self.p_wilcoxon = float(w.pvalue)
@@ -210,27 +215,54 @@ def comparison(frame: pd.DataFrame, *, alpha: float = 0.05) -> list[Finding]:
     def vs(metric: str, a: str, b: str, alt: Literal["less", "greater"]) -> PairedTest:
         return PairedTest(metric, {"paradigm": a}, {"paradigm": b}, alt, both)
 
-    def ops(metric: str, paradigm: str, a: str, b: str, alt: Literal["less", "greater"]) -> PairedTest:
+    def ops(
+        metric: str, paradigm: str, a: str, b: str, alt: Literal["less", "greater"]
+    ) -> PairedTest:
         return PairedTest(
-            metric, {"paradigm": paradigm, "operator": a}, {"paradigm": paradigm, "operator": b},
-            alt, ("seed",),
+            metric,
+            {"paradigm": paradigm, "operator": a},
+            {"paradigm": paradigm, "operator": b},
+            alt,
+            ("seed",),
         )
 
     claims: list[tuple[str, str, list[PairedTest]]] = [
-        ("mostly-autonomous is the fastest paradigm", "all",
-         [vs(T, ma, p, "less") for p in present if p != ma]),
-        ("mostly-autonomous is the most accurate paradigm (placement error)", "all",
-         [vs(ERR, ma, p, "less") for p in present if p != ma]),
-        ("asme beats msae on execution time and placement error", "all",
-         [vs(T, "asme", "msae", "less"), vs(ERR, "asme", "msae", "less")]),
-        ("every autonomous paradigm (msae, asme, mostly-autonomous) beats full-teleoperation on time",
-         "all", [vs(T, p, ft, "less") for p in ("msae", "asme", ma)]),
-        ("under full-teleoperation the naive operator is slower or less precise than the expert",
-         "any", [ops(T, ft, "naive", "expert", "greater"), ops(ERR, ft, "naive", "expert", "greater")]),
-        ("under assist-as-needed the expert receives less assistance than the naive operator",
-         "all", [ops(H, "assist-as-needed", "expert", "naive", "less")]),
-        ("fixed-assistance renders more assistance than assist-as-needed", "all",
-         [vs(H, "fixed-assistance", "assist-as-needed", "greater")]),
+        (
+            "mostly-autonomous is the fastest paradigm",
+            "all",
+            [vs(T, ma, p, "less") for p in present if p != ma],
+        ),
+        (
+            "mostly-autonomous is the most accurate paradigm (placement error)",
+            "all",
+            [vs(ERR, ma, p, "less") for p in present if p != ma],
+        ),
+        (
+            "asme beats msae on execution time and placement error",
+            "all",
+            [vs(T, "asme", "msae", "less"), vs(ERR, "asme", "msae", "less")],
+        ),
+        (
+            "every autonomous paradigm (msae, asme, mostly-autonomous) beats full-teleoperation"
+            " on time",
+            "all",
+            [vs(T, p, ft, "less") for p in ("msae", "asme", ma)],
+        ),
+        (
+            "under full-teleoperation the naive operator is slower or less precise than the expert",
+            "any",
+            [ops(T, ft, "naive", "expert", "greater"), ops(ERR, ft, "naive", "expert", "greater")],
+        ),
+        (
+            "under assist-as-needed the expert receives less assistance than the naive operator",
+            "all",
+            [ops(H, "assist-as-needed", "expert", "naive", "less")],
+        ),
+        (
+            "fixed-assistance renders more assistance than assist-as-needed",
+            "all",
+            [vs(H, "fixed-assistance", "assist-as-needed", "greater")],
+        ),
     ]
     tests = [t for _, _, ts in claims for t in ts]
     for t in tests:

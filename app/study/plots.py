@@ -19,13 +19,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
-from app.control.paradigms import SLUGS  # noqa: E402
+from app.control.paradigms import SLUGS
 
 COLUMNS: tuple[str, ...] = (
     "paradigm",
@@ -52,7 +52,8 @@ SHORT = {
     "asme": "ASME",
     "mostly-autonomous": "Mostly\nautonomous",
 }
-COLORS = dict(zip(SLUGS, plt.get_cmap("tab10").colors, strict=False))
+_TAB10: Sequence[Any] = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
+COLORS = dict(zip(SLUGS, _TAB10, strict=False))
 
 
 def _num(v: object) -> float:
@@ -118,7 +119,7 @@ def _label(p: str) -> str:
 def _boxes(ax: Axes, frame: pd.DataFrame, metric: str, ylabel: str) -> None:
     paradigms, operators = _paradigms(frame), _operators(frame)
     width = 0.8 / max(1, len(operators))
-    hatch_colors = plt.get_cmap("Set2").colors
+    hatch_colors = plt.get_cmap("Set2").colors  # type: ignore[attr-defined]
     for j, op in enumerate(operators):
         data, pos = [], []
         for i, p in enumerate(paradigms):
@@ -132,7 +133,11 @@ def _boxes(ax: Axes, frame: pd.DataFrame, metric: str, ylabel: str) -> None:
         if not data:
             continue
         bp = ax.boxplot(
-            data, positions=pos, widths=width * 0.9, patch_artist=True, showmeans=True,
+            data,
+            positions=pos,
+            widths=width * 0.9,
+            patch_artist=True,
+            showmeans=True,
             meanprops={"marker": "^", "markerfacecolor": "black", "markeredgecolor": "black"},
         )
         for box in bp["boxes"]:
@@ -170,8 +175,13 @@ def _error_vs_time(frame: pd.DataFrame, fig: Figure) -> None:
                 y = pd.to_numeric(sel[f"item{k}_error_mm"], errors="coerce")
                 ok = x.notna() & y.notna()
                 ax.scatter(
-                    x[ok], y[ok], color=COLORS.get(p, "gray"), marker=markers[k], alpha=0.8,
-                    label=f"{p}, item {k}" if op == operators[0] else None, s=28,
+                    x[ok],
+                    y[ok],
+                    color=COLORS.get(p, "gray"),
+                    marker=markers[k],
+                    alpha=0.8,
+                    label=f"{p}, item {k}" if op == operators[0] else None,
+                    s=28,
                 )
         ax.set_xlabel("item grasp + place time [s]")
         ax.set_title(op or "all")
@@ -191,7 +201,9 @@ def _assistance(frame: pd.DataFrame, fig: Figure) -> None:
         means, sds = [], []
         for op in operators:
             v = pd.to_numeric(
-                frame.loc[(frame["paradigm"] == p) & (frame["operator"] == op), "assistance_mean_n"],
+                frame.loc[
+                    (frame["paradigm"] == p) & (frame["operator"] == op), "assistance_mean_n"
+                ],
                 errors="coerce",
             ).dropna()
             means.append(float(v.mean()) if len(v) else math.nan)
@@ -250,7 +262,9 @@ def render(kind: str, frame: pd.DataFrame, *, title: str | None = None) -> bytes
     if kind != "ratings":
         missing = {"paradigm", "operator"} - set(frame.columns)
         if missing:
-            raise ValueError(f"{kind} needs columns {sorted(missing)} (build it with metrics_frame)")
+            raise ValueError(
+                f"{kind} needs columns {sorted(missing)} (build it with metrics_frame)"
+            )
     size = SIZES.get(kind, (9.0, 4.5))
     if kind == "ratings":
         n = max(1, frame["questionnaire"].nunique()) if "questionnaire" in frame else 1
@@ -265,7 +279,11 @@ def render(kind: str, frame: pd.DataFrame, *, title: str | None = None) -> bytes
 
 
 def main_effects(
-    frame: pd.DataFrame, *, factors: Sequence[str], metrics: Sequence[str], labels: Mapping[str, str]
+    frame: pd.DataFrame,
+    *,
+    factors: Sequence[str],
+    metrics: Sequence[str],
+    labels: Mapping[str, str],
 ) -> bytes:
     """Main-effect plot of a two-level factorial: metric mean at low and high, per factor."""
     fig = Figure(figsize=(3.0 * len(factors), 2.4 * len(metrics)), dpi=100, layout="constrained")
@@ -278,7 +296,10 @@ def main_effects(
             means = [float(y[frame[f] == lv].mean()) for lv in levels]
             ax.plot(range(len(levels)), means, "o-", color="tab:blue")
             ax.axhline(float(y.mean()), color="gray", lw=0.8, ls="--")
-            ax.set_xticks(range(len(levels)), [f"{lv:g}" if isinstance(lv, float) else str(lv) for lv in levels])
+            ax.set_xticks(
+                range(len(levels)),
+                [f"{lv:g}" if isinstance(lv, float) else str(lv) for lv in levels],
+            )
             if r == len(metrics) - 1:
                 ax.set_xlabel(labels.get(f, f))
             if c == 0:
@@ -302,7 +323,9 @@ def interactions(
         for j, b in enumerate(factors):
             ax = axes[i][j]
             if i == j:
-                ax.text(0.5, 0.5, labels.get(a, a), ha="center", va="center", transform=ax.transAxes)
+                ax.text(
+                    0.5, 0.5, labels.get(a, a), ha="center", va="center", transform=ax.transAxes
+                )
                 ax.set_xticks([])
                 continue
             xs, lines = sorted(frame[b].unique()), sorted(frame[a].unique())
@@ -310,7 +333,10 @@ def interactions(
                 means = [float(y[(frame[b] == x) & (frame[a] == v)].mean()) for x in xs]
                 name = f"{v:g}" if isinstance(v, float) else str(v)
                 ax.plot(
-                    range(len(xs)), means, "o-", color=("tab:blue", "tab:red")[n % 2],
+                    range(len(xs)),
+                    means,
+                    "o-",
+                    color=("tab:blue", "tab:red")[n % 2],
                     label=f"{labels.get(a, a)}={name}",
                 )
             ax.set_xticks(range(len(xs)), ["low", "high"] if len(xs) == 2 else [str(x) for x in xs])
@@ -318,7 +344,10 @@ def interactions(
             if i == k - 1:
                 ax.set_xlabel(labels.get(b, b), fontsize="small")
             ax.legend(fontsize="xx-small", loc="best")
-    fig.suptitle(f"Two-way interactions on {labels.get(metric, metric)} (x: column factor, lines: row factor)")
+    fig.suptitle(
+        f"Two-way interactions on {labels.get(metric, metric)}"
+        " (x: column factor, lines: row factor)"
+    )
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()

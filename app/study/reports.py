@@ -9,6 +9,7 @@ leaves half a file. ``list_studies``/``load_report``/``plot_path`` read such fol
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -52,8 +53,11 @@ class StudyResult:
             "n_runs": len(self.frame),
             "runs": _records(self.frame),
             "anova": [
-                {k: _clean(v) for k, v in t.to_dict().items()
-                 if k in ("metric", "term", "F", "p", "effect")}
+                {
+                    k: _clean(v)
+                    for k, v in t.to_dict().items()
+                    if k in ("metric", "term", "F", "p", "effect")
+                }
                 for t in self.anova
             ],
             "recommendation": self.recommendation,
@@ -168,7 +172,10 @@ def plot_files(result: StudyResult) -> dict[str, bytes]:
     """The study's figures by file name."""
     spec, frame = result.spec, result.frame
     out: dict[str, bytes] = {}
-    labels = {**LABELS, **{f.name: f"{f.label} [{f.unit}]" if f.unit else f.label for f in spec.factors}}
+    labels = {
+        **LABELS,
+        **{f.name: f"{f.label} [{f.unit}]" if f.unit else f.label for f in spec.factors},
+    }
     if spec.analysis == "anova":
         names = [f.name for f in spec.factors]
         out["main-effects.png"] = plots.main_effects(
@@ -221,10 +228,15 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
         lines += ["## Factors", "", "| factor | parameter | levels |", "|---|---|---|"]
         for f in spec.factors:
             unit = f" {f.unit}" if f.unit else ""
-            lines.append(f"| {f.label} | `{f.path}` | {' / '.join(f'{v}{unit}' for v in f.levels)} |")
+            lines.append(
+                f"| {f.label} | `{f.path}` | {' / '.join(f'{v}{unit}' for v in f.levels)} |"
+            )
         lines.append("")
     if spec.fixed:
-        lines += ["Fixed for every run: " + ", ".join(f"`{k}` = {v}" for k, v in spec.fixed.items()), ""]
+        lines += [
+            "Fixed for every run: " + ", ".join(f"`{k}` = {v}" for k, v in spec.fixed.items()),
+            "",
+        ]
     if result.anova:
         lines += [
             "## ANOVA",
@@ -244,7 +256,8 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
             lines.append("|---|---|---|---|")
             for t in rows:
                 b = "**" if t.p < spec.alpha_level else ""
-                lines.append(f"| {b}{t.term}{b} | {_fmt(t.F, 2)} | {_p(t.p).removeprefix('= ')} | {_fmt(t.effect)} |")
+                p = _p(t.p).removeprefix("= ")
+                lines.append(f"| {b}{t.term}{b} | {_fmt(t.F, 2)} | {p} | {_fmt(t.effect)} |")
             lines.append("")
     if result.recommendation:
         lines += [
@@ -263,7 +276,9 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
         s = result.summary
         lines += ["## Summary (mean / median / IQR)", ""]
         metrics = [m for m in spec.metrics if f"{m}_mean" in s.columns]
-        lines.append("| paradigm | operator | n | " + " | ".join(LABELS.get(m, m) for m in metrics) + " |")
+        lines.append(
+            "| paradigm | operator | n | " + " | ".join(LABELS.get(m, m) for m in metrics) + " |"
+        )
         lines.append("|---|---|---|" + "---|" * len(metrics))
         for row in s.to_dict("records"):
             cells = [
@@ -271,13 +286,18 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
                 f"{_fmt(row[f'{m}_iqr'], 2)}"
                 for m in metrics
             ]
-            lines.append(f"| {row['paradigm']} | {row['operator']} | {row['n']} | " + " | ".join(cells) + " |")
+            lines.append(
+                f"| {row['paradigm']} | {row['operator']} | {row['n']} | "
+                + " | ".join(cells)
+                + " |"
+            )
         lines.append("")
     if result.findings:
         lines += ["## The paper's claims, measured", ""]
-        for f in result.findings:
-            lines.append(f"- **{'holds' if f['holds'] else 'does not hold'}**: {f['claim']}")
-            for e in f["evidence"]:
+        for finding in result.findings:
+            verdict = "holds" if finding["holds"] else "does not hold"
+            lines.append(f"- **{verdict}**: {finding['claim']}")
+            for e in finding["evidence"]:
                 lines.append(f"  - {_evidence(e)}")
         lines.append("")
         if spec.claims == "paper-comparison":
@@ -304,8 +324,7 @@ def _evidence(e: dict[str, Any]) -> str:
         )
     return (
         f"{LABELS.get(e['metric'], e['metric'])} ~ {e['term']}: effect {_fmt(e.get('effect'))}, "
-        f"F = {_fmt(e.get('F'), 2)}, p {_p(e.get('p'))}"
-        + (" ✓" if e["holds"] else " ✗")
+        f"F = {_fmt(e.get('F'), 2)}, p {_p(e.get('p'))}" + (" ✓" if e["holds"] else " ✗")
     )
 
 
@@ -350,8 +369,12 @@ class StudyInfo:
     has_report: bool
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "finished": self.finished, "plots": self.plots,
-                "has_report": self.has_report}
+        return {
+            "name": self.name,
+            "finished": self.finished,
+            "plots": self.plots,
+            "has_report": self.has_report,
+        }
 
 
 def _folder(root: Path, name: str) -> Path:
@@ -372,10 +395,8 @@ def list_studies(root: Path) -> list[StudyInfo]:
         if not d.is_dir() or not NAME.match(d.name) or not (d / "report.md").exists():
             continue
         finished = None
-        try:
+        with contextlib.suppress(OSError, ValueError):
             finished = json.loads((d / "study.json").read_text()).get("finished")
-        except (OSError, ValueError):
-            pass
         pngs = sorted(p.stem for p in d.glob("*.png"))
         out.append(StudyInfo(d.name, finished, pngs, True))
     return sorted(out, key=lambda s: (s.finished or "", s.name), reverse=True)

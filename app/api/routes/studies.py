@@ -1,0 +1,47 @@
+"""Finished studies for the console: the list, each report and its plots (read-only)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, HTTPException
+from fastapi.responses import FileResponse, PlainTextResponse
+
+from app.api.deps import SettingsDep
+from app.study import reports
+
+router = APIRouter(prefix="/api/studies", tags=["studies"])
+
+
+def get_studies_dir(settings: SettingsDep) -> Path:
+    """``Settings.studies_dir`` when the settings have it, else ``$SGM_STUDIES_DIR``/var/studies."""
+    configured = getattr(settings, "studies_dir", None)
+    return Path(configured) if configured else reports.default_dir()
+
+
+StudiesDir = Annotated[Path, Depends(get_studies_dir)]
+
+
+@router.get("")
+def list_studies(root: StudiesDir) -> list[dict[str, Any]]:
+    """Study folders that hold a report, newest first, with the names of their plots."""
+    return [s.to_dict() for s in reports.list_studies(root)]
+
+
+@router.get("/{name}/report.md", response_class=PlainTextResponse)
+def get_report(name: str, root: StudiesDir) -> PlainTextResponse:
+    try:
+        text = reports.load_report(root, name)
+    except FileNotFoundError as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from None
+    return PlainTextResponse(text, media_type="text/markdown; charset=utf-8")
+
+
+@router.get("/{name}/{plot}.png", response_class=FileResponse)
+def get_plot(name: str, plot: str, root: StudiesDir) -> FileResponse:
+    try:
+        path = reports.plot_path(root, name, plot)
+    except FileNotFoundError as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from None
+    return FileResponse(path, media_type="image/png")
