@@ -38,6 +38,8 @@ class Recorder:
         # (trial id, its sequence counter), swapped as one attribute so the control thread
         # never pairs one trial's id with another's counter
         self._cur: tuple[int, itertools.count[int]] | None = None
+        self._armed = False  # waiting for the first tick after a reset (t == 0)
+        self._paused: int | None = None
         self._failures = 0
         self._stop = threading.Event()
         self._lock = threading.Lock()  # serialises flushes (thread vs. explicit flush())
@@ -65,20 +67,43 @@ class Recorder:
         cur = self._cur
         return None if cur is None else cur[0]
 
-    def begin(self, trial_id: int, *, first_seq: int = 0) -> None:
-        """Record every following sample under ``trial_id``."""
-        self._cur = (trial_id, itertools.count(first_seq))
+    @property
+    def paused_trial(self) -> int | None:
+        return self._paused
+
+    def begin(self, trial_id: int, *, from_reset: bool = False) -> None:
+        """Record every following sample under ``trial_id``.
+
+        With ``from_reset`` samples are skipped until the first one at t = 0, i.e. the first
+        tick after the runtime's reset, whichever thread the reset comes from.
+        """
+        self._paused = None
+        self._armed = from_reset
+        self._cur = (trial_id, itertools.count())
+
+    def pause(self) -> None:
+        """Stop taking samples now (O(1), safe inside the control loop); end() writes them."""
+        cur = self._cur
+        self._cur = None
+        if cur is not None:
+            self._paused = cur[0]
 
     def end(self) -> None:
         """Stop recording and write what is queued before returning."""
         self._cur = None
+        self._paused = None
         self.flush()
 
     # sinks (called from the control loop) -----------------------------------------------------
     def sample(self, s: Sample) -> None:
         cur = self._cur
-        if cur is not None:
-            self._samples.append((cur[0], next(cur[1]), s))
+        if cur is None:
+            return
+        if self._armed:
+            if s.t != 0.0:
+                return
+            self._armed = False
+        self._samples.append((cur[0], next(cur[1]), s))
 
     def event(self, kind: str, data: dict[str, Any]) -> None:
         self._events.append((self.trial_id, kind, json.dumps(data, default=str)))

@@ -1,0 +1,469 @@
+"""The study workflow on a live console: participants, sessions, the trial lifecycle, responses.
+
+It glues three parts: the runtime (reset the robot, set the paradigm, hear ``task_done``), the
+recorder (samples and events of the running trial, written off the control loop) and the
+database. One trial runs at a time. Statuses: ``pending`` -> ``running`` -> ``completed`` (the
+task ended by itself), ``stopped`` (the experimenter ended it, data kept and scored),
+``aborted`` (ended and flagged as not to be analysed) or ``interrupted`` (the server died; found
+at the next start-up). ``discard`` throws a finished trial's recording away and puts it back to
+``pending`` so it can be run again.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Annotated, Any, Protocol
+
+from fastapi import Depends, FastAPI, Request
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.control.paradigms import PRESETS, Paradigm
+from app.sim.scene import Scene
+from app.study.db import (
+    ENDED,
+    Participant,
+    Response,
+    StudySession,
+    Trial,
+    delete_recording,
+    load_samples,
+    make_engine,
+    now,
+    recover_interrupted,
+    session_factory,
+    transaction,
+)
+from app.study.export import TrialExport, session_zip
+from app.study.metrics import compute
+from app.study.questionnaires import Instrument, load_all, validate_answers
+from app.study.recorder import Recorder
+from app.study.samples import Sample
+from app.study.schedule import Order, schedule
+
+log = logging.getLogger("sgm.study")
+
+
+class StudyError(Exception):
+    """A request that cannot be done now; ``status`` is the HTTP status to answer with."""
+
+    def __init__(self, message: str, *, status: int = 409) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class NotFound(StudyError):
+    def __init__(self, what: str, ident: int) -> None:
+        super().__init__(f"no {what} with id {ident}", status=404)
+
+
+class RuntimeHooks(Protocol):
+    """What the study needs of :class:`app.api.runtime.Runtime`."""
+
+    sample_sinks: list[Callable[[Sample], None]]
+    event_sinks: list[Callable[[str, dict[str, object]], None]]
+
+    @property
+    def scene(self) -> Scene: ...
+
+    def reset(
+        self, *, paradigm: Paradigm, scene: Scene | None = None, seed: int | None = None
+    ) -> None: ...
+
+
+def trial_seed(session_seed: int | None, index: int) -> int:
+    """The simulator seed of a session's trial: reproducible, different for every trial."""
+    return (session_seed or 0) * 1000 + index
+
+
+def _trial_dict(t: Trial) -> dict[str, Any]:
+    return {
+        "id": t.id,
+        "session_id": t.session_id,
+        "index": t.index,
+        "paradigm": t.paradigm,
+        "repetition": t.repetition,
+        "status": t.status,
+        "seed": t.seed,
+        "started_at": t.started_at,
+        "ended_at": t.ended_at,
+    }
+
+
+def _participant_dict(p: Participant) -> dict[str, Any]:
+    return {
+        "id": p.id,
+        "code": p.code,
+        "expertise": p.expertise,
+        "notes": p.notes,
+        "created_at": p.created_at,
+    }
+
+
+def _response_dict(r: Response) -> dict[str, Any]:
+    return {
+        "id": r.id,
+        "session_id": r.session_id,
+        "paradigm": r.paradigm,
+        "questionnaire": r.questionnaire,
+        "answers": json.loads(r.answers),
+        "created_at": r.created_at,
+    }
+
+
+class StudyService:
+    def __init__(
+        self,
+        factory: sessionmaker[Session],
+        runtime: RuntimeHooks,
+        *,
+        recorder: Recorder | None = None,
+        questionnaire_dirs: Sequence[str | Path] = (),
+    ) -> None:
+        self.factory = factory
+        self.runtime = runtime
+        self.recorder = recorder or Recorder(factory)
+        self.instruments: dict[str, Instrument] = load_all(questionnaire_dirs)
+        self._lock = threading.RLock()
+        self.recovered = recover_interrupted(factory)
+        if self.recovered:
+            log.warning(
+                "trials %s were running when the server stopped: now interrupted", self.recovered
+            )
+        runtime.sample_sinks.append(self.recorder.sample)
+        runtime.event_sinks.append(self._on_event)
+        self.recorder.start()
+
+    def close(self) -> None:
+        """On shutdown: a running trial ends as ``interrupted``; everything queued is written."""
+        running = self.recorder.trial_id
+        if running is not None:
+            self._finish(running, "interrupted")
+        self.recorder.close()
+
+    # runtime events (called inside the control loop: O(1), never block) ---------------------
+    def _on_event(self, kind: str, data: dict[str, object]) -> None:
+        self.recorder.event(kind, data)
+        if kind == "task_done":
+            trial = self.recorder.trial_id
+            if trial is not None:
+                self.recorder.pause()  # the done tick is the last sample, as in sgm simulate
+                threading.Thread(
+                    target=self._finish,
+                    args=(trial, "completed"),
+                    name="sgm-trial-end",
+                    daemon=True,
+                ).start()
+
+    # participants -----------------------------------------------------------------------------
+    def create_participant(self, *, code: str, expertise: str, notes: str = "") -> dict[str, Any]:
+        with transaction(self.factory) as s:
+            if s.scalar(select(Participant.id).where(Participant.code == code)) is not None:
+                raise StudyError(f"participant code {code!r} is taken; choose another code")
+            p = Participant(code=code, expertise=expertise, notes=notes)
+            s.add(p)
+            s.flush()
+            return _participant_dict(p)
+
+    def list_participants(self) -> list[dict[str, Any]]:
+        with self.factory() as s:
+            return [
+                _participant_dict(p)
+                for p in s.scalars(select(Participant).order_by(Participant.id))
+            ]
+
+    # sessions ---------------------------------------------------------------------------------
+    def create_session(
+        self,
+        *,
+        participant_id: int,
+        paradigms: Sequence[str],
+        trials_per_paradigm: int,
+        order: Order,
+        seed: int | None,
+    ) -> dict[str, Any]:
+        unknown = [p for p in paradigms if p not in PRESETS]
+        if unknown:
+            raise StudyError(
+                f"paradigms: unknown {', '.join(unknown)}; choose from {', '.join(PRESETS)}",
+                status=422,
+            )
+        with transaction(self.factory) as s:
+            if s.get(Participant, participant_id) is None:
+                raise NotFound("participant", participant_id)
+            # Latin-square row: the participant's 0-based position in the study
+            ordinal = int(
+                s.scalar(select(func.count()).where(Participant.id < participant_id)) or 0
+            )
+            try:
+                slots = schedule(
+                    paradigms,
+                    trials_per_paradigm=trials_per_paradigm,
+                    order=order,
+                    seed=seed,
+                    ordinal=ordinal,
+                )
+            except ValueError as exc:
+                raise StudyError(str(exc), status=422) from None
+            ss = StudySession(
+                participant_id=participant_id,
+                paradigms=json.dumps(list(paradigms)),
+                trials_per_paradigm=trials_per_paradigm,
+                order=order,
+                seed=seed,
+                ordinal=ordinal,
+            )
+            s.add(ss)
+            s.flush()
+            for slot in slots:
+                s.add(
+                    Trial(
+                        session_id=ss.id,
+                        index=slot.index,
+                        paradigm=slot.paradigm,
+                        repetition=slot.repetition,
+                        seed=trial_seed(seed, slot.index),
+                    )
+                )
+            s.flush()
+            session_id = ss.id
+        return self.get_session(session_id)
+
+    def get_session(self, session_id: int) -> dict[str, Any]:
+        with self.factory() as s:
+            ss = s.get(StudySession, session_id)
+            if ss is None:
+                raise NotFound("session", session_id)
+            trials = [_trial_dict(t) for t in ss.trials]
+            nxt = next((t["id"] for t in trials if t["status"] == "pending"), None)
+            return {
+                "id": ss.id,
+                "participant_id": ss.participant_id,
+                "participant": ss.participant.code,
+                "expertise": ss.participant.expertise,
+                "paradigms": json.loads(ss.paradigms),
+                "trials_per_paradigm": ss.trials_per_paradigm,
+                "order": ss.order,
+                "seed": ss.seed,
+                "ordinal": ss.ordinal,
+                "created_at": ss.created_at,
+                "schedule": trials,
+                "next_trial_id": nxt,
+                "running_trial_id": self.recorder.trial_id,
+            }
+
+    def list_sessions(self) -> list[dict[str, Any]]:
+        with self.factory() as s:
+            ids = list(s.scalars(select(StudySession.id).order_by(StudySession.id)))
+        return [self.get_session(i) for i in ids]
+
+    # trials -----------------------------------------------------------------------------------
+    def start_trial(self, trial_id: int) -> dict[str, Any]:
+        """Reset the robot and scene, set the trial's paradigm, record from its first tick."""
+        with self._lock:
+            running = self.recorder.trial_id or self.recorder.paused_trial
+            if running is not None:
+                raise StudyError(f"trial {running} is running; stop or abort it first")
+            with transaction(self.factory) as s:
+                t = s.get(Trial, trial_id)
+                if t is None:
+                    raise NotFound("trial", trial_id)
+                if t.status != "pending":
+                    raise StudyError(
+                        f"trial {trial_id} is {t.status}; discard it first to run it again"
+                    )
+                paradigm, seed = PRESETS[t.paradigm], t.seed
+                scene = self.runtime.scene
+                t.status = "running"
+                t.started_at = now()
+                t.ended_at = None
+                t.metrics = None
+                t.scene = scene.model_dump_json()
+                t.n_items = len(scene.items)
+            # arm first, then reset: recording starts with the first tick after the reset (t = 0)
+            self.recorder.begin(trial_id, from_reset=True)
+            self.runtime.reset(paradigm=paradigm, seed=seed)
+        return self.get_trial(trial_id)
+
+    def _finish(self, trial_id: int, status: str) -> None:
+        with self._lock:
+            if self.recorder.trial_id == trial_id or self.recorder.paused_trial == trial_id:
+                self.recorder.end()
+            with transaction(self.factory) as s:
+                t = s.get(Trial, trial_id)
+                if t is None or t.status != "running":
+                    return
+                t.status = status
+                t.ended_at = now()
+                t.metrics = json.dumps(self._metrics(s, t))
+
+    def end_trial(self, trial_id: int, status: str) -> dict[str, Any]:
+        """``stop`` or ``abort`` the running trial."""
+        with self._lock:
+            with self.factory() as s:
+                t = s.get(Trial, trial_id)
+                if t is None:
+                    raise NotFound("trial", trial_id)
+                if t.status != "running":
+                    raise StudyError(f"trial {trial_id} is {t.status}, not running")
+            self._finish(trial_id, status)
+        return self.get_trial(trial_id)
+
+    def discard_trial(self, trial_id: int) -> dict[str, Any]:
+        with self._lock, transaction(self.factory) as s:
+            t = s.get(Trial, trial_id)
+            if t is None:
+                raise NotFound("trial", trial_id)
+            if t.status == "running":
+                raise StudyError(f"trial {trial_id} is running; stop or abort it first")
+            delete_recording(s, trial_id)
+            t.status = "pending"
+            t.started_at = t.ended_at = None
+            t.metrics = None
+        return self.get_trial(trial_id)
+
+    def _metrics(self, s: Session, t: Trial) -> dict[str, Any]:
+        scene = Scene.model_validate_json(t.scene) if t.scene else self.runtime.scene
+        samples = load_samples(s, t.id)
+        completed = True if t.status == "completed" else None
+        return compute(samples, scene, completed=completed).to_dict()
+
+    def get_trial(self, trial_id: int) -> dict[str, Any]:
+        """The trial with its metrics (cached once it ended, computed live while it runs)."""
+        if self.recorder.trial_id == trial_id:
+            self.recorder.flush()
+        with self.factory() as s:
+            t = s.get(Trial, trial_id)
+            if t is None:
+                raise NotFound("trial", trial_id)
+            out = _trial_dict(t)
+            if t.metrics is not None:
+                out["metrics"] = json.loads(t.metrics)
+            elif t.status == "pending":
+                out["metrics"] = None
+            else:
+                out["metrics"] = self._metrics(s, t)
+            out["scene"] = json.loads(t.scene) if t.scene else None
+            return out
+
+    def trial_samples(self, trial_id: int) -> tuple[list[Sample], int, Trial]:
+        if self.recorder.trial_id == trial_id:
+            self.recorder.flush()
+        with self.factory() as s:
+            t = s.get(Trial, trial_id)
+            if t is None:
+                raise NotFound("trial", trial_id)
+            return load_samples(s, trial_id), t.n_items, t
+
+    # responses --------------------------------------------------------------------------------
+    def add_response(
+        self, session_id: int, *, paradigm: str, questionnaire: str, answers: dict[str, object]
+    ) -> dict[str, Any]:
+        """Validate against the instrument (raises AnswerError naming fields) and store."""
+        inst = self.instruments.get(questionnaire)
+        if inst is None:
+            raise StudyError(
+                f"questionnaire: unknown {questionnaire!r}; "
+                f"choose from {', '.join(self.instruments)}",
+                status=422,
+            )
+        clean = validate_answers(inst, answers)
+        with transaction(self.factory) as s:
+            ss = s.get(StudySession, session_id)
+            if ss is None:
+                raise NotFound("session", session_id)
+            if paradigm not in json.loads(ss.paradigms):
+                raise StudyError(
+                    f"paradigm: {paradigm!r} is not part of session {session_id}", status=422
+                )
+            r = Response(
+                session_id=session_id,
+                paradigm=paradigm,
+                questionnaire=questionnaire,
+                answers=json.dumps(clean),
+            )
+            s.add(r)
+            s.flush()
+            return _response_dict(r)
+
+    def list_responses(self, session_id: int | None = None) -> list[dict[str, Any]]:
+        with self.factory() as s:
+            q = select(Response).order_by(Response.id)
+            if session_id is not None:
+                if s.get(StudySession, session_id) is None:
+                    raise NotFound("session", session_id)
+                q = q.where(Response.session_id == session_id)
+            return [_response_dict(r) for r in s.scalars(q)]
+
+    # results ----------------------------------------------------------------------------------
+    def summaries(self, session_id: int | None = None) -> list[dict[str, Any]]:
+        """One dict per ended trial (not aborted): the ``sgm simulate --json`` keys plus who."""
+        sessions = (
+            [self.get_session(session_id)] if session_id is not None else self.list_sessions()
+        )
+        out: list[dict[str, Any]] = []
+        for ss in sessions:
+            for t in ss["schedule"]:
+                if t["status"] not in ENDED or t["status"] == "aborted":
+                    continue
+                trial = self.get_trial(t["id"])
+                p = PRESETS[t["paradigm"]]
+                out.append(
+                    {
+                        "paradigm": p.name,
+                        "alpha": list(p.alpha),
+                        "guidance": p.guidance,
+                        "operator": ss["expertise"],
+                        "participant": ss["participant"],
+                        "session_id": ss["id"],
+                        "trial_id": t["id"],
+                        "status": t["status"],
+                        "seed": t["seed"],
+                        **trial["metrics"],
+                    }
+                )
+        return out
+
+    def export_session(self, session_id: int) -> bytes:
+        ss = self.get_session(session_id)
+        trials = []
+        for t in ss["schedule"]:
+            samples, n_items, _ = self.trial_samples(t["id"])
+            trial = self.get_trial(t["id"])
+            trials.append(
+                TrialExport(
+                    t["id"], t["index"], t["paradigm"], t["repetition"], t["status"],
+                    n_items, trial["metrics"], samples,
+                )
+            )  # fmt: skip
+        return session_zip(ss, trials, self.list_responses(session_id))
+
+
+def install(app: FastAPI, runtime: RuntimeHooks, settings: object) -> StudyService:
+    """Attach the study service to the app (``app.state.study``); create_app calls this.
+
+    The database is ``settings.database_url``; extra questionnaire instruments come from
+    ``settings.questionnaire_dir`` or the ``SGM_QUESTIONNAIRE_DIR`` environment variable.
+    """
+    url = str(getattr(settings, "database_url", "sqlite:///var/sgm.sqlite"))
+    extra = getattr(settings, "questionnaire_dir", None) or os.environ.get("SGM_QUESTIONNAIRE_DIR")
+    service = StudyService(
+        session_factory(make_engine(url)),
+        runtime,
+        questionnaire_dirs=[extra] if extra else [],
+    )
+    app.state.study = service
+    return service
+
+
+def get_study(request: Request) -> StudyService:
+    service: StudyService = request.app.state.study
+    return service
+
+
+StudyDep = Annotated[StudyService, Depends(get_study)]
