@@ -6,13 +6,13 @@ import time
 import zipfile
 
 import httpx
+from conftest import LiveServer
 from mcap.reader import make_reader
 
 from app.control.paradigms import SLUGS
 from app.sim.scene import Scene
 from app.study.metrics import compute
 from app.study.samples import from_csv
-from conftest import LiveServer
 
 POST = ("difficulty", "perceived_control", "engagement", "interactivity", "enjoyment")
 

@@ -1,0 +1,64 @@
+"""The FastAPI application: REST routers, the two WebSockets, the console, and the lifespan
+that starts the control loop (and the 3D view) with the server and stops them with it."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from app.api import ws
+from app.api.auth import with_tokens
+from app.api.routes import ROUTERS
+from app.api.runtime import Runtime
+from app.config import Settings
+from app.study.service import install as install_study
+
+log = logging.getLogger("sgm.app")
+STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
+
+
+def create_app(settings: Settings | None = None, *, runtime: Runtime | None = None) -> FastAPI:
+    """The console app. Empty tokens in ``settings`` are generated (see ``app.state.settings``)."""
+    settings = with_tokens(settings or Settings())
+    rt = runtime or Runtime(settings=settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        rt.start()
+        view = None
+        if settings.viser_port:
+            from app.viz.scene import SceneView
+
+            view = SceneView(rt, host=settings.host, port=settings.viser_port, hz=settings.viz_hz)
+            view.start()
+        app.state.scene_view = view
+        try:
+            yield
+        finally:
+            if view is not None:
+                await view.stop()
+            await rt.stop()
+            app.state.study.close()  # study: a running trial ends interrupted, queue flushed
+
+    app = FastAPI(
+        title="sgm console",
+        description="Shared-control teleoperation console for a soft-growing robot",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.runtime = rt
+    install_study(app, rt, settings)  # study storage, recorder and trial lifecycle
+    for router in ROUTERS:
+        app.include_router(router)
+    app.include_router(ws.router)
+    static = Path(settings.static_dir) if settings.static_dir else STATIC_DIR
+    if static.is_dir():
+        app.mount("/", StaticFiles(directory=static, html=True), name="static")
+    else:
+        log.warning("no console at %s: only the API is served", static)
+    return app

@@ -1,0 +1,234 @@
+"""The WebSocket protocol, version 1: every client frame is validated here, in one place.
+
+:func:`parse` turns one text frame into a message model or a :class:`ProtocolError` whose
+``code`` and ``message`` go back to the client in an ``error`` frame; nothing a client sends can
+raise anything else. The server's frames are built by the ``*_frame`` helpers. The full
+description, with examples, is docs/protocol.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, ValidationError
+
+from app.control.mapping import DEFAULT_MAPPINGS, Device, DeviceMapping, Mode
+from app.control.paradigms import GUIDANCE_MODES, PRESETS, Guidance, Paradigm, ParadigmError
+from app.control.paradigms import blended as blended_paradigm
+from app.control.paradigms import preset as preset_paradigm
+
+PROTOCOL_VERSION = 1
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec3In = tuple[Finite, Finite, Finite]
+
+# close codes (4000-4999 are the application's)
+CLOSE_UNAUTHORIZED = 4401
+CLOSE_FORBIDDEN = 4403
+CLOSE_BUSY = 4409
+
+
+class ProtocolError(Exception):
+    """A client frame the server ignored: sent back as ``{"type": "error", code, message}``."""
+
+    def __init__(self, code: str, message: str, *, seq: int | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+        self.seq = seq
+
+
+class _Msg(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class Buttons(_Msg):
+    """Levels, not events: both are sent with every command that carries buttons."""
+
+    gripper: StrictBool = False  # true while the gripper attracts; false inflates and releases
+    grasped: StrictBool = False  # true while the operator asserts that an item is held
+
+
+class Command(_Msg):
+    type: Literal["command"]
+    seq: StrictInt = Field(ge=0)
+    t: Finite = 0.0
+    device: Device
+    mode: Mode
+    vector: Vec3In
+    buttons: Buttons | None = None
+
+
+class SetParadigm(_Msg):
+    type: Literal["set_paradigm"]
+    paradigm: str | None = None
+    alpha: Vec3In | None = None
+    guidance: Guidance | None = None
+
+
+class Ping(_Msg):
+    type: Literal["ping"]
+    t: Finite
+
+
+ClientMessage = Command | SetParadigm | Ping
+_MODELS: dict[str, type[_Msg]] = {"command": Command, "set_paradigm": SetParadigm, "ping": Ping}
+
+
+def _describe(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors()[:3]:
+        where = ".".join(str(p) for p in err["loc"]) or "frame"
+        parts.append(f"{where}: {err['msg']}")
+    return "; ".join(parts)
+
+
+def parse(
+    text: str | bytes,
+    *,
+    max_bytes: int = 4096,
+    mappings: dict[Device, DeviceMapping] | None = None,
+) -> ClientMessage:
+    """One client frame to a message; :class:`ProtocolError` for anything else."""
+    if isinstance(text, bytes):
+        raise ProtocolError("bad_frame", "send JSON text frames, not binary")
+    if len(text) > max_bytes:
+        raise ProtocolError("too_large", f"frame of {len(text)} bytes; the limit is {max_bytes}")
+    try:
+        obj: Any = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise ProtocolError("bad_json", f"not valid JSON: {str(exc)[:80]}") from None
+    if not isinstance(obj, dict):
+        raise ProtocolError("bad_json", "a frame must be a JSON object with a 'type'")
+    kind = obj.get("type")
+    model = _MODELS.get(kind) if isinstance(kind, str) else None
+    if model is None:
+        raise ProtocolError(
+            "unknown_type", f"unknown type {kind!r}; clients send {', '.join(_MODELS)}"
+        )
+    seq = obj.get("seq") if isinstance(obj.get("seq"), int) else None
+    try:
+        msg = model.model_validate_json(text)
+    except ValidationError as exc:
+        finite = any(e["type"] == "finite_number" for e in exc.errors())
+        raise ProtocolError(
+            "not_finite" if finite else "invalid", _describe(exc), seq=seq
+        ) from None
+    if isinstance(msg, Command):
+        m = (mappings or DEFAULT_MAPPINGS)[msg.device]
+        worst = max(abs(v) for v in msg.vector)
+        if worst > m.max_abs:
+            raise ProtocolError(
+                "out_of_range",
+                f"vector component {worst:g} beyond the {msg.device}'s range ±{m.max_abs:g}",
+                seq=msg.seq,
+            )
+    if isinstance(msg, SetParadigm):
+        resolve_paradigm(msg)  # unknown slug or bad alpha: an error now, not in the loop
+    return msg  # type: ignore[return-value]
+
+
+def resolve_paradigm(msg: SetParadigm) -> Paradigm:
+    """A ``set_paradigm`` frame (a preset slug, or alpha plus guidance) to a paradigm."""
+    try:
+        if msg.paradigm is not None:
+            if msg.alpha is not None:
+                raise ProtocolError("invalid", "give either paradigm or alpha, not both")
+            p = preset_paradigm(msg.paradigm)
+            return p if msg.guidance is None else blended_paradigm(p.alpha, msg.guidance)
+        if msg.alpha is None:
+            raise ProtocolError("invalid", "set_paradigm needs paradigm (a slug) or alpha")
+        return blended_paradigm(list(msg.alpha), msg.guidance or "none")
+    except ParadigmError as exc:
+        raise ProtocolError("unknown_paradigm", str(exc)) from None
+
+
+class TokenBucket:
+    """Flood guard: ``rate`` messages per second sustained, ``burst`` at once."""
+
+    def __init__(self, *, rate: float, burst: int, clock: Any = time.monotonic) -> None:
+        self.rate = rate
+        self.burst = float(burst)
+        self.tokens = float(burst)
+        self.clock = clock
+        self.last = clock()
+
+    def take(self) -> bool:
+        now = self.clock()
+        self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
+        self.last = now
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        return False
+
+
+# server -> client frames ----------------------------------------------------------------
+
+
+def error_frame(code: str, message: str, *, seq: int | None = None) -> str:
+    body: dict[str, object] = {"type": "error", "code": code, "message": message}
+    if seq is not None:
+        body["seq"] = seq
+    return json.dumps(body)
+
+
+def pong_frame(t: float, *, server_t: float) -> str:
+    return json.dumps({"type": "pong", "t": t, "server_t": server_t})
+
+
+def paradigm_dict(p: Paradigm) -> dict[str, object]:
+    return {"name": p.name, "alpha": list(p.alpha), "guidance": p.guidance}
+
+
+def mapping_dict(m: DeviceMapping) -> dict[str, object]:
+    return {
+        "axes": list(m.axes),
+        "signs": list(m.signs),
+        "deadzone": m.deadzone,
+        "position_scale": m.position_scale,
+        "rate_gain": m.rate_gain,
+        "max_abs": m.max_abs,
+        "f_max": m.f_max,
+    }
+
+
+def welcome_frame(
+    *,
+    role: str,
+    rate_hz: float,
+    state_hz: float,
+    watchdog_ms: float,
+    scene: dict[str, object],
+    mappings: dict[Device, DeviceMapping],
+    can_set_paradigm: bool,
+    viser_port: int | None,
+    max_frame_bytes: int,
+    max_msgs_per_s: float,
+    paradigm: Paradigm,
+) -> str:
+    return json.dumps(
+        {
+            "type": "welcome",
+            "protocol": PROTOCOL_VERSION,
+            "role": role,
+            "rate_hz": rate_hz,
+            "state_hz": state_hz,
+            "watchdog_ms": watchdog_ms,
+            "scene": scene,
+            "mappings": {d: mapping_dict(m) for d, m in mappings.items()},
+            "paradigms": {slug: paradigm_dict(p) for slug, p in PRESETS.items()},
+            "guidance_modes": list(GUIDANCE_MODES),
+            "paradigm": paradigm_dict(paradigm),
+            "can_set_paradigm": can_set_paradigm,
+            "viser_port": viser_port,
+            "limits": {"max_frame_bytes": max_frame_bytes, "max_msgs_per_s": max_msgs_per_s},
+        }
+    )
+
+
+def finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None

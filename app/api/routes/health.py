@@ -1,0 +1,33 @@
+"""GET /api/health: is the loop running, and does it keep its period."""
+
+from __future__ import annotations
+
+import math
+
+from fastapi import APIRouter
+
+from app.api.deps import RuntimeDep, SettingsDep
+from app.api.protocol import PROTOCOL_VERSION
+
+router = APIRouter(prefix="/api", tags=["health"])
+
+
+@router.get("/health")
+def health(runtime: RuntimeDep, settings: SettingsDep) -> dict[str, object]:
+    """Public (no token): loop timing, the operator slot and the watchdog."""
+    timing: dict[str, float | int | None] = {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+        for k, v in runtime.timing().to_dict().items()
+    }
+    snap = runtime.snapshot()
+    return {
+        "status": "ok" if runtime.running else "stopped",
+        "protocol": PROTOCOL_VERSION,
+        "tick": snap["tick"],
+        "loop": timing,
+        "operator_connected": runtime.operator_connected,
+        "watchdog": snap["watchdog"],
+        "observers": max(0, len(runtime.hub.subscribers) - int(runtime.operator_connected)),
+        "sink_errors": runtime.sink_errors,
+        "viser_port": settings.viser_port or None,
+    }

@@ -1,0 +1,57 @@
+"""The paradigm in force: read it, or switch it live (bumpless)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel, ConfigDict
+
+from app.api.deps import ExperimenterDep, RuntimeDep
+from app.api.protocol import paradigm_dict
+from app.control.paradigms import GUIDANCE_MODES, PRESETS, ParadigmError, blended, preset
+
+router = APIRouter(prefix="/api", tags=["paradigm"])
+
+
+class ParadigmRequest(BaseModel):
+    """A preset slug, or explicit per-axis autonomy alpha with a guidance mode."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    paradigm: str | None = None
+    alpha: tuple[float, float, float] | None = None
+    guidance: str | None = None
+
+
+def _current(runtime: RuntimeDep) -> dict[str, object]:
+    return {
+        **paradigm_dict(runtime.paradigm),
+        "alpha_effective": list(runtime.state.alpha),
+        "presets": {slug: paradigm_dict(p) for slug, p in PRESETS.items()},
+        "guidance_modes": list(GUIDANCE_MODES),
+    }
+
+
+@router.get("/paradigm")
+def get_paradigm(runtime: RuntimeDep) -> dict[str, object]:
+    return _current(runtime)
+
+
+@router.put("/paradigm")
+def put_paradigm(
+    body: ParadigmRequest, runtime: RuntimeDep, _: ExperimenterDep
+) -> dict[str, object]:
+    try:
+        if body.paradigm is not None and body.alpha is not None:
+            raise ParadigmError("give either paradigm or alpha, not both")
+        if body.paradigm is not None:
+            par = preset(body.paradigm)
+            if body.guidance is not None:
+                par = blended(par.alpha, body.guidance)
+        elif body.alpha is not None:
+            par = blended(list(body.alpha), body.guidance or "none")
+        else:
+            raise ParadigmError("give paradigm (a slug) or alpha")
+    except ParadigmError as exc:
+        raise HTTPException(status_code=400, detail=str(exc)) from None
+    runtime.set_paradigm(par)
+    return _current(runtime)

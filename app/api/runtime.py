@@ -1,0 +1,429 @@
+"""The live system: one robot, one controller, one operator slot, and the control loop.
+
+The loop is an asyncio task that keeps absolute deadlines (:mod:`app.api.timing`). Each tick it
+takes the operator's latest command (or holds still when the watchdog has fired), runs the pure
+:func:`app.control.tick.tick`, steps the robot, hands the tick's
+:class:`~app.study.samples.Sample` to every sample sink and publishes a snapshot. Nothing slow
+happens inside: serialisation for the clients, the 3D view and recording run in other tasks.
+
+Hooks for the rest of the server (storage, trials): :meth:`Runtime.reset`,
+:meth:`Runtime.set_paradigm`, :attr:`Runtime.sample_sinks`, :attr:`Runtime.event_sinks`,
+:meth:`Runtime.snapshot`, :attr:`Runtime.scene`, :attr:`Runtime.world`. They are safe to call
+from async handlers and from worker threads (a lock guards the controller state).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+from app.api.broadcast import Hub
+from app.api.protocol import PROTOCOL_VERSION, Command, paradigm_dict
+from app.api.timing import Deadlines, TimingStats, wait_until
+from app.config import Settings
+from app.control.mapping import DEFAULT_MAPPINGS, to_device_force
+from app.control.paradigms import PRESETS, Paradigm
+from app.control.tick import (
+    ControlConfig,
+    ControllerState,
+    TickInput,
+    TickOutput,
+    initial,
+    switch,
+    tick,
+)
+from app.devices.base import OperatorCommand, RobotBackend
+from app.devices.sim_robot import SimulatedRobot
+from app.sim.scene import Scene, load_scene
+from app.sim.world import Observation
+from app.study.samples import Sample
+
+log = logging.getLogger("sgm.loop")
+
+SampleSink = Callable[[Sample], None]
+EventSink = Callable[[str, dict[str, object]], None]
+Vec3 = tuple[float, float, float]
+
+
+def _v(p: Vec3) -> list[float | None]:
+    return [x if math.isfinite(x) else None for x in p]
+
+
+class Runtime:
+    """Owns the robot backend, the controller state, its configuration and the loop task."""
+
+    def __init__(
+        self,
+        *,
+        settings: Settings,
+        robot: RobotBackend | None = None,
+        config: ControlConfig | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.settings = settings
+        scene = load_scene(settings.scene_file) if settings.scene_file else Scene()
+        cfg = config or ControlConfig(scene=scene, use_grasp_sensor=settings.use_grasp_sensor)
+        self._config = cfg
+        self._world: RobotBackend = robot or SimulatedRobot(scene=cfg.scene)
+        self.clock = clock
+        self.period = 1.0 / settings.rate_hz
+        self.watchdog_s = settings.watchdog_ms / 1000.0
+        self.sample_sinks: list[SampleSink] = []
+        self.event_sinks: list[EventSink] = []
+        self.sink_errors = 0
+        self._failed_sinks: set[int] = set()
+        self._lock = threading.Lock()
+        self.deadlines = Deadlines(rate_hz=settings.rate_hz, clock=clock)
+        self.hub = Hub(self._frame)
+        self._task: asyncio.Task[None] | None = None
+        self._hub_task: asyncio.Task[None] | None = None
+        self._cache: tuple[int, str] = (-1, "")
+        self._last_warn = -math.inf
+        self._last_check = (0.0, 0)
+        self._tick_errors = 0
+        # operator slot
+        self.operator_connected = False
+        self._cmd = OperatorCommand(device="keyboard")
+        self._cmd_seq: int | None = None
+        self._cmd_at = -math.inf
+        self._seq_ack: int | None = None
+        self._watchdog = True
+        self._buttons = (False, False)
+        self.scene_version = 0
+        self._obs: Observation
+        self._state: ControllerState
+        self._done = False
+        self._snapshot: dict[str, object] = {}
+        self._reset_locked(paradigm=PRESETS["full-teleoperation"], scene=None, seed=settings.seed)
+
+    # -- read side ------------------------------------------------------------------------
+    @property
+    def scene(self) -> Scene:
+        return self._config.scene
+
+    @property
+    def world(self) -> RobotBackend:
+        return self._world
+
+    @property
+    def config(self) -> ControlConfig:
+        return self._config
+
+    @property
+    def paradigm(self) -> Paradigm:
+        return self._state.paradigm
+
+    @property
+    def state(self) -> ControllerState:
+        return self._state
+
+    def snapshot(self) -> dict[str, object]:
+        """The latest state: exactly what the ``state`` frame carries (see docs/protocol.md)."""
+        return self._snapshot
+
+    def timing(self) -> TimingStats:
+        return self.deadlines.stats()
+
+    def _frame(self) -> tuple[int, str]:
+        snap = self._snapshot
+        tick_no = int(snap["tick"])  # type: ignore[call-overload]
+        if self._cache[0] != tick_no:
+            self._cache = (tick_no, json.dumps(snap))
+        return self._cache
+
+    # -- hooks ----------------------------------------------------------------------------
+    def reset(
+        self, *, paradigm: Paradigm, scene: Scene | None = None, seed: int | None = None
+    ) -> None:
+        """Between trials: reset the robot (and scene), the controller and the operator's buttons.
+
+        The operator's client is told with a ``reset`` frame so that its toggles go back to off.
+        """
+        with self._lock:
+            self._reset_locked(paradigm=paradigm, scene=scene, seed=seed)
+        self.hub.broadcast_control(
+            json.dumps({"type": "reset", "scene_version": self.scene_version})
+        )
+
+    def set_paradigm(self, p: Paradigm) -> None:
+        """Switch live; the weights ramp (bumpless), the goal and the trial go on."""
+        with self._lock:
+            self._state = switch(self._state, p)
+        self._emit("paradigm", {**paradigm_dict(p), "t": self._state.t})
+
+    # -- operator slot (called by the WebSocket handlers) ---------------------------------
+    def submit(self, msg: Command) -> None:
+        """Latest command wins; applied at the next tick (O(1), no lock needed)."""
+        gripper, grasped = self._cmd.gripper, self._cmd.grasped
+        if msg.buttons is not None:
+            gripper, grasped = msg.buttons.gripper, msg.buttons.grasped
+        self._cmd = OperatorCommand(
+            vector=msg.vector, mode=msg.mode, device=msg.device, gripper=gripper, grasped=grasped
+        )
+        self._cmd_seq = msg.seq
+        self._cmd_at = self.clock()
+
+    def connect_operator(self, *, takeover: bool) -> None:
+        self.operator_connected = True
+        self._emit("connection", {"role": "operator", "connected": True, "takeover": takeover})
+
+    def disconnect_operator(self) -> None:
+        self.operator_connected = False
+        self._cmd_at = -math.inf  # a dropped connection is a silent operator: hold still
+        self._emit("connection", {"role": "operator", "connected": False, "takeover": False})
+
+    # -- the loop -------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the loop and the broadcaster as tasks of the running event loop."""
+        if self._task is None:
+            self.deadlines.restart()
+            self._task = asyncio.create_task(self.run(), name="sgm-control-loop")
+            self._hub_task = asyncio.create_task(self.hub.run(), name="sgm-broadcast")
+
+    async def stop(self) -> None:
+        for task in (self._task, self._hub_task):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+        self._task = self._hub_task = None
+
+    @property
+    def running(self) -> bool:
+        return self._task is not None and not self._task.done()
+
+    async def run(self) -> None:
+        spin = self.settings.spin_ms / 1000.0
+        dl = self.deadlines
+        while True:
+            now = await wait_until(dl.deadline(), spin=spin, clock=self.clock)
+            late = dl.arrived(now)
+            try:
+                self.step(now=now, lateness_s=late)
+            except Exception:
+                self._tick_errors += 1
+                if self._tick_errors <= 3 or self._tick_errors % 1000 == 0:
+                    log.exception("control tick failed (%d so far); holding", self._tick_errors)
+            dl.done(self.clock(), now)
+            self.hub.notify()
+            self._check_rate(now)
+
+    def _check_rate(self, now: float) -> None:
+        t_last, missed_last = self._last_check
+        if now - t_last < 1.0:
+            return
+        dl = self.deadlines
+        self._last_check = (now, dl.missed)
+        achieved = dl.achieved_hz()
+        slow = dl.missed > missed_last or (achieved == achieved and achieved < 0.95 * dl.rate_hz)
+        if slow and now - self._last_warn >= 5.0:
+            self._last_warn = now
+            log.warning(
+                "control loop slower than %.0f Hz: %.1f Hz over the last %d ticks, "
+                "%d deadlines missed in all (lateness p99 %.2f ms)",
+                dl.rate_hz,
+                achieved,
+                len(dl.stamps),
+                dl.missed,
+                dl.stats().lateness_p99_ms,
+            )
+
+    def step(self, *, now: float, lateness_s: float = 0.0) -> None:
+        """One tick: the same wiring as app/study/trial.py, with the WebSocket operator."""
+        with self._lock:
+            self._step_locked(now, lateness_s)
+
+    def _step_locked(self, now: float, lateness_s: float) -> None:
+        obs, state, cfg = self._obs, self._state, self._config
+        cmd = self._cmd
+        hold = (not self.operator_connected) or (now - self._cmd_at > self.watchdog_s)
+        if hold != self._watchdog:
+            self._watchdog = hold
+            self._emit("watchdog", {"on": hold, "t": state.t})
+        if not hold:
+            self._seq_ack = self._cmd_seq
+            buttons = (cmd.gripper, cmd.grasped)
+            if buttons != self._buttons:
+                self._buttons = buttons
+                self._emit("button", {"gripper": buttons[0], "grasped": buttons[1], "t": state.t})
+        gripper, grasped = self._buttons
+        inp = TickInput(
+            vector=cmd.vector,
+            mode=cmd.mode,
+            device=cmd.device,
+            gripper=gripper,
+            grasped=grasped,
+            hold=hold,
+            tip=obs.tip,
+            pressure=obs.pressure,
+            holding_truth=obs.holding,
+        )
+        t = state.t
+        state, out = tick(state, inp, self.period, config=cfg)
+        self._state = state
+        status = self._status()
+        sample = Sample(
+            t=t,
+            tip=obs.tip,
+            tip_true=obs.tip_true,
+            desired=out.desired,
+            command=state.cmd,
+            device=cmd.vector,
+            force=out.force,
+            goal=out.goal,
+            phase=out.phase,
+            item=out.item,
+            gripper=gripper,
+            grasped=grasped,
+            holding=obs.holding,
+            items=obs.items,
+            item_status=status,
+            paradigm=state.paradigm.name,
+            alpha=state.alpha,
+            stiffness=out.stiffness,
+            lateness_ms=lateness_s * 1e3,
+        )
+        for sink in self.sample_sinks:
+            try:
+                sink(sample)
+            except Exception:
+                self._sink_failed(sink, "sample")
+        done = out.phase == "done" and self._settled()
+        if done and not self._done:
+            self._done = True
+            self._emit("task_done", {"t": t, "tick": state.tick})
+        self._snapshot = self._make_snapshot(obs, out, state, status, hold, now)
+        self._obs = self._world.step(out.motor, gripper_on=gripper, dt=self.period)
+
+    def _make_snapshot(
+        self,
+        obs: Observation,
+        out: TickOutput,
+        state: ControllerState,
+        status: tuple[str, ...],
+        hold: bool,
+        now: float,
+    ) -> dict[str, object]:
+        dl = self.deadlines
+        lat = dl.lateness[-1] * 1e3 if dl.lateness else 0.0
+        par = state.paradigm
+        return {
+            "type": "state",
+            "protocol": PROTOCOL_VERSION,
+            "tick": state.tick,
+            "t": state.t,
+            "server_t": now,
+            "paradigm": par.name,
+            "alpha": list(state.alpha),
+            "alpha_target": list(par.alpha),
+            "guidance": par.guidance,
+            "phase": out.phase,
+            "item": out.item,
+            "tip": _v(obs.tip),
+            "tip_true": _v(obs.tip_true),
+            "desired": list(out.desired),
+            "command": list(state.cmd),
+            "goal": list(out.goal),
+            "distance": out.distance,
+            "force": list(out.force),
+            "force_device": list(out.force_device),
+            "device": self._cmd.device,
+            "stiffness": out.stiffness,
+            "holding": None if obs.holding is None else obs.holding + 1,
+            "items": [_v(p) for p in obs.items],
+            "item_status": list(status),
+            "gripper": self._buttons[0],
+            "grasped": self._buttons[1],
+            "seq_ack": self._seq_ack,
+            "watchdog": hold,
+            "operator": self.operator_connected,
+            "done": self._done,
+            "scene_version": self.scene_version,
+            "loop": {
+                "rate_hz": dl.rate_hz,
+                "lateness_ms": lat,
+                "tick_ms": dl.tick_s * 1e3,
+                "missed": dl.missed,
+            },
+        }
+
+    # -- internals ------------------------------------------------------------------------
+    def _reset_locked(self, *, paradigm: Paradigm, scene: Scene | None, seed: int | None) -> None:
+        if scene is not None and scene != self._config.scene:
+            self._config = replace(self._config, scene=scene)
+            self.scene_version += 1
+        self._obs = self._world.reset(seed=seed, scene=scene)
+        self._state = initial(self._config, tip=self._obs.tip, paradigm=paradigm)
+        self._cmd = replace(self._cmd, vector=(0.0, 0.0, 0.0), gripper=False, grasped=False)
+        self._buttons = (False, False)
+        self._done = False
+        hold = not self.operator_connected
+        cfg = self._config
+        mapping = cfg.mappings.get(self._cmd.device, DEFAULT_MAPPINGS["keyboard"])
+        self._snapshot = {
+            "type": "state",
+            "protocol": PROTOCOL_VERSION,
+            "tick": 0,
+            "t": 0.0,
+            "server_t": self.clock(),
+            "paradigm": paradigm.name,
+            "alpha": list(self._state.alpha),
+            "alpha_target": list(paradigm.alpha),
+            "guidance": paradigm.guidance,
+            "phase": self._state.goal.phase,
+            "item": self._state.goal.item + 1,
+            "tip": _v(self._obs.tip),
+            "tip_true": _v(self._obs.tip_true),
+            "desired": list(self._state.desired),
+            "command": list(self._state.cmd),
+            "goal": list(self._state.goal.goal),
+            "distance": math.dist(self._state.goal.goal, self._obs.tip),
+            "force": [0.0, 0.0, 0.0],
+            "force_device": list(to_device_force((0.0, 0.0, 0.0), mapping)),
+            "device": self._cmd.device,
+            "stiffness": 0.0,
+            "holding": None,
+            "items": [_v(p) for p in self._obs.items],
+            "item_status": list(self._status()),
+            "gripper": False,
+            "grasped": False,
+            "seq_ack": self._seq_ack,
+            "watchdog": hold,
+            "operator": self.operator_connected,
+            "done": False,
+            "scene_version": self.scene_version,
+            "loop": {
+                "rate_hz": self.settings.rate_hz,
+                "lateness_ms": 0.0,
+                "tick_ms": 0.0,
+                "missed": self.deadlines.missed,
+            },
+        }
+
+    def _status(self) -> tuple[str, ...]:
+        fn = getattr(self._world, "item_status", None)
+        return tuple(fn()) if callable(fn) else ("unknown",) * len(self._config.scene.items)
+
+    def _settled(self) -> bool:
+        fn = getattr(self._world, "all_settled", None)
+        return bool(fn()) if callable(fn) else True
+
+    def _emit(self, kind: str, data: dict[str, object]) -> None:
+        for sink in self.event_sinks:
+            try:
+                sink(kind, data)
+            except Exception:
+                self._sink_failed(sink, "event")
+
+    def _sink_failed(self, sink: object, what: str) -> None:
+        self.sink_errors += 1
+        if id(sink) not in self._failed_sinks:
+            self._failed_sinks.add(id(sink))
+            log.exception("%s sink %r failed; it stays registered, the loop goes on", what, sink)

@@ -1,0 +1,144 @@
+"""Honest periodic scheduling: absolute deadlines on a monotonic clock, lateness measured.
+
+A bare ``sleep(period)`` drifts by the tick's own duration and the scheduler's slack. The loop
+instead waits for ``t0 + k * period``; asyncio's timers are millisecond-coarse (epoll rounds its
+timeout up to 1 ms), so it sleeps until ``spin`` before the deadline and yields to the event loop
+for the rest, which keeps the other tasks running while it waits. A deadline passed by more than
+one period is missed: the loop skips it rather than bursting to catch up.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class TimingStats:
+    """What the state stream and ``/api/health`` report about the loop."""
+
+    rate_hz: float
+    period_ms: float
+    ticks: int
+    missed: int
+    lateness_ms: float  # of the latest tick
+    lateness_p50_ms: float
+    lateness_p99_ms: float
+    lateness_max_ms: float
+    achieved_hz: float  # over the recent window
+    tick_ms: float  # duration of the latest tick's work
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {
+            "rate_hz": self.rate_hz,
+            "period_ms": self.period_ms,
+            "ticks": self.ticks,
+            "missed": self.missed,
+            "lateness_ms": round(self.lateness_ms, 4),
+            "lateness_p50_ms": round(self.lateness_p50_ms, 4),
+            "lateness_p99_ms": round(self.lateness_p99_ms, 4),
+            "lateness_max_ms": round(self.lateness_max_ms, 4),
+            "achieved_hz": round(self.achieved_hz, 2),
+            "tick_ms": round(self.tick_ms, 4),
+        }
+
+
+def percentile(values: list[float], q: float) -> float:
+    """Nearest-rank percentile (q in [0, 100]); NaN for no values."""
+    if not values:
+        return math.nan
+    s = sorted(values)
+    k = max(0, min(len(s) - 1, math.ceil(q / 100.0 * len(s)) - 1))
+    return s[k]
+
+
+class Deadlines:
+    """The schedule ``t0 + k * period`` and the record of how well it was kept."""
+
+    def __init__(
+        self,
+        *,
+        rate_hz: float,
+        clock: Callable[[], float] = time.monotonic,
+        window: int = 1000,
+    ) -> None:
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise ValueError("rate_hz must be a positive number")
+        self.rate_hz = rate_hz
+        self.period = 1.0 / rate_hz
+        self.clock = clock
+        self.t0 = clock()
+        self.k = 0
+        self.ticks = 0
+        self.missed = 0
+        self.lateness: deque[float] = deque(maxlen=window)  # s
+        self.stamps: deque[float] = deque(maxlen=window)  # tick start times
+        self.max_lateness = 0.0
+        self.tick_s = 0.0
+
+    def restart(self) -> None:
+        self.t0 = self.clock()
+        self.k = 0
+
+    def deadline(self) -> float:
+        return self.t0 + self.k * self.period
+
+    def arrived(self, now: float) -> float:
+        """Record that the tick for the current deadline starts at ``now``; its lateness (s).
+
+        Deadlines passed by more than a period are counted as missed and skipped.
+        """
+        late = now - self.deadline()
+        if late >= self.period:
+            skipped = int(late // self.period)
+            self.missed += skipped
+            self.k += skipped
+            late = now - self.deadline()
+        late = max(0.0, late)
+        self.lateness.append(late)
+        self.stamps.append(now)
+        self.max_lateness = max(self.max_lateness, late)
+        self.ticks += 1
+        self.k += 1
+        return late
+
+    def done(self, now: float, started: float) -> None:
+        self.tick_s = now - started
+
+    def achieved_hz(self) -> float:
+        if len(self.stamps) < 2:
+            return math.nan
+        span = self.stamps[-1] - self.stamps[0]
+        return (len(self.stamps) - 1) / span if span > 0 else math.nan
+
+    def stats(self) -> TimingStats:
+        lat = [x * 1e3 for x in self.lateness]
+        return TimingStats(
+            rate_hz=self.rate_hz,
+            period_ms=self.period * 1e3,
+            ticks=self.ticks,
+            missed=self.missed,
+            lateness_ms=lat[-1] if lat else 0.0,
+            lateness_p50_ms=percentile(lat, 50) if lat else 0.0,
+            lateness_p99_ms=percentile(lat, 99) if lat else 0.0,
+            lateness_max_ms=self.max_lateness * 1e3,
+            achieved_hz=self.achieved_hz(),
+            tick_ms=self.tick_s * 1e3,
+        )
+
+
+async def wait_until(deadline: float, *, spin: float, clock: Callable[[], float]) -> float:
+    """Sleep until ``spin`` seconds before ``deadline``, then yield until it; the time then."""
+    now = clock()
+    coarse = deadline - spin - now
+    if coarse > 0:
+        await asyncio.sleep(coarse)
+    now = clock()
+    while now < deadline:
+        await asyncio.sleep(0)
+        now = clock()
+    return now

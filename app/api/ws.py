@@ -1,0 +1,216 @@
+"""The two WebSockets: ``/ws/operator`` (one at a time) and ``/ws/observer`` (many).
+
+Each connection has a receiver (this handler: validate, apply, answer errors) and a sender task
+that drains the connection's bounded queue (:mod:`app.api.broadcast`), so a slow client only
+loses its own oldest state frames. Protocol: docs/protocol.md.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from typing import Literal
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from starlette.websockets import WebSocketState
+
+from app.api import protocol as proto
+from app.api.auth import Role, role_for
+from app.api.broadcast import Subscriber
+from app.api.runtime import Runtime
+from app.config import Settings
+
+log = logging.getLogger("sgm.ws")
+router = APIRouter()
+
+
+class _Slot:
+    """The one operator connection: who holds it."""
+
+    def __init__(self) -> None:
+        self.holder: Subscriber | None = None
+
+
+def _slot(ws: WebSocket) -> _Slot:
+    state = ws.app.state
+    if not hasattr(state, "operator_slot"):
+        state.operator_slot = _Slot()
+    slot: _Slot = state.operator_slot
+    return slot
+
+
+async def _refuse(ws: WebSocket, code: str, message: str, close_code: int) -> None:
+    await ws.accept()
+    await ws.send_text(proto.error_frame(code, message))
+    await ws.close(code=close_code, reason=code)
+
+
+async def _sender(ws: WebSocket, sub: Subscriber) -> None:
+    while True:
+        for frame in await sub.next():
+            await ws.send_text(frame)
+        if sub.close_code is not None:
+            await ws.close(code=sub.close_code, reason=sub.close_reason)
+            return
+
+
+async def _serve(
+    ws: WebSocket,
+    *,
+    runtime: Runtime,
+    settings: Settings,
+    role: Role,
+    kind: Literal["operator", "observer"],
+    sub: Subscriber,
+) -> None:
+    """Receive frames until the client goes; every bad frame gets an error frame, no more."""
+    bucket = proto.TokenBucket(rate=settings.max_msgs_per_s, burst=settings.burst_msgs)
+    last_flood_error = -1e9
+    can_switch = kind == "operator" and (
+        role == "experimenter" or settings.operator_may_set_paradigm
+    )
+    mappings = runtime.config.mappings
+    sender = asyncio.create_task(_sender(ws, sub))
+    try:
+        while True:
+            message = await ws.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            if sub.close_code is not None:
+                continue
+            text = message.get("text")
+            if not bucket.take():
+                now = runtime.clock()
+                if now - last_flood_error >= 1.0:
+                    last_flood_error = now
+                    sub.push_control(
+                        proto.error_frame(
+                            "rate_limited",
+                            f"more than {settings.max_msgs_per_s:g} messages/s; "
+                            "frames are being dropped",
+                        )
+                    )
+                continue
+            try:
+                msg = proto.parse(
+                    text if text is not None else (message.get("bytes") or b""),
+                    max_bytes=settings.max_frame_bytes,
+                    mappings=mappings,
+                )
+                if isinstance(msg, proto.Ping):
+                    sub.push_control(proto.pong_frame(msg.t, server_t=runtime.clock()))
+                elif isinstance(msg, proto.Command):
+                    if kind != "operator":
+                        raise proto.ProtocolError(
+                            "read_only", "observers cannot command; connect to /ws/operator"
+                        )
+                    runtime.submit(msg)
+                else:
+                    if not can_switch:
+                        raise proto.ProtocolError(
+                            "forbidden", "switching paradigms needs the experimenter token"
+                        )
+                    runtime.set_paradigm(proto.resolve_paradigm(msg))
+            except proto.ProtocolError as exc:
+                sub.push_control(proto.error_frame(exc.code, exc.message, seq=exc.seq))
+    except WebSocketDisconnect:
+        return
+    finally:
+        sender.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await sender
+
+
+def _welcome(runtime: Runtime, settings: Settings, role: str, every: int, can: bool) -> str:
+    return proto.welcome_frame(
+        role=role,
+        rate_hz=settings.rate_hz,
+        state_hz=settings.rate_hz / every,
+        watchdog_ms=settings.watchdog_ms,
+        scene=runtime.scene.model_dump(mode="json"),
+        mappings=runtime.config.mappings,
+        can_set_paradigm=can,
+        viser_port=settings.viser_port or None,
+        max_frame_bytes=settings.max_frame_bytes,
+        max_msgs_per_s=settings.max_msgs_per_s,
+        paradigm=runtime.paradigm,
+    )
+
+
+@router.websocket("/ws/operator")
+async def operator_ws(ws: WebSocket) -> None:
+    """Drive the robot. ``?token=`` (operator or experimenter); ``?takeover=1`` to take over."""
+    settings: Settings = ws.app.state.settings
+    runtime: Runtime = ws.app.state.runtime
+    role = role_for(ws.query_params.get("token"), settings)
+    if role is None:
+        await _refuse(
+            ws,
+            "unauthorized",
+            "add ?token=<operator token> (printed at start-up)",
+            proto.CLOSE_UNAUTHORIZED,
+        )
+        return
+    slot = _slot(ws)
+    takeover = ws.query_params.get("takeover", "") in ("1", "true", "yes")
+    if slot.holder is not None and not takeover:
+        await _refuse(
+            ws,
+            "operator_busy",
+            "another operator is connected; reconnect with ?takeover=1 to take over",
+            proto.CLOSE_BUSY,
+        )
+        return
+    await ws.accept()
+    previous = slot.holder
+    if previous is not None:
+        previous.push_control(proto.error_frame("taken_over", "another operator took over"))
+        previous.close(proto.CLOSE_BUSY, "taken_over")
+    sub = runtime.hub.subscribe(maxlen=settings.queue_frames)
+    slot.holder = sub
+    if previous is None:
+        runtime.connect_operator(takeover=False)
+    else:
+        runtime.connect_operator(takeover=True)
+    can = role == "experimenter" or settings.operator_may_set_paradigm
+    await ws.send_text(_welcome(runtime, settings, "operator", 1, can))
+    try:
+        await _serve(ws, runtime=runtime, settings=settings, role=role, kind="operator", sub=sub)
+    finally:
+        runtime.hub.unsubscribe(sub)
+        if slot.holder is sub:
+            slot.holder = None
+            runtime.disconnect_operator()
+        if ws.client_state == WebSocketState.CONNECTED:
+            with contextlib.suppress(Exception):
+                await ws.close()
+
+
+@router.websocket("/ws/observer")
+async def observer_ws(ws: WebSocket) -> None:
+    """Watch the state stream, read-only. ``?token=`` (either role); ``?hz=`` state rate."""
+    settings: Settings = ws.app.state.settings
+    runtime: Runtime = ws.app.state.runtime
+    role = role_for(ws.query_params.get("token"), settings)
+    if role is None:
+        await _refuse(
+            ws,
+            "unauthorized",
+            "add ?token=<operator or experimenter token>",
+            proto.CLOSE_UNAUTHORIZED,
+        )
+        return
+    try:
+        hz = float(ws.query_params.get("hz", settings.observer_hz))
+    except ValueError:
+        hz = settings.observer_hz
+    hz = hz if hz > 0 else settings.observer_hz
+    every = max(1, round(settings.rate_hz / hz))
+    await ws.accept()
+    sub = runtime.hub.subscribe(maxlen=settings.queue_frames, every=every)
+    await ws.send_text(_welcome(runtime, settings, "observer", every, False))
+    try:
+        await _serve(ws, runtime=runtime, settings=settings, role=role, kind="observer", sub=sub)
+    finally:
+        runtime.hub.unsubscribe(sub)

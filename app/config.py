@@ -1,0 +1,42 @@
+"""Server settings: command-line options override ``SGM_*`` environment variables.
+
+Tokens left empty are generated at start-up (``secrets.token_urlsafe``) and printed in the
+console URL, as Jupyter does; the database URL also reads the conventional ``DATABASE_URL``.
+"""
+
+from __future__ import annotations
+
+from pydantic import AliasChoices, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Everything ``sgm serve`` can be told; the defaults run the simulator on loopback."""
+
+    model_config = SettingsConfigDict(env_prefix="SGM_", extra="ignore", frozen=True)
+
+    host: str = Field(default="127.0.0.1", description="bind address of the console and viser")
+    port: int = Field(default=8000, ge=0, le=65535)
+    viser_port: int = Field(default=8080, ge=0, le=65535, description="0 turns the 3D view off")
+    rate_hz: float = Field(default=100.0, gt=0.0, le=2000.0, description="control rate")
+    experimenter_token: str = Field(default="", description="empty: generated at start-up")
+    operator_token: str = Field(default="", description="empty: generated at start-up")
+    database_url: str = Field(
+        default="sqlite:///var/sgm.sqlite",
+        validation_alias=AliasChoices("SGM_DATABASE_URL", "DATABASE_URL", "database_url"),
+    )
+    scene_file: str | None = Field(default=None, description="scene JSON; default: the paper's")
+    use_grasp_sensor: bool = Field(default=False, description="simulator truth as grasp button")
+    watchdog_ms: float = Field(default=250.0, gt=0.0, description="hold still after this silence")
+    observer_hz: float = Field(default=50.0, gt=0.0, description="state rate for observers")
+    viz_hz: float = Field(default=60.0, gt=0.0, le=120.0, description="3D view update rate")
+    spin_ms: float = Field(default=1.0, ge=0.0, le=5.0, description="yield-wait before a tick")
+    operator_may_set_paradigm: bool = Field(
+        default=False, description="let the operator token switch paradigms (else experimenter)"
+    )
+    max_frame_bytes: int = Field(default=4096, ge=256, description="larger frames get an error")
+    max_msgs_per_s: float = Field(default=1000.0, gt=0.0, description="token bucket refill rate")
+    burst_msgs: int = Field(default=500, ge=1, description="token bucket size")
+    queue_frames: int = Field(default=8, ge=1, description="per-client queue, drop-oldest")
+    static_dir: str | None = Field(default=None, description="default: the repo's static/")
+    seed: int = Field(default=0, description="simulator seed of the first trial")

@@ -1,0 +1,253 @@
+"""The 3D view in viser: robot body, gripper, cubes, targets, goal, table and the blue
+assistance vector, redrawn from the runtime's snapshot at up to 60 Hz in their own task.
+
+viser runs its own web server on its own port and has no authentication: it is bound to the
+console's host and shows the scene read-only; every control stays in the console's panel.
+World frame: z up with the robot base 0.76 m above the floor, i.e. the base frame (z down)
+rotated by pi about x: ``world = (x, -y, 0.76 - z)``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import viser
+
+from app.api.runtime import Runtime
+from app.sim.scene import Scene
+
+log = logging.getLogger("sgm.viz")
+
+BASE_HEIGHT = 0.76  # m above the floor
+FORCE_SCALE = 0.03  # m of arrow per newton
+BLUE = (30, 110, 255)
+Vec3 = tuple[float, float, float]
+
+
+def to_world(p: Sequence[float | None]) -> Vec3:
+    """Robot base frame (z down) to the view's z-up world frame."""
+    x, y, z = (float("nan") if v is None else float(v) for v in p)
+    return (x, -y, BASE_HEIGHT - z)
+
+
+def force_to_world(f: Sequence[float]) -> Vec3:
+    """A free vector: the same rotation, no offset."""
+    return (float(f[0]), -float(f[1]), -float(f[2]))
+
+
+def _rgb(hex_color: str) -> tuple[int, int, int]:
+    h = hex_color.lstrip("#")
+    return (int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16))
+
+
+@dataclass(frozen=True, slots=True)
+class CameraPreset:
+    position: Vec3
+    look_at: Vec3
+
+
+def presets(scene: Scene) -> dict[str, CameraPreset]:
+    """Operator's view (in front, looking along y as the paper's camera), top and side."""
+    table = BASE_HEIGHT - scene.table_z
+    mid = (0.0, 0.0, table + 0.15)
+    return {
+        "Operator": CameraPreset((0.0, -1.25, 0.75), mid),
+        "Top": CameraPreset((0.0, -0.001, 1.9), (0.0, 0.0, table)),
+        "Side": CameraPreset((1.25, 0.0, 0.55), mid),
+    }
+
+
+def frame_geometry(snap: dict[str, Any]) -> dict[str, Any]:
+    """World-frame positions of everything that moves, from one snapshot (pure)."""
+    tip = to_world(snap["tip_true"] if snap["tip_true"][0] is not None else snap["tip"])
+    force = force_to_world(snap["force"])
+    head = tuple(tip[i] + FORCE_SCALE * force[i] for i in range(3))
+    return {
+        "body": np.array([(0.0, 0.0, BASE_HEIGHT), tip], dtype=np.float32),
+        "tip": tip,
+        "goal": to_world(snap["goal"]),
+        "desired": to_world(snap["desired"]),
+        "items": [to_world(p) for p in snap["items"]],
+        "arrow": np.array([[tip, head]], dtype=np.float32),
+        "force_n": math.sqrt(sum(x * x for x in snap["force"])),
+    }
+
+
+class SceneView:
+    """Owns the viser server and the update task."""
+
+    def __init__(self, runtime: Runtime, *, host: str, port: int, hz: float = 60.0) -> None:
+        self.runtime = runtime
+        self.host, self.port, self.period = host, port, 1.0 / hz
+        self.server: viser.ViserServer | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._tick = -1
+        self._scene_version = -1
+        self.frames = 0
+        self._h: dict[str, Any] = {}
+
+    def start(self) -> None:
+        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self.server.scene.set_up_direction("+z")
+        self._build_static()
+        self._build_gui()
+        self.update()
+        with contextlib.suppress(RuntimeError):
+            self._task = asyncio.get_running_loop().create_task(self._run(), name="sgm-viz")
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        if self.server is not None:
+            self.server.stop()
+
+    async def _run(self) -> None:
+        while True:
+            await asyncio.sleep(self.period)
+            try:
+                self.update()
+            except Exception:
+                log.exception("3D view update failed; retrying next frame")
+                await asyncio.sleep(1.0)
+
+    # -- scene ----------------------------------------------------------------------------
+    def _build_static(self) -> None:
+        assert self.server is not None
+        sc = self.server.scene
+        scene = self.runtime.scene
+        table = BASE_HEIGHT - scene.table_z
+        p = presets(scene)["Operator"]
+        self.server.initial_camera.position = p.position
+        self.server.initial_camera.look_at = p.look_at
+        sc.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1, section_size=0.5)
+        sc.add_box(
+            "/table",
+            color=(205, 200, 190),
+            dimensions=(1.1, 1.0, 0.03),
+            position=(0.0, 0.0, table - 0.015),
+            receive_shadow=True,
+        )
+        ws = self.runtime.config.workspace
+        n = 64
+        ring = [
+            (ws.xy_max * math.cos(2 * math.pi * k / n), ws.xy_max * math.sin(2 * math.pi * k / n))
+            for k in range(n + 1)
+        ]
+        seg = np.array(
+            [[(*ring[k], table + 0.001), (*ring[k + 1], table + 0.001)] for k in range(n)],
+            dtype=np.float32,
+        )
+        sc.add_line_segments("/workspace", seg, colors=(120, 120, 120), thickness=0.003)
+        sc.add_box(
+            "/base",
+            color=(60, 60, 70),
+            dimensions=(0.12, 0.12, 0.04),
+            position=(0.0, 0.0, BASE_HEIGHT + 0.02),
+        )
+        self._build_layout()
+        snap = self.runtime.snapshot()
+        g = frame_geometry(snap)
+        self._h["body"] = sc.add_spline_catmull_rom(
+            "/robot/body", g["body"], thickness=0.022, color=(235, 235, 225), segments=2
+        )
+        self._h["tip"] = sc.add_icosphere(
+            "/robot/gripper", radius=0.018, color=(90, 90, 100), position=g["tip"]
+        )
+        self._h["goal"] = sc.add_icosphere(
+            "/goal", radius=0.012, color=(250, 200, 0), position=g["goal"], opacity=0.8
+        )
+        self._h["desired"] = sc.add_icosphere(
+            "/desired", radius=0.008, color=(180, 80, 220), position=g["desired"], opacity=0.6
+        )
+        self._h["arrow"] = sc.add_arrows(
+            "/assistance",
+            g["arrow"],
+            colors=BLUE,
+            shaft_radius=0.004,
+            head_radius=0.01,
+            head_length=0.02,
+        )
+
+    def _build_layout(self) -> None:
+        """Cubes and targets; redrawn when the scene changes."""
+        assert self.server is not None
+        sc = self.server.scene
+        scene = self.runtime.scene
+        table = BASE_HEIGHT - scene.table_z
+        for name in [k for k in self._h if k.startswith(("item", "target"))]:
+            self._h.pop(name).remove()
+        for i, t in enumerate(scene.targets):
+            x, y = t.xy
+            self._h[f"target{i}"] = sc.add_cylinder(
+                f"/targets/{t.name}",
+                radius=scene.target_radius,
+                height=0.002,
+                color=_rgb(t.color),
+                position=(x, -y, table + 0.001),
+            )
+        for i, it in enumerate(scene.items):
+            c = scene.item_center(i)
+            self._h[f"item{i}"] = sc.add_box(
+                f"/items/{it.name}",
+                color=_rgb(it.color),
+                dimensions=(scene.cube_size,) * 3,
+                position=to_world(c),
+            )
+        self._scene_version = self.runtime.scene_version
+
+    def _build_gui(self) -> None:
+        assert self.server is not None
+        gui = self.server.gui
+        with gui.add_folder("Camera"):
+            for name, preset in presets(self.runtime.scene).items():
+                button = gui.add_button(name)
+
+                def on_click(event: Any, preset: CameraPreset = preset) -> None:
+                    client = event.client
+                    if client is not None:
+                        with client.atomic():
+                            client.camera.up_direction = (0.0, 0.0, 1.0)
+                            client.camera.position = preset.position
+                            client.camera.look_at = preset.look_at
+
+                button.on_click(on_click)
+        self._h["readout"] = gui.add_markdown("…")
+
+    def update(self) -> None:
+        """Redraw from the latest snapshot (skipped when no tick happened since)."""
+        assert self.server is not None
+        snap: dict[str, Any] = self.runtime.snapshot()
+        tick = int(snap["tick"])
+        if tick == self._tick:
+            return
+        self._tick = tick
+        g = frame_geometry(snap)
+        h = self._h
+        with self.server.atomic():
+            if self.runtime.scene_version != self._scene_version:
+                self._build_layout()
+            h["body"].points = g["body"]
+            h["tip"].position = g["tip"]
+            h["tip"].color = (40, 200, 120) if snap["gripper"] else (90, 90, 100)
+            h["goal"].position = g["goal"]
+            h["desired"].position = g["desired"]
+            for i, p in enumerate(g["items"]):
+                if f"item{i}" in h and all(math.isfinite(v) for v in p):
+                    h[f"item{i}"].position = p
+            h["arrow"].points = g["arrow"]
+            h["arrow"].visible = g["force_n"] > 1e-3
+            if self.frames % 10 == 0:
+                h["readout"].content = (
+                    f"**{snap['paradigm']}** · {snap['phase']} · item {snap['item']}  \n"
+                    f"force {g['force_n']:.2f} N · t {snap['t']:.1f} s"
+                )
+        self.frames += 1
