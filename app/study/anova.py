@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
@@ -66,8 +67,11 @@ def fit(
         return []
     rhs = " + ".join(names.values())
     formula = f"y ~ ({rhs})**2" if interactions and len(factors) > 1 else f"y ~ {rhs}"
-    model = smf.ols(formula, data=data).fit()
-    table = anova_lm(model, typ=2)
+    with warnings.catch_warnings():
+        # a metric with no variance (e.g. zero assistance everywhere) gives NaN F: that is data
+        warnings.simplefilter("ignore")
+        model = smf.ols(formula, data=data).fit()
+        table = anova_lm(model, typ=2)
     back = {v: k for k, v in names.items()}
     terms: list[Term] = []
     pairs = list(itertools.combinations(factors, 2)) if interactions else []

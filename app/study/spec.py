@@ -115,6 +115,13 @@ class ParadigmSpec(BaseModel):
     alpha: tuple[float, float, float]
     guidance: str = "none"
 
+    @field_validator("alpha")
+    @classmethod
+    def _alpha(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not all(0.0 <= a <= 1.0 for a in v):
+            raise ValueError(f"alpha values must lie in [0, 1], got {list(v)}")
+        return v
+
     @field_validator("guidance")
     @classmethod
     def _guidance(cls, v: str) -> str:
