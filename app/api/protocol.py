@@ -199,6 +199,7 @@ def mapping_dict(m: DeviceMapping) -> dict[str, object]:
 def welcome_frame(
     *,
     role: str,
+    access: str,
     rate_hz: float,
     state_hz: float,
     watchdog_ms: float,
@@ -215,6 +216,7 @@ def welcome_frame(
             "type": "welcome",
             "protocol": PROTOCOL_VERSION,
             "role": role,
+            "access": access,
             "rate_hz": rate_hz,
             "state_hz": state_hz,
             "watchdog_ms": watchdog_ms,

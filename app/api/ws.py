@@ -122,9 +122,12 @@ async def _serve(
             await sender
 
 
-def _welcome(runtime: Runtime, settings: Settings, role: str, every: int, can: bool) -> str:
+def _welcome(
+    runtime: Runtime, settings: Settings, role: str, access: Role, every: int, can: bool
+) -> str:
     return proto.welcome_frame(
         role=role,
+        access=access,
         rate_hz=settings.rate_hz,
         state_hz=settings.rate_hz / every,
         watchdog_ms=settings.watchdog_ms,
@@ -174,7 +177,7 @@ async def operator_ws(ws: WebSocket) -> None:
     else:
         runtime.connect_operator(takeover=True)
     can = role == "experimenter" or settings.operator_may_set_paradigm
-    await ws.send_text(_welcome(runtime, settings, "operator", 1, can))
+    await ws.send_text(_welcome(runtime, settings, "operator", role, 1, can))
     try:
         await _serve(ws, runtime=runtime, settings=settings, role=role, kind="operator", sub=sub)
     finally:
@@ -209,7 +212,7 @@ async def observer_ws(ws: WebSocket) -> None:
     every = max(1, round(settings.rate_hz / hz))
     await ws.accept()
     sub = runtime.hub.subscribe(maxlen=settings.queue_frames, every=every)
-    await ws.send_text(_welcome(runtime, settings, "observer", every, False))
+    await ws.send_text(_welcome(runtime, settings, "observer", role, every, False))
     try:
         await _serve(ws, runtime=runtime, settings=settings, role=role, kind="observer", sub=sub)
     finally:
