@@ -1,0 +1,122 @@
+// Experimenter page: participants, a session's schedule (next trial highlighted), trial control,
+// live metrics of the running trial (polling GET /api/trials/{id}) and the result plots.
+import { api, el, fmt, query } from "./study.js";
+
+const $ = (id) => document.getElementById(id);
+const KINDS = ["placement-error", "execution-time", "error-vs-time", "assistance", "ratings"];
+let session = null;
+let liveTimer = null;
+
+function say(text, bad = false) { const m = $("msg"); m.textContent = text; m.classList.toggle("bad", bad); }
+
+async function guard(fn) {
+  try { await fn(); } catch (e) { say(e.message, true); }
+}
+
+async function loadParticipants() {
+  const list = await api("/api/participants");
+  $("participants").tBodies[0].replaceChildren(...list.map((p) =>
+    el("tr", {}, el("td", {}, p.id), el("td", {}, p.code), el("td", {}, p.expertise), el("td", {}, p.notes))));
+  $("participant-select").replaceChildren(...list.map((p) => el("option", { value: p.id }, `${p.code} (${p.expertise})`)));
+}
+
+async function loadSessions(selectId) {
+  const list = await api("/api/sessions");
+  $("session-select").replaceChildren(el("option", { value: "" }, "—"),
+    ...list.map((s) => el("option", { value: s.id }, `#${s.id} ${s.participant} · ${s.order}`)));
+  if (selectId) $("session-select").value = String(selectId);
+}
+
+function trialRow(t) {
+  const m = t.metrics || {};
+  const running = t.status === "running";
+  const btn = (label, action, enabled, cls = "") => el("button", {
+    class: cls, "data-action": action, disabled: !enabled,
+    onclick: () => guard(async () => { await api(`/api/trials/${t.id}/${action}`, { method: "POST" }); await refresh(); }),
+  }, label);
+  return el("tr", { class: running ? "running" : t.id === session.next_trial_id ? "next" : "", "data-trial": t.id },
+    el("td", {}, t.index + 1), el("td", {}, t.paradigm), el("td", {}, t.repetition + 1),
+    el("td", {}, el("span", { class: "status", "data-s": t.status }, t.status)),
+    el("td", {}, fmt(m.execution_time_s)), el("td", {}, fmt(m.placement_error_mean_mm)),
+    el("td", {}, fmt(m.assistance_mean_n, 2)),
+    el("td", {}, btn("Start", "start", t.status === "pending" && !session.running_trial_id, "primary"),
+      btn("Stop", "stop", running), btn("Abort", "abort", running, "danger"),
+      btn("Discard", "discard", !["pending", "running"].includes(t.status)),
+      t.status !== "pending" ? el("a", { href: `replay.html?trial=${t.id}`, target: "_blank" }, "replay") : ""));
+}
+
+async function refresh() {
+  const id = $("session-select").value;
+  if (!id) { session = null; $("schedule").tBodies[0].replaceChildren(); return; }
+  session = await api(`/api/sessions/${id}`);
+  const trials = await Promise.all(session.schedule.map((t) =>
+    t.status === "pending" || t.status === "running" ? t : api(`/api/trials/${t.id}`)));
+  $("session-title").textContent = `· #${session.id} ${session.participant} (${session.expertise}), ${session.order}`;
+  $("schedule").tBodies[0].replaceChildren(...trials.map(trialRow));
+  $("export").disabled = false;
+  const link = $("participant-link");
+  const done = session.schedule.filter((t) => t.status !== "pending");
+  const paradigm = (done.at(-1) || session.schedule[0]).paradigm;
+  link.href = `participant.html?session=${session.id}&paradigm=${paradigm}`;
+  link.textContent = `participant form (${paradigm})`;
+  link.hidden = false;
+  clearInterval(liveTimer);
+  if (session.running_trial_id) liveTimer = setInterval(() => guard(() => live(session.running_trial_id)), 500);
+  await live(session.running_trial_id);
+}
+
+async function live(trialId) {
+  if (!trialId) { for (const k of ["trial", "paradigm", "time", "error", "path", "assist"]) $(`live-${k}`).textContent = "—"; return; }
+  const t = await api(`/api/trials/${trialId}`);
+  const m = t.metrics || {};
+  $("live-trial").textContent = `${t.id} (${t.status})`;
+  $("live-paradigm").textContent = t.paradigm;
+  $("live-time").textContent = `${fmt(m.execution_time_s)} s`;
+  $("live-error").textContent = `${fmt(m.placement_error_mean_mm)} mm`;
+  $("live-path").textContent = `${fmt(m.trajectory_length_m, 3)} m`;
+  $("live-assist").textContent = `${fmt(m.assistance_mean_n, 2)} N`;
+  if (t.status !== "running") { clearInterval(liveTimer); await refresh(); }
+}
+
+async function drawPlots() {
+  const scope = $("plot-scope").value;
+  if (scope === "session" && !session) { say("open a session first", true); return; }
+  const base = scope === "study" ? "/api/study/plots" : `/api/sessions/${session.id}/plots`;
+  const imgs = await Promise.all(KINDS.map(async (k) => {
+    try {
+      const r = await api(`${base}/${k}.png`, { raw: true });
+      return el("img", { src: URL.createObjectURL(await r.blob()), alt: k, "data-kind": k });
+    } catch (e) { return el("div", { class: "msg bad" }, `${k}: ${e.message}`); }
+  }));
+  $("plots").replaceChildren(...imgs);
+}
+
+$("participant-form").addEventListener("submit", (ev) => guard(async () => {
+  ev.preventDefault();
+  const f = new FormData(ev.target);
+  await api("/api/participants", { method: "POST", body: Object.fromEntries(f) });
+  ev.target.reset(); say("participant added"); await loadParticipants();
+}));
+
+$("session-form").addEventListener("submit", (ev) => guard(async () => {
+  ev.preventDefault();
+  const f = Object.fromEntries(new FormData(ev.target));
+  const body = { participant_id: Number(f.participant_id), order: f.order, trials_per_paradigm: Number(f.trials_per_paradigm),
+    seed: f.seed === "" ? null : Number(f.seed) };
+  const s = await api("/api/sessions", { method: "POST", body });
+  say(`session ${s.id} created`); await loadSessions(s.id); await refresh();
+}));
+
+$("session-select").addEventListener("change", () => guard(refresh));
+$("plot-refresh").addEventListener("click", () => guard(drawPlots));
+$("export").addEventListener("click", () => guard(async () => {
+  const r = await api(`/api/sessions/${session.id}/export`, { raw: true });
+  const a = el("a", { href: URL.createObjectURL(await r.blob()), download: `session_${session.id}.zip` });
+  a.click();
+}));
+
+guard(async () => {
+  await loadParticipants();
+  await loadSessions(query.get("session"));
+  await refresh();
+});

@@ -1,0 +1,73 @@
+// Replay of a recorded trial from samples.csv: tip path, desired point and cubes over time,
+// drawn from above and from the side (base frame, z down; the side view shows height).
+import { api, el, fmt, query } from "./study.js";
+
+const $ = (id) => document.getElementById(id);
+const trialId = query.get("trial");
+let rows = [], trial = null, timer = null;
+
+function parse(text) {
+  const [head, ...lines] = text.trim().split("\n");
+  const cols = head.split(",");
+  return lines.map((l) => { const v = l.split(","); const r = {}; cols.forEach((c, i) => { r[c] = v[i]; }); return r; });
+}
+const num = (r, k) => Number(r[k]);
+
+function draw(k) {
+  const scene = trial.scene;
+  const n = scene.items.length;
+  const views = [["top", (r, p) => [num(r, `${p}_x`), num(r, `${p}_y`)]],
+                 ["side", (r, p) => [num(r, `${p}_x`), scene.table_z - num(r, `${p}_z`)]]];
+  for (const [id, proj] of views) {
+    const c = $(id), g = c.getContext("2d"), W = c.width, H = c.height;
+    const half = 0.3, sx = (x) => W / 2 + (x / half) * (W / 2);
+    const sy = id === "top" ? (y) => H / 2 + (y / half) * (H / 2) : (h) => H - 20 - (h / 0.4) * (H - 40);
+    g.clearRect(0, 0, W, H);
+    g.strokeStyle = "#445"; g.beginPath();
+    if (id === "side") { g.moveTo(0, sy(0)); g.lineTo(W, sy(0)); } else { g.moveTo(W / 2, 0); g.lineTo(W / 2, H); g.moveTo(0, H / 2); g.lineTo(W, H / 2); }
+    g.stroke();
+    scene.targets.forEach((t) => { g.strokeStyle = t.color; g.lineWidth = 2; g.beginPath();
+      if (id === "top") g.arc(sx(t.xy[0]), sy(t.xy[1]), (scene.target_radius / half) * (W / 2), 0, 7);
+      else { g.moveTo(sx(t.xy[0]) - 10, sy(0)); g.lineTo(sx(t.xy[0]) + 10, sy(0)); }
+      g.stroke(); });
+    g.strokeStyle = "#3b82f6"; g.lineWidth = 2; g.beginPath();
+    rows.slice(0, k + 1).forEach((r, i) => { const [x, y] = proj(r, "tip"); i ? g.lineTo(sx(x), sy(y)) : g.moveTo(sx(x), sy(y)); });
+    g.stroke();
+    const r = rows[k];
+    for (let i = 1; i <= n; i++) {
+      const [x, y] = proj(r, `item${i}`); const s = (scene.cube_size / half) * (W / 2);
+      g.fillStyle = scene.items[i - 1].color; g.fillRect(sx(x) - s / 2, sy(y) - s / 2, s, s);
+    }
+    const [dx, dy] = proj(r, "desired"); g.strokeStyle = "#f59e0b"; g.beginPath(); g.arc(sx(dx), sy(dy), 6, 0, 7); g.stroke();
+    const [tx, ty] = proj(r, "tip"); g.fillStyle = "#e6e9ee"; g.beginPath(); g.arc(sx(tx), sy(ty), 5, 0, 7); g.fill();
+  }
+  const r = rows[k];
+  $("clock").textContent = `${fmt(num(r, "t"), 2)} s`;
+  $("readout").replaceChildren(...[["phase", r.phase], ["item", r.item], ["paradigm", r.paradigm],
+    ["gripper", r.gripper === "1" ? "on" : "off"], ["holding", r.holding || "—"],
+    ["force N", fmt(Math.hypot(num(r, "force_x"), num(r, "force_y"), num(r, "force_z")), 2)]]
+    .flatMap(([k2, v]) => [el("dt", {}, k2), el("dd", {}, v)]));
+}
+
+async function main() {
+  if (!trialId) { $("msg").textContent = "open with ?trial=ID"; return; }
+  trial = await api(`/api/trials/${trialId}`);
+  rows = parse(await api(`/api/trials/${trialId}/samples.csv`));
+  $("title").textContent = `· trial ${trial.id} · ${trial.paradigm} · ${trial.status}`;
+  if (!rows.length) { $("msg").textContent = "this trial has no samples"; return; }
+  $("time").max = rows.length - 1;
+  $("time").addEventListener("input", (ev) => draw(Number(ev.target.value)));
+  $("play").addEventListener("click", () => {
+    if (timer) { clearInterval(timer); timer = null; $("play").textContent = "Play"; return; }
+    $("play").textContent = "Pause";
+    const step = Math.max(1, Math.round(rows.length / 600));
+    timer = setInterval(() => {
+      const k = Math.min(rows.length - 1, Number($("time").value) + step);
+      $("time").value = k; draw(k);
+      if (k === rows.length - 1) { clearInterval(timer); timer = null; $("play").textContent = "Play"; }
+    }, 20);
+  });
+  draw(0);
+}
+
+main().catch((e) => { $("msg").textContent = e.message; });

@@ -1,0 +1,41 @@
+// Shared helpers of the study pages: the token (same scheme as the console) and fetch with it.
+const params = new URLSearchParams(location.search);
+if (params.get("token")) {
+  sessionStorage.setItem("sgm-token", params.get("token"));
+  params.delete("token");
+  history.replaceState(null, "", location.pathname + (params.toString() ? "?" + params : ""));
+}
+export const query = params;
+export const token = () => sessionStorage.getItem("sgm-token") || "";
+
+export async function api(path, { method = "GET", body, raw = false } = {}) {
+  const r = await fetch(path, {
+    method,
+    headers: { Authorization: `Bearer ${token()}`, ...(body ? { "Content-Type": "application/json" } : {}) },
+    body: body ? JSON.stringify(body) : undefined,
+  });
+  if (!r.ok) {
+    let detail = r.statusText;
+    try { detail = (await r.json()).detail; } catch { /* not JSON */ }
+    const err = new Error(typeof detail === "string" ? detail : JSON.stringify(detail));
+    err.status = r.status; err.detail = detail;
+    throw err;
+  }
+  if (raw) return r;
+  return r.headers.get("content-type")?.includes("json") ? r.json() : r.text();
+}
+
+export function el(tag, attrs = {}, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v;
+    else if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
+    else if (v !== false && v !== null && v !== undefined) e.setAttribute(k, v === true ? "" : v);
+  }
+  for (const c of children.flat()) e.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  return e;
+}
+
+export function fmt(v, digits = 1) {
+  return v === null || v === undefined || Number.isNaN(v) ? "—" : Number(v).toFixed(digits);
+}
