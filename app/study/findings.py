@@ -123,8 +123,11 @@ def tuning(terms: Sequence[Term], frame: pd.DataFrame, *, alpha: float = 0.05) -
         ),
     )
 
+    # "not significantly affected": no main effect on P survives Holm over the six of them
     mains = [t for t in terms if t.metric == P and ":" not in t.term]
     inter = [t for t in terms if t.metric == P and ":" in t.term]
+    ps = [t.p if math.isfinite(t.p) else 1.0 for t in mains]
+    holm = list(multipletests(ps, method="holm")[1]) if ps else []
     parts = [
         {
             "metric": P,
@@ -132,12 +135,14 @@ def tuning(terms: Sequence[Term], frame: pd.DataFrame, *, alpha: float = 0.05) -
             "effect": _clean(t.effect),
             "F": _clean(t.F),
             "p": _clean(t.p),
-            "holds": bool(not t.p < alpha),
+            "p_holm": _clean(float(q)),
+            "holds": bool(not q < alpha),
         }
-        for t in mains
+        for t, q in zip(mains, holm, strict=True)
     ]
     claim(
-        "precision P is not significantly affected by the factors (main effects, p >= alpha)",
+        "precision P is not significantly affected by the factors "
+        "(no main effect significant after Holm)",
         parts or [{"metric": P, "term": None, "holds": False}],
         smallest_interaction_p=_clean(min((t.p for t in inter), default=math.nan)),
     )

@@ -39,7 +39,7 @@ def test_matches_a_direct_statsmodels_fit() -> None:
     assert len(terms) == 4 + 6
     for t in terms:
         row = ref.loc[t.term]
-        assert t.F == pytest.approx(row["F"], rel=1e-9)
+        assert pytest.approx(row["F"], rel=1e-9) == t.F
         assert t.p == pytest.approx(row["PR(>F)"], rel=1e-9, abs=1e-300)
         assert t.df_resid == ref.loc["Residual", "df"] == 64 - 1 - 10
 

@@ -39,8 +39,15 @@ def test_run_writes_the_folder_and_prints_json(
     assert {"metric", "term", "F", "p", "effect"} == set(data["anova"][0])
     assert {t["term"] for t in data["anova"]} == {"f_max", "xi_a", "f_max:xi_a"}
     assert set(data["recommendation"]) == {"f_max", "xi_a"}
-    for name in ("runs.csv", "anova.csv", "report.md", "main-effects.png", "cache.jsonl",
-                 "interactions-execution_time_s.png", "result.json"):
+    for name in (
+        "runs.csv",
+        "anova.csv",
+        "report.md",
+        "main-effects.png",
+        "cache.jsonl",
+        "interactions-execution_time_s.png",
+        "result.json",
+    ):
         assert (out / name).is_file(), name
     assert (out / "main-effects.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "## ANOVA" in (out / "report.md").read_text()
@@ -53,14 +60,32 @@ def test_compare_preset_takes_its_options(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     # one trial per cell of the six paradigms for the expert only: 6 runs
-    args = ["study", "compare", "--trials", "1", "--operators", "expert", "--out",
-            str(tmp_path / "c"), "--workers", "2", "--json", "--no-progress"]
+    args = [
+        "study",
+        "compare",
+        "--trials",
+        "1",
+        "--operators",
+        "expert",
+        "--out",
+        str(tmp_path / "c"),
+        "--workers",
+        "2",
+        "--json",
+        "--no-progress",
+    ]
     assert main(args) == 0
     data = json.loads(capsys.readouterr().out)
     assert len(data["runs"]) == 6 and len(data["findings"]) == 7
     assert all({"claim", "holds", "evidence"} <= set(f) for f in data["findings"])
-    for name in ("placement-error.png", "execution-time.png", "error-vs-time.png",
-                 "assistance.png", "summary.csv", "report.md"):
+    for name in (
+        "placement-error.png",
+        "execution-time.png",
+        "error-vs-time.png",
+        "assistance.png",
+        "summary.csv",
+        "report.md",
+    ):
         assert (tmp_path / "c" / name).is_file(), name
 
 

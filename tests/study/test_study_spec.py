@@ -50,8 +50,11 @@ def test_a_custom_file_with_blended_alpha(tmp_path: Path) -> None:
         ('name = "x"\nbogus = 1', "bogus"),
         ('name = "x"\n[[factors]]\npath = "aan.kmax"\nlevels = [1, 2]', "aan.k_max"),
         ('name = "x"\n[[factors]]\npath = "aan.k_max"\nlevels = ["a", "b"]', "factors.0"),
-        ('name = "x"\nanalysis = "anova"\nreps = 2\n[[factors]]\npath = "aan.k_max"\n'
-         "levels = [1, 2, 3]", "two levels"),
+        (
+            'name = "x"\nanalysis = "anova"\nreps = 2\n[[factors]]\npath = "aan.k_max"\n'
+            "levels = [1, 2, 3]",
+            "two levels",
+        ),
         ('name = "x"\nfixed = { "gains.nope" = 1.0 }', "gains.epsilon"),
         ('name = "x"\nparadigms = [{alpha = [2, 0, 0]}]', "paradigms"),
         ('name = "x"\nreps = [', "not valid TOML"),
@@ -74,8 +77,12 @@ def test_apply_replaces_down_the_path() -> None:
     config, sim, run = apply(
         ControlConfig(),
         SimParams(),
-        {"aan.k_max": 99.0, "mappings.haptic.f_max": 3.0, "sim.tracker.noise_m": 0.0,
-         "rate_hz": 50.0},
+        {
+            "aan.k_max": 99.0,
+            "mappings.haptic.f_max": 3.0,
+            "sim.tracker.noise_m": 0.0,
+            "rate_hz": 50.0,
+        },
     )
     assert config.aan.k_max == 99.0 and config.aan.f_max == ControlConfig().aan.f_max
     assert config.mappings["haptic"].f_max == 3.0
