@@ -1,6 +1,6 @@
 // Experimenter page: participants, a session's schedule (next trial highlighted), trial control,
 // live metrics of the running trial (polling GET /api/trials/{id}) and the result plots.
-import { api, el, fmt, query } from "./study.js";
+import { api, el, fmt, query } from "./experimenter.shared.js";
 
 const $ = (id) => document.getElementById(id);
 const KINDS = ["placement-error", "execution-time", "error-vs-time", "assistance", "ratings"];

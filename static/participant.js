@@ -1,6 +1,6 @@
 // Participant's rating form, after each paradigm block (tablet: big buttons, TLX sliders).
 // URL: participant.html?session=ID&paradigm=SLUG[&questionnaires=post-paradigm,nasa-tlx]
-import { api, el, query } from "./study.js";
+import { api, el, query } from "./experimenter.shared.js";
 
 const $ = (id) => document.getElementById(id);
 const sessionId = query.get("session");

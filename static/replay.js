@@ -1,6 +1,6 @@
 // Replay of a recorded trial from samples.csv: tip path, desired point and cubes over time,
 // drawn from above and from the side (base frame, z down; the side view shows height).
-import { api, el, fmt, query } from "./study.js";
+import { api, el, fmt, query } from "./experimenter.shared.js";
 
 const $ = (id) => document.getElementById(id);
 const trialId = query.get("trial");
