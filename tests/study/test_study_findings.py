@@ -32,7 +32,7 @@ def tuning_frame(agree: bool, seed: int = 0) -> pd.DataFrame:
         for _ in range(3):
             t = 100 - s * 9 * c["f_max"] + s * 10 * c["xi_a"] + s * 10 * c["xi_s"]
             length = 2.5 - s * 0.1 * c["f_max"] + s * 0.12 * c["xi_a"] + s * 0.2 * c["xi_s"]
-            # most H at xi_c high, xi_s low: an xi_c x xi_s interaction; k_max low helps at xi_s high
+            # most H at xi_c high, xi_s low (xi_c x xi_s); k_max low helps at xi_s high
             h = 1.0 + s * 0.5 * c["f_max"] + 0.4 * (c["xi_c"] - c["xi_s"]) / 2
             h += -s * 0.3 * c["xi_c"] * c["xi_s"] - s * 0.3 * c["k_max"] * c["xi_s"]
             p = 0.01 + (0.0 if agree else 0.004 * c["delta"])

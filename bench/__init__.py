@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m bench`` prints every ``bench/bench_*.py`` module's figures."""
