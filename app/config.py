@@ -30,6 +30,9 @@ class Settings(BaseSettings):
     watchdog_ms: float = Field(default=250.0, gt=0.0, description="hold still after this silence")
     observer_hz: float = Field(default=50.0, gt=0.0, description="state rate for observers")
     viz_hz: float = Field(default=60.0, gt=0.0, le=120.0, description="3D view update rate")
+    gil_switch_ms: float = Field(
+        default=0.5, gt=0.0, le=5.0, description="sys.setswitchinterval while serving"
+    )
     spin_ms: float = Field(default=1.0, ge=0.0, le=5.0, description="yield-wait before a tick")
     operator_may_set_paradigm: bool = Field(
         default=False, description="let the operator token switch paradigms (else experimenter)"

@@ -4,6 +4,7 @@ that starts the control loop (and the 3D view) with the server and stops them wi
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -29,6 +30,10 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # viser (and uvicorn's helpers) run threads; by default a thread waits up to 5 ms for
+        # the GIL, which would show up as tick lateness
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(settings.gil_switch_ms / 1000.0)
         rt.start()
         view = None
         if settings.viser_port:
@@ -43,6 +48,7 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
             if view is not None:
                 await view.stop()
             await rt.stop()
+            sys.setswitchinterval(switch)
             app.state.study.close()  # study: a running trial ends interrupted, queue flushed
 
     app = FastAPI(
