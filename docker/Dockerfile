@@ -1,0 +1,20 @@
+# The sgm console (simulated robot by default). Untested here: no Docker engine runs on the
+# development machines. Build from the repository root:
+#   docker build -f docker/Dockerfile -t sgm-console .
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
+WORKDIR /app
+
+COPY pyproject.toml README.md ./
+COPY app ./app
+COPY static ./static
+RUN pip install .
+
+# SQLite by default (a volume at /app/var); compose.yaml points DATABASE_URL at PostgreSQL.
+ENV SGM_STATIC_DIR=/app/static DATABASE_URL=sqlite:////app/var/sgm.sqlite
+VOLUME ["/app/var"]
+EXPOSE 8000 8080
+
+# Bind all interfaces inside the container; publish the ports on the host's loopback.
+CMD ["sgm", "serve", "--host", "0.0.0.0", "--port", "8000"]
