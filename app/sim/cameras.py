@@ -413,6 +413,16 @@ def _draw_box(
     cv.depth[crop] = np.minimum(cv.depth[crop], t_c.astype(np.float32))
 
 
+def _gaussian_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float) -> F32:
+    """Gaussian noise from OpenCV's generator (several times faster than numpy's for a
+    full frame), seeded from ``rng`` right before use so it stays deterministic."""
+    out = np.empty(shape, dtype=np.float32)
+    cv2.setRNGSeed(int(rng.integers(1, 2**31)))
+    ch = shape[2] if len(shape) == 3 else 1
+    cv2.randn(out, np.zeros(ch), np.full(ch, float(sigma)))
+    return out
+
+
 def _apply_camera(
     cv: _Canvas, lighting: Lighting, rng: np.random.Generator
 ) -> tuple[NDArray[np.uint8], NDArray[np.uint16]]:
@@ -428,16 +438,20 @@ def _apply_camera(
         + np.float32(lighting.gradient[1]) * gy[:, None]
     )
     wb = np.asarray(lighting.white_balance, dtype=np.float32)
-    img = img * gain[..., None] * wb + np.float32(lighting.offset)
-    img += rng.standard_normal(size=img.shape, dtype=np.float32) * np.float32(lighting.noise_sigma)
-    image = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    img *= gain[..., None] * wb
+    img += np.float32(lighting.offset)
+    img += _gaussian_noise(rng, img.shape, lighting.noise_sigma)
+    np.clip(img, 0, 255, out=img)
+    image = np.rint(img).astype(np.uint8)
 
     z = cv.depth
-    sigma_mm = lighting.depth_noise_mm * (1.0 + 0.5 * np.square(np.minimum(z, 10.0)))
-    z_mm = z * 1000.0 + rng.standard_normal(size=z.shape, dtype=np.float32) * sigma_mm
+    finite = np.isfinite(z) & (z < 6.0)
+    z_mm = np.where(finite, z, 0).astype(np.float32) * np.float32(1000.0)
+    sigma_mm = np.float32(lighting.depth_noise_mm) * (1 + np.float32(0.5) * z_mm * z_mm * 1e-6)
+    z_mm += _gaussian_noise(rng, z.shape, 1.0) * sigma_mm
     dropout = rng.random(size=z.shape, dtype=np.float32) < lighting.depth_dropout
-    valid = np.isfinite(z) & (z < 6.0) & ~dropout
-    depth = np.where(valid, np.clip(np.rint(z_mm), 1, 65535), 0).astype(np.uint16)
+    np.clip(np.rint(z_mm), 1, 65535, out=z_mm)
+    depth = np.where(finite & ~dropout, z_mm, 0).astype(np.uint16)
     return image, depth
 
 

@@ -55,9 +55,15 @@ def to_hsv(image_bgr: U8) -> U8:
     return hsv
 
 
-def color_mask(hsv: U8, spec: ObjectSpec) -> U8:
-    """Pixels inside the object's HSV range; a hue range with low > high wraps through 0."""
-    lo, hi = spec.hsv_low, spec.hsv_high
+def color_mask(hsv: U8, spec: ObjectSpec, *, value_floor: int | None = None) -> U8:
+    """Pixels inside the object's HSV range; a hue range with low > high wraps through 0.
+
+    ``value_floor`` replaces the range's lower value bound (for growing into shadow).
+    """
+    lo = list(spec.hsv_low)
+    hi = list(spec.hsv_high)
+    if value_floor is not None:
+        lo[2] = value_floor
     if lo[0] <= hi[0]:
         return np.asarray(
             cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8)), np.uint8
@@ -67,10 +73,21 @@ def color_mask(hsv: U8, spec: ObjectSpec) -> U8:
     return np.asarray(cv2.bitwise_or(a, b), dtype=np.uint8)
 
 
+def _clean(mask: U8) -> U8:
+    mask = np.asarray(cv2.morphologyEx(mask, cv2.MORPH_OPEN, _OPEN), dtype=np.uint8)
+    return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _CLOSE), dtype=np.uint8)
+
+
 def find_blob(hsv: U8, spec: ObjectSpec) -> Blob | None:
-    """The object's region, or None when nothing of at least ``min_area_px`` matches."""
-    mask = cv2.morphologyEx(color_mask(hsv, spec), cv2.MORPH_OPEN, _OPEN)
-    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _CLOSE)
+    """The object's region, or None when nothing of at least ``min_area_px`` matches.
+
+    Two thresholds, as in hysteresis edge detection: the configured range finds the object
+    (the largest component, plus pieces split off it by a thin occluder), then the region
+    grows into connected pixels of the same hue and saturation but only a third of the
+    value floor. So a cube's side face in deep shadow still belongs to its silhouette,
+    while dark noise elsewhere, whose hue is random, never seeds a blob.
+    """
+    mask = _clean(color_mask(hsv, spec))
     n, labels_raw, stats_raw, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     labels = np.asarray(labels_raw, dtype=np.int32)
     stats = np.asarray(stats_raw, dtype=np.int32)
@@ -80,21 +97,20 @@ def find_blob(hsv: U8, spec: ObjectSpec) -> Blob | None:
     if stats[best, cv2.CC_STAT_AREA] < spec.min_area_px:
         return None
     parts = _nearby_parts(labels, stats, best)
-    x = int(stats[parts, cv2.CC_STAT_LEFT].min())
-    y = int(stats[parts, cv2.CC_STAT_TOP].min())
-    w = int((stats[parts, cv2.CC_STAT_LEFT] + stats[parts, cv2.CC_STAT_WIDTH]).max()) - x
-    h = int((stats[parts, cv2.CC_STAT_TOP] + stats[parts, cv2.CC_STAT_HEIGHT]).max()) - y
-    ys, xs = np.nonzero(np.isin(labels[y : y + h, x : x + w], parts))
-    pts = np.stack([xs + x, ys + y], axis=1).astype(np.int32)
+    region, (ox, oy) = _grow_into_shadow(hsv, spec, labels, stats, parts)
+    ys, xs = np.nonzero(region)
+    pts = np.stack([xs + ox, ys + oy], axis=1).astype(np.int32)
     hull = cv2.convexHull(pts.reshape(-1, 1, 2)).reshape(-1, 2)
-    filled = np.zeros((h, w), dtype=np.uint8)
+    x, y = (int(v) for v in pts.min(axis=0))
+    x1, y1 = (int(v) + 1 for v in pts.max(axis=0))
+    filled = np.zeros((y1 - y, x1 - x), dtype=np.uint8)
     cv2.fillConvexPoly(filled, hull - np.array([x, y], dtype=np.int32), 255)
     # The hull runs through boundary pixel centres, half a pixel inside the region's edge:
     # add that rim (Steiner's formula) so the area compares with a model silhouette.
     centroid, area = polygon_centroid_area(hull)
     area += 0.5 * cv2.arcLength(hull.reshape(-1, 1, 2), True) + np.pi / 4
     hh, ww = mask.shape
-    border = x <= 0 or y <= 0 or x + w >= ww or y + h >= hh
+    border = x <= 0 or y <= 0 or x1 >= ww or y1 >= hh
     return Blob(
         hull=hull.astype(np.float64),
         centroid=centroid,
@@ -103,6 +119,33 @@ def find_blob(hsv: U8, spec: ObjectSpec) -> Blob | None:
         origin=(x, y),
         touches_border=border,
     )
+
+
+def _grow_into_shadow(
+    hsv: U8, spec: ObjectSpec, labels: NDArray[np.int32], stats: NDArray[np.int32], parts: list[int]
+) -> tuple[NDArray[np.bool_], tuple[int, int]]:
+    """The core components plus connected same-colour pixels down to a third of the value
+    floor, inside a window around the core; returns the region and the window's origin."""
+    x0 = int(stats[parts, cv2.CC_STAT_LEFT].min())
+    y0 = int(stats[parts, cv2.CC_STAT_TOP].min())
+    x1 = int((stats[parts, cv2.CC_STAT_LEFT] + stats[parts, cv2.CC_STAT_WIDTH]).max())
+    y1 = int((stats[parts, cv2.CC_STAT_TOP] + stats[parts, cv2.CC_STAT_HEIGHT]).max())
+    m = max(x1 - x0, y1 - y0) // 2 + 2
+    rows = slice(max(y0 - m, 0), y1 + m)
+    cols = slice(max(x0 - m, 0), x1 + m)
+    core = np.isin(labels[rows, cols], parts)
+    floor = max(8, spec.hsv_low[2] // 3)
+    loose = np.asarray(
+        cv2.morphologyEx(
+            color_mask(hsv[rows, cols], spec, value_floor=floor), cv2.MORPH_OPEN, _OPEN
+        ),
+        dtype=np.uint8,
+    )
+    loose[core] = 255
+    _, grown_raw = cv2.connectedComponents(loose, connectivity=8)
+    grown = np.asarray(grown_raw, dtype=np.int32)
+    keep = np.unique(grown[core])
+    return np.isin(grown, keep[keep > 0]), (cols.start, rows.start)
 
 
 def _nearby_parts(labels: NDArray[np.int32], stats: NDArray[np.int32], best: int) -> list[int]:

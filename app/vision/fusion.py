@@ -1,9 +1,11 @@
 """Combine several cameras' estimates of one object into one position.
 
 A weighted mean (weights from each view's pixel footprint at the object and how complete
-its blob was) after gating out views that disagree with the median: an occluded or
-mis-segmented view is usually off by several millimetres in one direction, while good views
-agree to a fraction of a millimetre, so a median-centred gate removes it cleanly.
+its blob was) over the views that agree: good views agree to a fraction of a millimetre,
+while an occluded or mis-segmented view is off by several millimetres in one direction. So
+the consensus is built around the view with the most others within ``gate_m`` (a lone
+outlier can never be it while two good views agree), and views beyond the gate of the
+consensus are dropped.
 """
 
 from __future__ import annotations
@@ -41,13 +43,7 @@ def fuse(
         return None
     xy = np.array([e.position[:2] for _, e in valid])
     w = np.array([e.weight for _, e in valid])
-    keep = np.ones(len(valid), dtype=bool)
-    if len(valid) >= 3:
-        med = np.median(xy, axis=0)
-        r = np.linalg.norm(xy - med, axis=1)
-        keep = r <= max(gate_m, 3.0 * 1.4826 * float(np.median(r)))
-    elif len(valid) == 2 and np.linalg.norm(xy[0] - xy[1]) > 2 * gate_m:
-        keep = w == w.max()  # two views disagree: keep the more trustworthy one
+    keep = _consensus(xy, w, gate_m)
     wk = w[keep]
     fused_xy = (xy[keep] * wk[:, None]).sum(axis=0) / wk.sum()
     kept = [e for (_, e), k in zip(valid, keep, strict=True) if k]
@@ -63,3 +59,25 @@ def fuse(
         spread_m=spread,
         z_from_depth=bool(depth),
     )
+
+
+def _consensus(xy: F64, w: F64, gate_m: float) -> NDArray[np.bool_]:
+    """Which views to keep: those within ``gate_m`` of the weighted mean of the best-supported
+    view's neighbours. With two disagreeing views the more trustworthy one wins; when no two of
+    three or more views agree, all are kept (nothing to tell the outlier by)."""
+    n = len(xy)
+    if n == 1:
+        return np.ones(1, dtype=bool)
+    d = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2)
+    if n == 2:
+        return np.ones(2, dtype=bool) if d[0, 1] <= 2 * gate_m else w == w.max()
+    # Most neighbours within the gate, then the smallest total distance; weights play no
+    # part here, so a confident but wrong view cannot become the centre.
+    support = (d <= gate_m).sum(axis=1)
+    medoid = int(np.lexsort((d.sum(axis=1), -support))[0])
+    near = d[medoid] <= gate_m
+    if near.sum() < 2:
+        return np.ones(n, dtype=bool)
+    centre = (xy[near] * w[near, None]).sum(axis=0) / w[near].sum()
+    keep = np.linalg.norm(xy - centre, axis=1) <= gate_m
+    return keep if keep.any() else near

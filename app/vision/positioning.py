@@ -1,19 +1,19 @@
 """From a blob in one calibrated camera to the object's 3D position.
 
 Why not the ray through the blob centroid to the top-face plane: the blob of a cube is
-its whole silhouette (top face plus one or two side faces), and its centroid lies below the
-top-face centre in the image, by up to a third of the cube's image height — about 5 mm on
-the table for a 3 cm cube seen at 45°. Detecting only the top face would need the faces
-told apart by brightness, which depends on the lighting.
+its whole silhouette (top face plus one or two side faces), and its centroid is not the
+image of the top-face centre. For the simulated rig (3 cm cubes, cameras at 45° elevation)
+that ray lands 9–21 mm from the cube. Detecting only the top face would need the faces told
+apart by brightness, which depends on the lighting.
 
 Instead we use a geometric fact: a cube (any box) is symmetric about its centre, and so
 is its silhouette under an affine camera, whose area centroid is then exactly the image of
 the box centre, whatever the cube's yaw and whichever faces are visible. So the ray goes
 through the silhouette centroid to the plane *half-way up the object* (``height_m / 2``
-above the table). The residual perspective bias (the near half looks bigger; a few tenths
-of a millimetre, more for a disc seen obliquely) is removed by projecting a model of the
-object at the estimate and subtracting the offset between its silhouette centroid and its
-projected centre; two or three fixed-point iterations converge.
+above the table): 0.26–0.37 mm from the truth on the same images. The residual perspective
+bias (the near half looks bigger) is removed by projecting a model of the object at the
+estimate and subtracting the offset between its silhouette centroid and its projected
+centre; two or three fixed-point iterations converge.
 
 With a depth image (uint16 millimetres of z-depth along the optical axis, pixel-aligned with
 the colour image, 0 = no reading), the blob's pixels are back-projected, the top face is
@@ -43,6 +43,7 @@ from app.vision.geometry import (
 F64 = NDArray[np.float64]
 
 _MIN_DEPTH_PIXELS = 20
+_DEPTH_TRUST_M = 0.015
 _AREA_RATIO_LIMITS = (0.4, 2.5)  # outside: the blob is not (mostly) this object
 
 
@@ -62,6 +63,7 @@ class CameraEstimate:
     weight: float
     silhouette_px: F64 | None  # model silhouette at the estimate, for drawing
     rejected: str | None = None
+    depth_note: str | None = None  # why a given depth image was not used
 
 
 def _silhouette(
@@ -132,9 +134,19 @@ def estimate_position(
     """Locate one object from its blob in one camera (see the module docstring for why)."""
     face_h = spec.height_m
     from_depth = False
+    depth_note = None
     if depth_m is not None:
         measured = _depth_face_height(blob, depth_m, cal, camera)
-        if measured is not None:
+        if measured is None:
+            depth_note = "depth ignored: too few depth readings on the object"
+        elif abs(measured - face_h) > _DEPTH_TRUST_M + 0.5 * face_h:
+            # Far from the configured height: a misregistered or wrong depth image is more
+            # likely than a different object, so keep the geometric height.
+            depth_note = (
+                f"depth ignored: face measured {1000 * measured:.0f} mm above the table, "
+                f"height_m says {1000 * face_h:.0f} mm; is the depth aligned and in mm?"
+            )
+        else:
             face_h, from_depth = measured, True
     centre_h = max(0.5 * face_h if spec.kind == "box" else face_h, 0.0)
 
@@ -182,6 +194,7 @@ def estimate_position(
         weight=quality / sigma**2,
         silhouette_px=sil,
         rejected=rejected,
+        depth_note=depth_note,
     )
 
 

@@ -91,12 +91,20 @@ class CameraReport:
         return self.calibration.reprojection_error_px
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "name": self.name,
             "reprojection_error_px": round(self.reprojection_error_px, 4),
             "position_m": [round(float(v), 5) for v in self.calibration.base_T_cam[:3, 3]],
             "objects": {k: d.status for k, d in self.detections.items()},
         }
+        notes = {
+            k: d.estimate.depth_note
+            for k, d in self.detections.items()
+            if d.estimate is not None and d.estimate.depth_note
+        }
+        if notes:
+            out["depth_notes"] = notes
+        return out
 
 
 @dataclass(frozen=True)

@@ -31,11 +31,14 @@ def test_same_seed_same_images_other_seed_differs() -> None:
 
 
 def test_rendering_four_cameras_is_fast() -> None:
+    # CPU time, best of three: wall time is at the mercy of whatever else runs on the box.
     render_rig(Scene(), seed=0)  # warm up
-    t0 = time.perf_counter()
-    render_rig(Scene(), seed=0)
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 2.0, f"rendering four cameras took {elapsed:.2f} s"
+    times = []
+    for _ in range(3):
+        t0 = time.process_time()
+        render_rig(Scene(), seed=0)
+        times.append(time.process_time() - t0)
+    assert min(times) < 1.5, f"rendering four cameras took {min(times):.2f} s of CPU"
 
 
 def test_depth_is_z_depth_of_table_and_cube_top() -> None:

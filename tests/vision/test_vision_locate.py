@@ -105,6 +105,20 @@ def test_object_not_seen_is_missing_and_the_rest_located(
     assert result.to_json()["missing"] == ["item_2"]
 
 
+def test_implausible_depth_is_ignored_with_a_note(
+    scene: Scene, default_views: list[RenderedView], kit: SimpleNamespace
+) -> None:
+    # a depth scaled 10 % too large puts the faces far from their configured heights
+    views = [
+        dataclasses.replace(v, depth_mm=(v.depth_mm * 1.1).astype(np.uint16)) for v in default_views
+    ]
+    result = locate(kit.inputs(views))
+    kit.assert_accurate(result, scene, check_z=True, label="bad depth")
+    assert not any(p.z_from_depth for p in result.objects.values())
+    notes = result.to_json()["cameras"][0]["depth_notes"]
+    assert "depth ignored" in notes["item_1"] and "aligned" in notes["item_1"]
+
+
 def test_unreadable_images(default_views: list[RenderedView]) -> None:
     view = default_views[0]
     with pytest.raises(ImageReadError, match=r"cannot decode image junk\.png"):

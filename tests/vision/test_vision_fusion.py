@@ -1,0 +1,70 @@
+"""Fusion of several cameras' estimates: consensus, outlier rejection, weights."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from app.vision.fusion import fuse
+from app.vision.positioning import CameraEstimate
+
+
+def _est(
+    x: float, y: float, *, w: float = 1.0, z: float = 0.67, depth: bool = False
+) -> CameraEstimate:
+    return CameraEstimate(
+        position=np.array([x, y, z]),
+        face_height_m=0.03,
+        z_from_depth=depth,
+        sigma_m=1e-3,
+        area_ratio=1.0,
+        weight=w,
+        silhouette_px=None,
+    )
+
+
+def test_one_view_off_by_millimetres_is_dropped() -> None:
+    views = [_est(0.1, 0.1), _est(0.1003, 0.1), _est(0.1, 0.0998), _est(0.107, 0.1, w=5.0)]
+    fused = fuse(list(enumerate(views)))
+    assert fused is not None
+    assert fused.dropped == (3,) and fused.used == (0, 1, 2)
+    assert np.hypot(*(fused.position[:2] - (0.1001, 0.09993))) < 1e-4
+
+
+def test_two_disagreeing_views_keep_the_more_trusted() -> None:
+    fused = fuse([(0, _est(0.0, 0.0, w=1.0)), (1, _est(0.01, 0.0, w=3.0))])
+    assert fused is not None and fused.used == (1,) and fused.position[0] == 0.01
+
+
+def test_no_agreement_keeps_everything_and_reports_the_spread() -> None:
+    fused = fuse([(0, _est(0.0, 0.0)), (1, _est(0.01, 0.0)), (2, _est(0.0, 0.01))])
+    assert fused is not None and fused.used == (0, 1, 2) and fused.spread_m > 0.005
+
+
+def test_rejected_views_and_depth_z() -> None:
+    bad = CameraEstimate(**{**_est(0.5, 0.5).__dict__, "rejected": "cut off by the image border"})
+    fused = fuse([(0, bad), (1, _est(0.0, 0.0, z=0.67)), (2, _est(0.0, 0.0, z=0.671, depth=True))])
+    assert fused is not None and fused.used == (1, 2)
+    assert fused.z_from_depth and fused.position[2] == 0.671
+    assert fuse([(0, bad)]) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    good=st.lists(
+        st.tuples(st.floats(-4e-4, 4e-4), st.floats(-4e-4, 4e-4)), min_size=3, max_size=6
+    ),
+    off=st.floats(0.004, 0.05),
+    angle=st.floats(0, 2 * np.pi),
+    weight=st.floats(0.1, 20.0),
+)
+def test_a_single_outlier_never_moves_the_result(
+    good: list[tuple[float, float]], off: float, angle: float, weight: float
+) -> None:
+    views = [_est(0.2 + dx, -0.1 + dy) for dx, dy in good]
+    outlier = _est(0.2 + off * np.cos(angle), -0.1 + off * np.sin(angle), w=weight)
+    fused = fuse(list(enumerate([*views, outlier])))
+    assert fused is not None
+    assert fused.dropped == (len(views),)
+    assert np.hypot(*(fused.position[:2] - (0.2, -0.1))) < 5e-4
