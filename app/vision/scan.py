@@ -22,7 +22,7 @@ from app.vision.annotate import annotate
 from app.vision.calibration import Calibration, calibrate
 from app.vision.camera_file import CameraFile, dumps_compact, parse_camera_file
 from app.vision.detection import Blob, find_blob, to_hsv
-from app.vision.errors import ImageReadError
+from app.vision.errors import ImageReadError, VisionError
 from app.vision.fusion import FusedPosition, fuse
 from app.vision.images import decode_depth, decode_image
 from app.vision.positioning import CameraEstimate, estimate_position
@@ -181,7 +181,7 @@ def locate(cameras: Sequence[CameraInput]) -> ScanResult:
             message names the camera and what to fix.
     """
     if not cameras:
-        raise ValueError("locate needs at least one camera")
+        raise VisionError("no cameras given: need at least one camera file with its image")
     reports: list[CameraReport] = []
     per_object: dict[str, list[tuple[int, CameraEstimate]]] = {}
     names: list[str] = []

@@ -16,7 +16,7 @@ import pytest
 from app.sim.cameras import Lighting, RenderedView, default_rig, render_rig
 from app.sim.scene import Scene
 from app.vision.camera_file import Intrinsics
-from app.vision.errors import ImageReadError
+from app.vision.errors import ImageReadError, VisionError
 from app.vision.scan import CameraInput, annotate, apply_to_scene, locate, scan_simulated
 
 
@@ -121,6 +121,8 @@ def test_implausible_depth_is_ignored_with_a_note(
 
 def test_unreadable_images(default_views: list[RenderedView]) -> None:
     view = default_views[0]
+    with pytest.raises(VisionError, match="no cameras given"):
+        locate([])
     with pytest.raises(ImageReadError, match=r"cannot decode image junk\.png"):
         locate([CameraInput(camera=view.camera_file, image=b"\x89PNG garbage", name="junk.png")])
     with pytest.raises(ImageReadError, match="cannot decode depth image"):
