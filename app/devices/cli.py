@@ -1,0 +1,159 @@
+"""``sgm hardware``: a fake microcontroller to try the console without a robot, and a link check.
+
+``sgm hardware fake-mcu`` prints the pty path on its first line (then runs until Ctrl-C), so
+``sgm serve --robot hardware --serial /dev/pts/N --mocap-udp 127.0.0.1:9870`` can be tried end
+to end. ``sgm hardware check`` opens a real (or fake) robot, holds it still for a few seconds
+and prints what arrived: the first thing to run when a lab connects its own firmware.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from app.sim.robot import MotorCommand
+
+
+def _error(message: str) -> Exception:
+    from app.cli import CliError
+
+    return CliError(message)
+
+
+def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
+    p = sub.add_parser("hardware", help="the real robot: fake microcontroller, link check")
+    cmds = p.add_subparsers(dest="hardware_command", required=True, metavar="COMMAND")
+
+    f = cmds.add_parser("fake-mcu", help="simulate the microcontroller on a pty (prints its path)")
+    f.add_argument("--mocap-udp", default="127.0.0.1:9870", help="send tip datagrams here")
+    f.add_argument("--no-mocap", action="store_true", help="do not send tip datagrams")
+    f.add_argument("--base-T-mocap", metavar="JSON", help="tracker frame (default: the base)")
+    f.add_argument("--mocap-scale", type=float, default=1.0, help="tracker unit in m")
+    f.add_argument("--mocap-noise", type=float, default=0.0005, help="tip noise, m")
+    f.add_argument("--telemetry-hz", type=float, default=100.0)
+    f.add_argument("--scene", help="scene file (JSON): start pose and table height")
+    f.add_argument("--seconds", type=float, default=math.inf, help="stop after S seconds")
+    f.set_defaults(func=_fake_mcu)
+
+    c = cmds.add_parser("check", help="hold the robot still and report telemetry and mocap rates")
+    c.add_argument("--serial", required=True, help="/dev/ttyUSB0, a pty path or loop://")
+    c.add_argument("--baud", type=int, default=115200)
+    c.add_argument("--mocap-udp", default="0.0.0.0:9870", help="listen for tip datagrams here")
+    c.add_argument("--base-T-mocap", metavar="JSON", help="tracker-to-base transform file")
+    c.add_argument("--mocap-scale", type=float, default=1.0, help="tracker unit in m")
+    c.add_argument("--seconds", type=float, default=2.0)
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.set_defaults(func=_check)
+
+
+def _fake_mcu(args: argparse.Namespace) -> int:
+    from app.devices.fake_mcu import FakeMcu
+    from app.devices.mocap import MocapError, load_transform, parse_address
+    from app.sim.scene import load_scene
+
+    try:
+        scene = load_scene(args.scene) if args.scene else None
+        transform = load_transform(args.base_T_mocap) if args.base_T_mocap else None
+        target = None if args.no_mocap else parse_address(args.mocap_udp)
+        mcu = FakeMcu(
+            scene=scene,
+            telemetry_hz=args.telemetry_hz,
+            mocap_to=target,
+            mocap_noise_m=args.mocap_noise,
+            base_T_mocap=transform,
+            scale=args.mocap_scale,
+        )
+    except (MocapError, ValueError, OSError) as exc:
+        raise _error(str(exc).splitlines()[0]) from None
+    with mcu:
+        print(mcu.port, flush=True)
+        where = "no mocap" if target is None else f"tip datagrams to udp {target[0]}:{target[1]}"
+        print(
+            f"fake microcontroller on {mcu.port} ({where}); try: sgm serve --robot hardware "
+            f"--serial {mcu.port} --mocap-udp {args.mocap_udp}",
+            file=sys.stderr,
+            flush=True,
+        )
+        end = time.monotonic() + args.seconds
+        while time.monotonic() < end:
+            time.sleep(min(0.2, max(end - time.monotonic(), 0.0)))
+    return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    from app.devices.hardware import HardwareError, open_hardware
+    from app.devices.mocap import MocapError, UdpTipSource
+
+    try:
+        robot = open_hardware(
+            serial_url=args.serial,
+            baudrate=args.baud,
+            mocap_udp=args.mocap_udp,
+            base_T_mocap_file=args.base_T_mocap,
+            mocap_scale=args.mocap_scale,
+        )
+    except (HardwareError, MocapError) as exc:
+        raise _error(str(exc)) from None
+    with robot:
+        try:
+            obs = robot.reset()
+        except HardwareError as exc:
+            raise _error(str(exc)) from None
+        start_tel = robot.stats.telemetry
+        start_mocap = tips.received if isinstance(tips := robot.tip_source, UdpTipSource) else 0
+        start = time.monotonic()
+        faults = 0
+        n = max(1, round(args.seconds * 100))
+        for k in range(n):
+            obs = robot.step(MotorCommand.hold(), gripper_on=False, dt=0.01)
+            faults += not robot.healthy
+            time.sleep(max(0.0, start + (k + 1) * 0.01 - time.monotonic()))
+        elapsed = time.monotonic() - start
+        s = robot.stats
+        tips = robot.tip_source
+        mocap = tips.received if isinstance(tips, UdpTipSource) else 0
+        result = {
+            "serial": args.serial,
+            "telemetry_hz": (s.telemetry - start_tel) / elapsed,
+            "telemetry_missed": s.telemetry_missed,
+            "mocap_hz": (mocap - start_mocap) / elapsed,
+            "bad_lines": s.bad_lines,
+            "mcu_errors": [f"{e.code} {e.text}" for e in robot.errors],
+            "unhealthy_steps": faults,
+            "fault": robot.fault,
+            "tip": list(obs.tip),
+            "length_m": obs.length,
+            "pressure_pa": obs.pressure,
+        }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:>17}: {value}")
+    return 0 if faults == 0 else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m app.devices.cli hardware ...``: the same commands without the main CLI."""
+    from app.cli import CliError
+
+    parser = argparse.ArgumentParser(prog="sgm")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except CliError as exc:
+        print(f"sgm hardware: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

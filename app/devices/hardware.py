@@ -1,0 +1,316 @@
+"""The real robot behind :class:`~app.devices.base.RobotBackend`: a serial link and a tip source.
+
+Motor commands go to the microcontroller as protocol lines (:mod:`app.devices.link`), telemetry
+(motor angles, everted length, pressure) comes back on the same line, and the tip position
+comes from motion capture (:mod:`app.devices.mocap`). ``step`` never waits: it drains what the
+serial port already holds, writes one command and returns the newest observation. When the
+tip or the telemetry goes stale the backend commands zero velocities and says why in
+:attr:`HardwareRobot.fault`; the controller keeps running and the robot resumes by itself
+once fresh data arrives.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import serial
+
+from app.devices import link
+from app.devices.base import RobotBackend
+from app.devices.mocap import TipSource, UdpTipSource, load_transform, parse_address
+from app.sim.robot import MotorCommand
+from app.sim.scene import Scene
+from app.sim.world import Observation
+
+log = logging.getLogger("sgm.hardware")
+
+Vec3 = tuple[float, float, float]
+_READ_MAX = 4096  # bytes drained per step at most (~35 lines)
+
+
+class HardwareError(RuntimeError):
+    """The hardware is missing or misbehaving; the message says what to check."""
+
+
+@dataclass(slots=True)
+class LinkStats:
+    """Counters for the health panel and the logs."""
+
+    commands_sent: int = 0
+    write_dropped: int = 0  # the OS buffer was full (the MCU stopped reading)
+    telemetry: int = 0
+    telemetry_missed: int = 0  # sequence-number gaps
+    bad_lines: int = 0  # checksum, format or range errors, and overlong garbage
+    mcu_errors: int = 0
+    held_steps: int = 0  # steps that sent zero velocities because of a fault
+    clamped: int = 0  # commands beyond the protocol's limits, saturated
+
+
+def _clamp(v: float, limit: float) -> float:
+    return max(-limit, min(limit, v))
+
+
+class HardwareRobot(RobotBackend):
+    """The physical robot over ``serial_url`` with the tip from ``tip_source``.
+
+    ``serial_url`` is anything ``serial.serial_for_url`` opens: ``/dev/ttyUSB0``, a pty path,
+    ``loop://``. The backend owns the port and the tip source and closes both in :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        *,
+        serial_url: str,
+        tip_source: TipSource,
+        baudrate: int = 115200,
+        scene: Scene | None = None,
+        reset_timeout_s: float = 1.0,
+        tip_stale_s: float = 0.05,
+        telemetry_stale_s: float = 0.1,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.serial_url = serial_url
+        self.baudrate = baudrate
+        self.tip_source = tip_source
+        self.scene = scene or Scene()
+        self.reset_timeout_s = reset_timeout_s
+        self.tip_stale_s = tip_stale_s
+        self.telemetry_stale_s = telemetry_stale_s
+        self._clock = clock
+        try:
+            self._port = serial.serial_for_url(
+                serial_url, baudrate=baudrate, timeout=0, write_timeout=0
+            )
+        except (serial.SerialException, ValueError) as exc:
+            raise HardwareError(
+                f"cannot open the serial port {serial_url}: {exc} "
+                "(is the microcontroller plugged in, and are you in the 'dialout' group?)"
+            ) from None
+        self._lines = link.LineBuffer()
+        self.stats = LinkStats()
+        self.errors: deque[link.McuError] = deque(maxlen=32)
+        self._seq = 0
+        self._telemetry: link.Telemetry | None = None
+        self._telemetry_at = -math.inf
+        self._t0 = clock()
+        self._tip: Vec3 = self.scene.start_tip
+        self._items: tuple[Vec3, ...] = ()
+        self.fault: str | None = "not reset yet"
+
+    # -- health ----------------------------------------------------------------------------
+    @property
+    def healthy(self) -> bool:
+        """True while both the tip and the telemetry are fresh (then commands go through)."""
+        return self.fault is None
+
+    def _check(self, now: float) -> str | None:
+        sample = self.tip_source.latest()
+        tip_age = math.inf if sample is None else now - sample[0]
+        tel_age = now - self._telemetry_at
+        problems = []
+        if tip_age > self.tip_stale_s:
+            problems.append(
+                f"tip stale: no sample from {self.tip_source.describe()} for "
+                + (f"{1000 * tip_age:.0f} ms" if math.isfinite(tip_age) else "ever")
+                + f" (limit {1000 * self.tip_stale_s:.0f} ms)"
+            )
+        if tel_age > self.telemetry_stale_s:
+            problems.append(
+                f"telemetry stale: nothing from {self.serial_url} for "
+                + (f"{1000 * tel_age:.0f} ms" if math.isfinite(tel_age) else "ever")
+                + f" (limit {1000 * self.telemetry_stale_s:.0f} ms)"
+            )
+        if sample is not None:
+            self._tip = sample[1]
+        return "; ".join(problems) or None
+
+    # -- serial ----------------------------------------------------------------------------
+    def _write(self, msg: link.Message) -> None:
+        data = link.encode(msg)
+        try:
+            n = self._port.write(data)
+        except serial.SerialException as exc:
+            self.stats.write_dropped += 1
+            log.warning("serial write failed on %s: %s", self.serial_url, exc)
+            return
+        if n is not None and n < len(data):
+            # the OS buffer is full; the MCU sees a truncated line and drops it by its CRC
+            self.stats.write_dropped += 1
+        self._seq = (self._seq + 1) % link.SEQ_MOD
+
+    def _drain(self, now: float) -> None:
+        """Parse every complete line the port holds; never blocks, never raises on garbage."""
+        try:
+            data = self._port.read(min(self._port.in_waiting, _READ_MAX))
+        except (serial.SerialException, OSError) as exc:
+            self.stats.bad_lines += 1
+            log.warning("serial read failed on %s: %s", self.serial_url, exc)
+            return
+        if not data:
+            return
+        before = self._lines.overlong
+        lines = self._lines.feed(data)
+        self.stats.bad_lines += self._lines.overlong - before
+        for raw in lines:
+            try:
+                msg = link.decode(raw)
+            except link.LinkError as exc:
+                self.stats.bad_lines += 1
+                log.debug("dropped line %r: %s", raw[:40], exc)
+                continue
+            if isinstance(msg, link.Telemetry):
+                if self._telemetry is not None:
+                    self.stats.telemetry_missed += link.seq_gap(self._telemetry.seq, msg.seq)
+                self._telemetry = msg
+                self._telemetry_at = now
+                self.stats.telemetry += 1
+            elif isinstance(msg, link.McuError):
+                self.stats.mcu_errors += 1
+                self.errors.append(msg)
+                log.warning("microcontroller error %d: %s", msg.code, msg.text)
+            else:  # a command echoed back (loopback, or a terminal with echo on)
+                self.stats.bad_lines += 1
+
+    # -- RobotBackend ----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> Observation:
+        """Stop the motors and wait for fresh telemetry and a fresh tip (blocks, at most
+        ``reset_timeout_s``). ``seed`` means nothing to the real robot and is ignored."""
+        if scene is not None:
+            self.scene = scene
+        self._items = tuple(self.scene.item_center(i) for i in range(len(self.scene.items)))
+        self._drain(self._clock())  # whatever queued up before the reset is old
+        self._telemetry_at = -math.inf
+        start = self._clock()
+        self._write(link.Stop(self._seq))
+        deadline = start + self.reset_timeout_s
+        while True:
+            now = self._clock()
+            self._drain(now)
+            sample = self.tip_source.latest()
+            tip_ok = sample is not None and sample[0] >= start
+            tel_ok = self._telemetry_at >= start
+            if tip_ok and tel_ok:
+                break
+            if now >= deadline:
+                raise HardwareError(self._missing(tel_ok=tel_ok, tip_ok=tip_ok))
+            time.sleep(0.002)
+        self._t0 = now
+        self.fault = self._check(now)
+        return self._observe(now)
+
+    def _missing(self, *, tel_ok: bool, tip_ok: bool) -> str:
+        s = f"{self.reset_timeout_s:.1f} s"
+        parts = []
+        if not tel_ok:
+            hint = "check the cable, the baud rate"
+            parts.append(
+                f"no telemetry from {self.serial_url} within {s}: {hint} ({self.baudrate}) "
+                "and that the firmware runs"
+            )
+        if not tip_ok:
+            parts.append(
+                f"no tip position from {self.tip_source.describe()} within {s}: check that "
+                "the motion capture streams to this address and sees the tip marker"
+            )
+        return "; ".join(parts)
+
+    def step(self, cmd: MotorCommand, *, gripper_on: bool, dt: float) -> Observation:
+        """Send ``cmd`` (or zero velocities while unhealthy) and return the newest observation."""
+        now = self._clock()
+        self._drain(now)
+        self.fault = self._check(now)
+        values = (cmd.s1, cmd.s2, cmd.s3, cmd.reel)
+        if self.fault is None and not all(math.isfinite(v) for v in values):
+            self.fault = f"non-finite motor command {values}"
+        if self.fault is not None:
+            self.stats.held_steps += 1
+            out = link.Command(self._seq, 0.0, 0.0, 0.0, 0.0, gripper_on)
+        else:
+            m, r = link.MOTOR_MAX_RAD_S, link.REEL_MAX_M_S
+            out = link.Command(
+                self._seq,
+                _clamp(cmd.s1, m),
+                _clamp(cmd.s2, m),
+                _clamp(cmd.s3, m),
+                _clamp(cmd.reel, r),
+                gripper_on,
+            )
+            if max(abs(cmd.s1), abs(cmd.s2), abs(cmd.s3)) > m or abs(cmd.reel) > r:
+                self.stats.clamped += 1
+        self._write(out)
+        self.stats.commands_sent += 1
+        return self._observe(now)
+
+    def _observe(self, now: float) -> Observation:
+        tel = self._telemetry
+        return Observation(
+            t=now - self._t0,
+            tip=self._tip,
+            tip_true=self._tip,  # no ground truth on the real robot: the best estimate
+            pressure=tel.pressure_pa if tel is not None else math.nan,
+            holding=None,  # the real system has no grasp sensor
+            items=self._items,  # measured once before the trial
+            wrinkle=math.nan,
+            length=tel.reel_m if tel is not None else math.nan,
+        )
+
+    @property
+    def telemetry(self) -> link.Telemetry | None:
+        """The newest telemetry line (motor angles, length, pressure, MCU clock)."""
+        return self._telemetry
+
+    def close(self) -> None:
+        """Stop the motors, then release the port and the tip source."""
+        if self._port.is_open:
+            try:
+                self._write(link.Stop(self._seq))
+                self._port.flush()
+            except (serial.SerialException, OSError, TimeoutError):
+                pass
+            self._port.close()
+        self.tip_source.close()
+
+    def __enter__(self) -> HardwareRobot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_hardware(
+    *,
+    serial_url: str,
+    baudrate: int = 115200,
+    mocap_udp: str = "0.0.0.0:9870",
+    base_T_mocap_file: str | None = None,
+    mocap_scale: float = 1.0,
+    scene: Scene | None = None,
+    tip_stale_s: float = 0.05,
+    telemetry_stale_s: float = 0.1,
+    reset_timeout_s: float = 1.0,
+) -> HardwareRobot:
+    """The hardware backend from the console's settings (the port and the UDP listener open
+    here; nothing is sent until :meth:`HardwareRobot.reset`)."""
+    transform = load_transform(base_T_mocap_file) if base_T_mocap_file else None
+    host, port = parse_address(mocap_udp)
+    tips = UdpTipSource(
+        host, port, base_T_mocap=transform, timeout_s=tip_stale_s, scale=mocap_scale
+    )
+    try:
+        return HardwareRobot(
+            serial_url=serial_url,
+            tip_source=tips,
+            baudrate=baudrate,
+            scene=scene,
+            reset_timeout_s=reset_timeout_s,
+            tip_stale_s=tip_stale_s,
+            telemetry_stale_s=telemetry_stale_s,
+        )
+    except HardwareError:
+        tips.close()
+        raise
