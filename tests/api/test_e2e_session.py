@@ -10,16 +10,19 @@ import json
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import httpx
 import pytest
-from conftest import LiveServer
 
 from app.client import run_simulated_operator
 from app.control.paradigms import SLUGS
 from app.sim.scene import Scene
 from app.study.metrics import compute
 from app.study.samples import from_csv
+
+if TYPE_CHECKING:
+    from conftest import LiveServer  # the fixture's type (tests/conftest.py)
 
 # one cube next to its target, the tip starting just above: each trial takes a few seconds
 COMPACT = {

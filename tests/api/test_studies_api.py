@@ -4,15 +4,18 @@ import io
 import json
 import time
 import zipfile
+from typing import TYPE_CHECKING
 
 import httpx
-from conftest import LiveServer
 from mcap.reader import make_reader
 
 from app.control.paradigms import SLUGS
 from app.sim.scene import Scene
 from app.study.metrics import compute
 from app.study.samples import from_csv
+
+if TYPE_CHECKING:
+    from conftest import LiveServer  # the fixture's type (tests/conftest.py)
 
 POST = ("difficulty", "perceived_control", "engagement", "interactivity", "enjoyment")
 

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import httpx
 import pytest
-from conftest import LiveServer
 from playwright.sync_api import Browser, expect, sync_playwright
+
+if TYPE_CHECKING:
+    from conftest import LiveServer  # the fixture's type (tests/conftest.py)
 
 ARGS = [
     "--headless=new",
