@@ -43,3 +43,9 @@ class Settings(BaseSettings):
     queue_frames: int = Field(default=8, ge=1, description="per-client queue, drop-oldest")
     static_dir: str | None = Field(default=None, description="default: the repo's static/")
     seed: int = Field(default=0, description="simulator seed of the first trial")
+    studies_dir: str = Field(
+        default="var/studies", description="finished studies shown by the console"
+    )
+    questionnaire_dir: str | None = Field(
+        default=None, description="extra questionnaire files (JSON) besides the built-in ones"
+    )

@@ -37,9 +37,8 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
     with ProcessPoolExecutor(max_workers=workers) as pool:
         total = sum(s for s, _ in pool.map(_trial, batch, chunksize=2))
     elapsed = time.perf_counter() - t0
-    rows.append(
-        (f"{len(batch)} runs on {workers} processes, aggregate real-time factor", f"{total / elapsed:.0f}x")
-    )
+    label = f"{len(batch)} runs on {workers} processes, aggregate real-time factor"
+    rows.append((label, f"{total / elapsed:.0f}x"))
     return rows
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,6 +22,7 @@ from fastapi import Depends, FastAPI, Request
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.config import Settings
 from app.control.paradigms import PRESETS, Paradigm
 from app.sim.scene import Scene
 from app.study.db import (
@@ -444,14 +444,14 @@ class StudyService:
         return session_zip(ss, trials, self.list_responses(session_id))
 
 
-def install(app: FastAPI, runtime: RuntimeHooks, settings: object) -> StudyService:
+def install(app: FastAPI, runtime: RuntimeHooks, settings: Settings) -> StudyService:
     """Attach the study service to the app (``app.state.study``); create_app calls this.
 
     The database is ``settings.database_url``; extra questionnaire instruments come from
-    ``settings.questionnaire_dir`` or the ``SGM_QUESTIONNAIRE_DIR`` environment variable.
+    ``settings.questionnaire_dir`` (``SGM_QUESTIONNAIRE_DIR``).
     """
-    url = str(getattr(settings, "database_url", "sqlite:///var/sgm.sqlite"))
-    extra = getattr(settings, "questionnaire_dir", None) or os.environ.get("SGM_QUESTIONNAIRE_DIR")
+    url = settings.database_url
+    extra = settings.questionnaire_dir
     service = StudyService(
         session_factory(make_engine(url)),
         runtime,

@@ -92,6 +92,17 @@ def add_parser(subparsers: argparse._SubParsersAction[Any]) -> None:
         help="aligned depth of the preceding --camera",
     )
     loc.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    loc.add_argument(
+        "--write-scene",
+        metavar="OUT.json",
+        type=Path,
+        help="write a scene file with the located items and targets (for sgm simulate --scene)",
+    )
+    loc.add_argument(
+        "--scene",
+        type=Path,
+        help="with --write-scene: the scene to update (default: the standard layout)",
+    )
     loc.set_defaults(func=_cmd_locate)
 
     sim = sub.add_parser(
@@ -141,6 +152,15 @@ def _cmd_locate(args: argparse.Namespace) -> int:
         result = locate(inputs)
     except VisionError as exc:
         return _fail(str(exc))
+    if args.write_scene is not None:
+        from app.sim.scene import Scene, load_scene, save_scene
+        from app.vision.scan import apply_to_scene
+
+        try:
+            base = load_scene(args.scene) if args.scene else Scene()
+            save_scene(apply_to_scene(base, result), args.write_scene)
+        except (OSError, ValueError) as exc:
+            return _fail(f"cannot write the scene: {str(exc).splitlines()[0]}")
     if args.json:
         print(result.dumps())
     else:

@@ -11,3 +11,7 @@ ROUTERS: list[APIRouter] = [health.router, scene.router, paradigm.router]
 from app.api.routes import participants, questionnaires, sessions, trials  # noqa: E402
 
 ROUTERS += [participants.router, sessions.router, trials.router, questionnaires.router]
+
+from app.api.routes import studies, workspace  # noqa: E402
+
+ROUTERS += [studies.router, workspace.router]

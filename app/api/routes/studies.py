@@ -15,9 +15,8 @@ router = APIRouter(prefix="/api/studies", tags=["studies"])
 
 
 def get_studies_dir(settings: SettingsDep) -> Path:
-    """``Settings.studies_dir`` when the settings have it, else ``$SGM_STUDIES_DIR``/var/studies."""
-    configured = getattr(settings, "studies_dir", None)
-    return Path(configured) if configured else reports.default_dir()
+    """``Settings.studies_dir`` (``SGM_STUDIES_DIR``, default var/studies)."""
+    return Path(settings.studies_dir)
 
 
 StudiesDir = Annotated[Path, Depends(get_studies_dir)]
