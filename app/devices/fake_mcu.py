@@ -3,9 +3,10 @@
 It speaks the firmware's side of :mod:`app.devices.link` on a pty (``os.openpty``): it applies
 each ``C`` line's motor velocities to :func:`app.sim.robot.step` in real time, answers with
 ``T`` telemetry at its own rate, stops the motors when commands stop coming (the watchdog a
-real firmware needs), and optionally streams the simulated tip as motion-capture datagrams,
-so that :class:`~app.devices.hardware.HardwareRobot` and the whole console can be exercised
-without a robot. ``sgm hardware fake-mcu`` runs one and prints the pty path.
+real firmware needs, armed by the first line it receives), and optionally streams the simulated
+tip as motion-capture datagrams, so that :class:`~app.devices.hardware.HardwareRobot` and the
+whole console can be exercised without a robot. ``sgm hardware fake-mcu`` runs one and prints
+the pty path.
 """
 
 from __future__ import annotations
@@ -201,7 +202,7 @@ class FakeMcu:
             now = self._clock()
             for raw in lines.feed(data):
                 self._handle(raw, now)
-            if now - self._last_cmd_at > self.watchdog_s:
+            if self.received and now - self._last_cmd_at > self.watchdog_s:
                 if not tripped:
                     tripped = True
                     self.watchdog_trips += 1

@@ -83,8 +83,14 @@ class HardwareRobot(RobotBackend):
         self.telemetry_stale_s = telemetry_stale_s
         self._clock = clock
         try:
+            # a device path gets non-blocking writes (a full OS buffer drops the line rather
+            # than stalling the loop); URL handlers (loop://, socket://) emulate the baud
+            # rate on a zero write timeout, so they get their own default
             self._port = serial.serial_for_url(
-                serial_url, baudrate=baudrate, timeout=0, write_timeout=0
+                serial_url,
+                baudrate=baudrate,
+                timeout=0,
+                write_timeout=None if "://" in serial_url else 0,
             )
         except (serial.SerialException, ValueError) as exc:
             raise HardwareError(
@@ -183,7 +189,10 @@ class HardwareRobot(RobotBackend):
         if scene is not None:
             self.scene = scene
         self._items = tuple(self.scene.item_center(i) for i in range(len(self.scene.items)))
-        self._drain(self._clock())  # whatever queued up before the reset is old
+        for _ in range(64):  # whatever queued up before the reset is old
+            if not self._port.in_waiting:
+                break
+            self._drain(self._clock())
         self._telemetry_at = -math.inf
         start = self._clock()
         self._write(link.Stop(self._seq))
@@ -225,8 +234,9 @@ class HardwareRobot(RobotBackend):
         self._drain(now)
         self.fault = self._check(now)
         values = (cmd.s1, cmd.s2, cmd.s3, cmd.reel)
-        if self.fault is None and not all(math.isfinite(v) for v in values):
-            self.fault = f"non-finite motor command {values}"
+        if not all(math.isfinite(v) for v in values):
+            bad = f"non-finite motor command {values}: holding still"
+            self.fault = bad if self.fault is None else f"{self.fault}; {bad}"
         if self.fault is not None:
             self.stats.held_steps += 1
             out = link.Command(self._seq, 0.0, 0.0, 0.0, 0.0, gripper_on)
@@ -258,6 +268,11 @@ class HardwareRobot(RobotBackend):
             wrinkle=math.nan,
             length=tel.reel_m if tel is not None else math.nan,
         )
+
+    @property
+    def next_seq(self) -> int:
+        """The sequence number the next line to the MCU will carry."""
+        return self._seq
 
     @property
     def telemetry(self) -> link.Telemetry | None:

@@ -1,0 +1,261 @@
+"""HardwareRobot against the fake microcontroller over a real pty and real UDP mocap datagrams."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+
+from app.control.lowlevel import ControlGains, ControlState, control_step
+from app.devices import link
+from app.devices.fake_mcu import FakeMcu
+from app.devices.hardware import HardwareError, HardwareRobot
+from app.devices.mocap import UdpTipSource
+from app.sim.robot import MotorCommand
+from app.sim.scene import Scene
+from app.sim.world import Observation
+
+# tracker frame z up, origin on the floor 0.76 m below the base, offset a little in x, y
+BASE_T_MOCAP = np.array(
+    [
+        [1.0, 0.0, 0.0, 0.03],
+        [0.0, -1.0, 0.0, 0.02],
+        [0.0, 0.0, -1.0, 0.76],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+)
+DT = 0.01
+Vec3 = tuple[float, float, float]
+
+
+class Rig:
+    """A fake MCU on a pty streaming mocap to a UDP source, and the backend on top."""
+
+    def __init__(
+        self, *, mocap: bool = True, telemetry: bool = True, reset_timeout_s: float = 1.0
+    ) -> None:
+        self.tips = UdpTipSource("127.0.0.1", 0, base_T_mocap=BASE_T_MOCAP, scale=0.001)
+        self.mcu = FakeMcu(
+            mocap_to=self.tips.address if mocap else None,
+            base_T_mocap=BASE_T_MOCAP,
+            scale=0.001,  # the tracker speaks millimetres
+            mocap_noise_m=0.0003,
+        ).start()
+        self.mcu.telemetry_enabled = telemetry
+        self.robot = HardwareRobot(
+            serial_url=self.mcu.port, tip_source=self.tips, reset_timeout_s=reset_timeout_s
+        )
+        self._next = time.monotonic()
+
+    def step(self, cmd: MotorCommand, *, gripper_on: bool = False) -> Observation:
+        """One control period at 100 Hz in real time (absolute deadlines)."""
+        self._next += DT
+        time.sleep(max(0.0, self._next - time.monotonic()))
+        return self.robot.step(cmd, gripper_on=gripper_on, dt=DT)
+
+    def restart_clock(self) -> None:
+        self._next = time.monotonic()
+
+    def close(self) -> None:
+        self.robot.close()
+        self.mcu.stop()
+
+
+@pytest.fixture
+def rig_factory() -> Iterator[Callable[..., Rig]]:
+    rigs: list[Rig] = []
+
+    def make(*, mocap: bool = True, telemetry: bool = True, reset_timeout_s: float = 1.0) -> Rig:
+        r = Rig(mocap=mocap, telemetry=telemetry, reset_timeout_s=reset_timeout_s)
+        rigs.append(r)
+        return r
+
+    yield make
+    for r in rigs:
+        r.close()
+
+
+@pytest.fixture
+def rig(rig_factory: Callable[..., Rig]) -> Rig:
+    return rig_factory()
+
+
+def _until(
+    rig: Rig,
+    cond: Callable[[], bool],
+    cmd: MotorCommand,
+    *,
+    limit_s: float = 5.0,
+    gripper_on: bool = False,
+) -> int:
+    """Keep stepping with ``cmd`` until ``cond()``; returns the steps it took."""
+    rig.restart_clock()
+    for k in range(round(limit_s / DT)):
+        rig.step(cmd, gripper_on=gripper_on)
+        if cond():
+            return k + 1
+    raise AssertionError("condition not reached")
+
+
+def test_reset_reads_the_robot_and_the_scene(rig: Rig) -> None:
+    scene = Scene().with_positions({"item_1": (-0.1, -0.1)})
+    obs = rig.robot.reset(scene=scene)
+    true = rig.mcu.state()
+    assert rig.robot.healthy and rig.robot.fault is None
+    assert math.dist(obs.tip, true.tip) < 0.01  # noisy, and the fake keeps moving
+    assert obs.tip_true == obs.tip
+    assert obs.pressure == pytest.approx(true.pressure, abs=1.0)
+    assert obs.length == pytest.approx(true.length, abs=0.01)
+    assert obs.holding is None and math.isnan(obs.wrinkle)
+    assert obs.items == (scene.item_center(0), scene.item_center(1))
+    assert rig.mcu.stops >= 1  # reset stopped the motors first
+
+
+def test_closed_loop_through_the_serial_link_reaches_a_target(rig: Rig) -> None:
+    obs = rig.robot.reset()
+    target: Vec3 = (0.06, -0.04, 0.52)
+    gains = ControlGains()
+    state = ControlState()
+    rig.restart_clock()
+    errors = []
+    for _ in range(300):  # 3 s of real time at 100 Hz
+        state, cmd, _ = control_step(state, target, obs.tip, obs.pressure, DT, gains=gains)
+        obs = rig.step(cmd)
+        errors.append(math.dist(rig.mcu.state().tip, target))
+    assert errors[0] > 0.09
+    assert max(errors[-50:]) < 0.004  # the true tip within 4 mm for the last half second
+    s = rig.robot.stats
+    assert s.commands_sent == 300 and s.bad_lines == 0 and s.mcu_errors == 0
+    assert s.telemetry > 100
+    assert rig.mcu.received >= 290 and rig.mcu.bad_lines == 0  # every command arrived whole
+    assert rig.mcu.missed == 0
+
+
+def test_no_telemetry_is_a_clear_error(rig_factory: Callable[..., Rig]) -> None:
+    rig = rig_factory(telemetry=False, reset_timeout_s=0.3)
+    with pytest.raises(HardwareError) as info:
+        rig.robot.reset()
+    msg = str(info.value)
+    assert msg.startswith(f"no telemetry from {rig.mcu.port} within 0.3 s")
+    assert "baud rate (115200)" in msg and "firmware runs" in msg
+    assert "tip" not in msg  # the mocap was fine
+
+
+def test_no_mocap_is_a_clear_error(rig_factory: Callable[..., Rig]) -> None:
+    rig = rig_factory(mocap=False, reset_timeout_s=0.3)
+    with pytest.raises(HardwareError) as info:
+        rig.robot.reset()
+    host, port = rig.tips.address
+    assert str(info.value).startswith(f"no tip position from udp {host}:{port} within 0.3 s")
+    assert "telemetry" not in str(info.value)
+
+
+def test_a_loopback_port_is_not_a_robot() -> None:
+    """``loop://`` echoes our own commands: they are not telemetry and are counted as bad."""
+    tips = UdpTipSource("127.0.0.1", 0)
+    robot = HardwareRobot(serial_url="loop://", tip_source=tips, reset_timeout_s=0.2)
+    try:
+        with pytest.raises(HardwareError, match="no telemetry from loop://") as info:
+            robot.reset()
+        assert "no tip position" in str(info.value)
+        assert robot.stats.bad_lines >= 1
+    finally:
+        robot.close()
+
+
+def test_a_missing_port_says_what_to_check() -> None:
+    tips = UdpTipSource("127.0.0.1", 0)
+    try:
+        with pytest.raises(HardwareError, match="cannot open the serial port /dev/nonexistent"):
+            HardwareRobot(serial_url="/dev/nonexistent", tip_source=tips)
+    finally:
+        tips.close()
+
+
+def test_garbage_on_the_line_is_dropped_and_counted(rig: Rig) -> None:
+    rig.robot.reset()
+    before = rig.robot.stats.bad_lines
+    tel_before = rig.robot.stats.telemetry
+    good = link.encode(link.Telemetry(1, 2, (0.0, 0.0, 0.0), 0.5, 1.0))
+    corrupted = good.replace(b"0.50000", b"0.50001")  # CRC no longer matches
+    rig.mcu.inject(b"\x00\xff\xfe\n" + b"hello\r\n" + corrupted + b"x" * 500 + b"\n")
+    count = _until(
+        rig, lambda: rig.robot.stats.bad_lines - before >= 4, MotorCommand.hold(), limit_s=3.0
+    )
+    assert count >= 1
+    rig.restart_clock()
+    for _ in range(20):  # and the link goes on: telemetry keeps arriving, nothing raised
+        rig.step(MotorCommand.hold())
+    assert rig.robot.stats.bad_lines - before == 4
+    assert rig.robot.stats.telemetry > tel_before
+    assert rig.robot.telemetry is not None and rig.robot.telemetry.reel_m != 0.5
+    assert rig.robot.healthy
+
+
+def test_stale_tip_commands_zero_velocities_then_recovers(rig: Rig) -> None:
+    rig.robot.reset()
+    move = MotorCommand(0.3, 0.0, 0.0, 0.0)
+    _until(rig, lambda: (c := rig.mcu.last_command()) is not None and c.s1 == 0.3, move)
+    rig.mcu.mocap_enabled = False
+    _until(rig, lambda: not rig.robot.healthy, move)
+    assert rig.robot.fault is not None and rig.robot.fault.startswith("tip stale: no sample")
+    sent = rig.robot.next_seq
+    # the MCU now receives zero velocities (the gripper level still goes through)
+    _until(
+        rig,
+        lambda: (c := rig.mcu.last_command()) is not None and c.seq >= sent,
+        MotorCommand(0.3, 0.0, 0.0, 0.0),
+    )
+    last = rig.mcu.last_command()
+    assert last is not None and (last.s1, last.s2, last.s3, last.reel) == (0.0, 0.0, 0.0, 0.0)
+    assert rig.robot.stats.held_steps >= 1
+    rig.mcu.mocap_enabled = True
+    _until(rig, lambda: rig.robot.healthy, move)
+    _until(rig, lambda: (c := rig.mcu.last_command()) is not None and c.s1 == 0.3, move)
+
+
+def test_stale_telemetry_commands_zero_velocities(rig: Rig) -> None:
+    rig.robot.reset()
+    move = MotorCommand(0.0, 0.2, 0.0, 0.01)
+    rig.mcu.telemetry_enabled = False
+    _until(rig, lambda: not rig.robot.healthy, move)
+    assert rig.robot.fault is not None and rig.robot.fault.startswith("telemetry stale")
+    sent = rig.robot.next_seq
+    _until(rig, lambda: (c := rig.mcu.last_command()) is not None and c.seq >= sent, move)
+    last = rig.mcu.last_command()
+    assert last is not None and (last.s2, last.reel) == (0.0, 0.0)
+    rig.mcu.telemetry_enabled = True
+    _until(rig, lambda: rig.robot.healthy, move)
+
+
+def test_gripper_level_and_clamping_reach_the_mcu(rig: Rig) -> None:
+    rig.robot.reset()
+    big = MotorCommand(50.0, -50.0, 0.0, 3.0)
+    _until(
+        rig, lambda: (c := rig.mcu.last_command()) is not None and c.gripper, big, gripper_on=True
+    )
+    last = rig.mcu.last_command()
+    assert last is not None
+    assert (last.s1, last.s2, last.reel) == (link.MOTOR_MAX_RAD_S, -link.MOTOR_MAX_RAD_S, 1.0)
+    assert rig.robot.stats.clamped >= 1
+
+
+def test_non_finite_commands_hold_still(rig: Rig) -> None:
+    rig.robot.reset()
+    obs = rig.robot.step(MotorCommand(math.nan, 0.0, 0.0, 0.0), gripper_on=False, dt=DT)
+    assert obs.tip is not None
+    assert rig.robot.fault is not None and "non-finite" in rig.robot.fault
+
+
+def test_the_mcu_watchdog_stops_a_silent_pc(rig: Rig) -> None:
+    rig.robot.reset()
+    rig.robot.step(MotorCommand(0.2, 0.0, 0.0, 0.0), gripper_on=False, dt=DT)
+    before = rig.robot.stats.mcu_errors
+    time.sleep(rig.mcu.watchdog_s + 0.1)  # the PC goes quiet (no command at all)
+    _until(rig, lambda: rig.robot.stats.mcu_errors > before, MotorCommand.hold(), limit_s=2.0)
+    assert rig.mcu.watchdog_trips == 1
+    err = rig.robot.errors[-1]
+    assert err.code == link.ERR_WATCHDOG and "watchdog" in err.text
