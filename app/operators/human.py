@@ -5,7 +5,9 @@ What it captures, and why each matters to the paradigms:
 * Perception with depth error: the goal and the tip are seen in a perspective view with no
   stereo, so errors along the line of sight are several times the lateral ones, and shrink as
   the tip nears the goal (relative cues). Steering (x, y) suffers most: the view looks along y.
-* Reaction times and hesitations between actions (lognormal), longer for naive operators.
+* Reaction times and hesitations between actions (lognormal), longer for naive operators, and
+  a visual search each time a new goal has to be found in the view: the pauses far from the
+  goal in which assist-as-needed is meant to help.
 * Minimum-jerk submovements whose duration follows Fitts' law, with endpoint noise, repeated as
   corrective submovements until the tip looks close enough.
 * A compliant hand: the guidance force displaces the device by f / k_hand, so haptic assistance
@@ -38,6 +40,7 @@ class OperatorProfile:
     reaction_s: float  # median reaction time
     reaction_spread: float  # lognormal sigma
     hesitation_s: float  # mean extra pause before a new submovement
+    search_s: float  # median time to find a new goal in the 3D view (lognormal, sigma 0.4)
     fitts_a: float  # s
     fitts_b: float  # s per bit
     fitts_width_m: float  # effective target width
@@ -60,6 +63,7 @@ PROFILES: dict[str, OperatorProfile] = {
         reaction_s=0.25,
         reaction_spread=0.25,
         hesitation_s=0.1,
+        search_s=0.3,
         fitts_a=0.35,
         fitts_b=0.25,
         fitts_width_m=0.02,
@@ -78,6 +82,7 @@ PROFILES: dict[str, OperatorProfile] = {
         reaction_s=0.45,
         reaction_spread=0.35,
         hesitation_s=0.9,
+        search_s=1.6,
         fitts_a=0.5,
         fitts_b=0.45,
         fitts_width_m=0.02,
@@ -126,7 +131,7 @@ class SimulatedOperator(Teleoperator):
             self.scene = scene
         self.rng = random.Random(seed)
         self.stage, self.item, self.move = "reach", 0, None
-        self.busy_until = self._reaction(0.0) + 0.5  # looks at the scene first
+        self.busy_until = self._search(self._reaction(0.0))  # finds the first cube
         self.gripper = self.grasped = self.premature = False
         self.last_tip = self.scene.start_tip
 
@@ -134,6 +139,10 @@ class SimulatedOperator(Teleoperator):
     def _reaction(self, t: float) -> float:
         p = self.profile
         return t + p.reaction_s * math.exp(self.rng.gauss(0.0, p.reaction_spread))
+
+    def _search(self, t: float) -> float:
+        """When a new goal has been found in the view (no stereo: slow for a novice)."""
+        return t + self.profile.search_s * math.exp(self.rng.gauss(0.0, 0.4))
 
     def _perceive(self, point: Vec3, tip: Vec3) -> Vec3:
         """``point`` as seen: lateral and (larger) line-of-sight error, growing with distance."""
@@ -238,7 +247,7 @@ class SimulatedOperator(Teleoperator):
             if view.holding == self.item:
                 self.grasped = True
                 self.stage, self.premature = "carry", False
-                self.busy_until = self._reaction(t)
+                self.busy_until = self._search(self._reaction(t))
             else:  # the cube did not come along: look again and correct
                 self.stage = "reach"
                 self.busy_until = t
@@ -253,6 +262,7 @@ class SimulatedOperator(Teleoperator):
                 if self.item + 1 < len(self.scene.items):
                     self.item += 1
                     self.stage = "reach"
+                    self.busy_until = self._search(self.busy_until)
                 else:
                     self.stage = "done"
             else:
