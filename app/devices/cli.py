@@ -109,8 +109,11 @@ def _check(args: argparse.Namespace) -> int:
         start = time.monotonic()
         faults = 0
         n = max(1, round(args.seconds * 100))
+        cost: list[float] = []
         for k in range(n):
+            t0 = time.perf_counter()
             obs = robot.step(MotorCommand.hold(), gripper_on=False, dt=0.01)
+            cost.append(time.perf_counter() - t0)
             faults += not robot.healthy
             time.sleep(max(0.0, start + (k + 1) * 0.01 - time.monotonic()))
         elapsed = time.monotonic() - start
@@ -125,6 +128,11 @@ def _check(args: argparse.Namespace) -> int:
             "bad_lines": s.bad_lines,
             "mcu_errors": [f"{e.code} {e.text}" for e in robot.errors],
             "unhealthy_steps": faults,
+            "step_us_median": round(1e6 * sorted(cost)[len(cost) // 2], 1),
+            "step_us_p99": round(
+                1e6 * sorted(cost)[min(len(cost) - 1, (99 * len(cost)) // 100)], 1
+            ),
+            "step_us_max": round(1e6 * max(cost), 1),
             "fault": robot.fault,
             "tip": list(obs.tip),
             "length_m": obs.length,

@@ -152,7 +152,7 @@ class HardwareRobot(RobotBackend):
     def _drain(self, now: float) -> None:
         """Parse every complete line the port holds; never blocks, never raises on garbage."""
         try:
-            data = self._port.read(min(self._port.in_waiting, _READ_MAX))
+            data = self._port.read(_READ_MAX)  # timeout=0: what is there, at once
         except (serial.SerialException, OSError) as exc:
             self.stats.bad_lines += 1
             log.warning("serial read failed on %s: %s", self.serial_url, exc)

@@ -13,6 +13,7 @@ MCU -> PC: ``T <seq> <t_ms> <q1> <q2> <q3> <reel_m> <pressure_pa>`` and ``E <cod
 
 from __future__ import annotations
 
+import binascii
 import math
 import re
 from dataclasses import dataclass
@@ -90,26 +91,12 @@ class McuError:
 Message = Command | Stop | Telemetry | McuError
 
 
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return tuple(table)
-
-
-_CRC_TABLE = _crc_table()
-
-
 def crc16(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection): check("123456789") 0x29B1."""
-    crc = 0xFFFF
-    table = _CRC_TABLE
-    for byte in data:
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
-    return crc
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection): check("123456789") 0x29B1.
+
+    ``binascii.crc_hqx`` is exactly this CRC in C; docs/hardware.md has the firmware's loop.
+    """
+    return binascii.crc_hqx(data, 0xFFFF)
 
 
 # ---- encode ---------------------------------------------------------------------------------
