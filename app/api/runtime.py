@@ -43,7 +43,7 @@ from app.devices.base import OperatorCommand, RobotBackend
 from app.devices.sim_robot import SimulatedRobot
 from app.sim.scene import Scene, load_scene
 from app.sim.world import Observation
-from app.study.samples import Sample
+from app.study.samples import Sample, record
 
 log = logging.getLogger("sgm.loop")
 
@@ -269,25 +269,15 @@ class Runtime:
         state, out = tick(state, inp, self.period, config=cfg)
         self._state = state
         status = self._status()
-        sample = Sample(
+        sample = record(
             t=t,
-            tip=obs.tip,
-            tip_true=obs.tip_true,
-            desired=out.desired,
-            command=state.cmd,
+            obs=obs,
+            out=out,
+            state=state,
             device=cmd.vector,
-            force=out.force,
-            goal=out.goal,
-            phase=out.phase,
-            item=out.item,
             gripper=gripper,
             grasped=grasped,
-            holding=obs.holding,
-            items=obs.items,
             item_status=status,
-            paradigm=state.paradigm.name,
-            alpha=state.alpha,
-            stiffness=out.stiffness,
             lateness_ms=lateness_s * 1e3,
         )
         for sink in self.sample_sinks:

@@ -12,6 +12,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from app.control.goals import PHASES
+from app.control.tick import ControllerState, TickOutput
+from app.sim.world import Observation
 
 Vec3 = tuple[float, float, float]
 NAN3: Vec3 = (math.nan, math.nan, math.nan)
@@ -38,6 +40,42 @@ class Sample:
     alpha: Vec3
     stiffness: float
     lateness_ms: float = 0.0
+
+
+def record(
+    *,
+    t: float,
+    obs: Observation,
+    out: TickOutput,
+    state: ControllerState,
+    device: Vec3,
+    gripper: bool,
+    grasped: bool,
+    item_status: tuple[str, ...],
+    lateness_ms: float = 0.0,
+) -> Sample:
+    """The row of one tick, from what the tick saw (``obs``) and what it produced."""
+    return Sample(
+        t=t,
+        tip=obs.tip,
+        tip_true=obs.tip_true,
+        desired=out.desired,
+        command=state.cmd,
+        device=device,
+        force=out.force,
+        goal=out.goal,
+        phase=out.phase,
+        item=out.item,
+        gripper=gripper,
+        grasped=grasped,
+        holding=obs.holding,
+        items=obs.items,
+        item_status=item_status,
+        paradigm=state.paradigm.name,
+        alpha=state.alpha,
+        stiffness=out.stiffness,
+        lateness_ms=lateness_ms,
+    )
 
 
 def columns(n_items: int) -> list[str]:

@@ -11,7 +11,7 @@ from app.devices.sim_robot import SimulatedRobot
 from app.operators.human import PROFILES, SimulatedOperator
 from app.sim.world import SimParams
 from app.study.metrics import Metrics, compute
-from app.study.samples import Sample
+from app.study.samples import Sample, record
 
 OPERATOR_SEED_OFFSET = 1_000_003  # the operator's stream differs from the world's
 
@@ -79,25 +79,15 @@ def run_trial(
         state, out = tick(state, inp, dt, config=cfg)
         force_device = out.force_device
         samples.append(
-            Sample(
+            record(
                 t=t,
-                tip=obs.tip,
-                tip_true=obs.tip_true,
-                desired=out.desired,
-                command=state.cmd,
+                obs=obs,
+                out=out,
+                state=state,
                 device=cmd.vector,
-                force=out.force,
-                goal=out.goal,
-                phase=out.phase,
-                item=out.item,
                 gripper=cmd.gripper,
                 grasped=cmd.grasped,
-                holding=obs.holding,
-                items=obs.items,
                 item_status=world.item_status(),
-                paradigm=paradigm.name,
-                alpha=state.alpha,
-                stiffness=out.stiffness,
             )
         )
         if out.phase == "done" and world.all_settled():
