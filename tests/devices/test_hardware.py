@@ -50,10 +50,14 @@ class Rig:
         )
         self._next = time.monotonic()
 
-    def step(self, cmd: MotorCommand, *, gripper_on: bool = False) -> Observation:
-        """One control period at 100 Hz in real time (absolute deadlines)."""
+    def wait(self) -> None:
+        """Sleep to the next 100 Hz deadline (absolute, so the rate does not drift)."""
         self._next += DT
         time.sleep(max(0.0, self._next - time.monotonic()))
+
+    def step(self, cmd: MotorCommand, *, gripper_on: bool = False) -> Observation:
+        """One control period at 100 Hz in real time."""
+        self.wait()
         return self.robot.step(cmd, gripper_on=gripper_on, dt=DT)
 
     def restart_clock(self) -> None:
@@ -259,3 +263,28 @@ def test_the_mcu_watchdog_stops_a_silent_pc(rig: Rig) -> None:
     assert rig.mcu.watchdog_trips == 1
     err = rig.robot.errors[-1]
     assert err.code == link.ERR_WATCHDOG and "watchdog" in err.text
+
+
+def test_the_console_runtime_drives_the_hardware_backend(rig: Rig) -> None:
+    """The live loop's tick (app/api/runtime.py) on the hardware backend: holding still works."""
+    from app.api.runtime import Runtime
+    from app.config import Settings
+    from app.study.samples import Sample
+
+    runtime = Runtime(settings=Settings(viser_port=0), robot=rig.robot)  # resets the robot
+    samples: list[Sample] = []
+    runtime.sample_sinks.append(samples.append)
+    start = rig.mcu.state().tip
+    rig.restart_clock()
+    t0 = time.monotonic()
+    for k in range(100):  # 1 s at 100 Hz, no operator: the watchdog holds the robot still
+        rig.wait()
+        runtime.step(now=t0 + k * DT)
+    end = rig.mcu.state().tip
+    snap = runtime.snapshot()
+    assert len(samples) == 100
+    assert math.dist(start, end) < 0.005  # the feed-forward cancels the passive creep
+    tip = snap["tip"]
+    assert isinstance(tip, list) and math.dist(tip, end) < 0.005
+    assert snap["holding"] is None
+    assert rig.robot.stats.commands_sent == 100 and rig.robot.stats.bad_lines == 0
