@@ -6,7 +6,9 @@ console URL, as Jupyter does; the database URL also reads the conventional ``DAT
 
 from __future__ import annotations
 
-from pydantic import AliasChoices, Field
+from typing import Literal
+
+from pydantic import AliasChoices, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -46,6 +48,24 @@ class Settings(BaseSettings):
     studies_dir: str = Field(
         default="var/studies", description="finished studies shown by the console"
     )
+    # the robot backend: the simulator, or the real robot over serial + motion capture
+    robot: Literal["sim", "hardware"] = Field(default="sim", description="robot backend")
+    serial_url: str | None = Field(default=None, description="hardware: the microcontroller")
+    serial_baud: int = Field(default=115200, gt=0)
+    mocap_udp: str = Field(default="0.0.0.0:9870", description="hardware: tip stream, host:port")
+    base_t_mocap_file: str | None = Field(default=None, description="mocap-to-base transform")
+    mocap_scale: float = Field(default=1.0, gt=0.0, description="0.001 if mocap sends mm")
+    tip_stale_ms: float = Field(default=50.0, gt=0.0)
+    telemetry_stale_ms: float = Field(default=100.0, gt=0.0)
     questionnaire_dir: str | None = Field(
         default=None, description="extra questionnaire files (JSON) besides the built-in ones"
     )
+
+    @model_validator(mode="after")
+    def _check_robot(self) -> Settings:
+        if self.robot == "hardware":
+            if not self.serial_url:
+                raise ValueError("robot=hardware needs serial_url (e.g. --serial /dev/ttyUSB0)")
+            if self.use_grasp_sensor:
+                raise ValueError("use_grasp_sensor: the real robot has no grasp sensor")
+        return self

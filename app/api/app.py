@@ -48,6 +48,7 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
             if view is not None:
                 await view.stop()
             await rt.stop()
+            rt.world.close()
             sys.setswitchinterval(switch)
             app.state.study.close()  # study: a running trial ends interrupted, queue flushed
 

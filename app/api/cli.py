@@ -24,6 +24,12 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default 100)")
     p.add_argument("--scene", default=None, help="scene file (JSON); default: the paper's layout")
+    p.add_argument("--robot", choices=("sim", "hardware"), default=None, help="default: sim")
+    p.add_argument("--serial", default=None, help="hardware: serial port or pyserial URL")
+    p.add_argument("--baud", type=int, default=None, help="hardware: baud rate (115200)")
+    p.add_argument("--mocap-udp", default=None, help="hardware: tip stream host:port")
+    p.add_argument("--base-T-mocap", default=None, help="hardware: 4x4 mocap-to-base JSON")
+    p.add_argument("--mocap-scale", type=float, default=None, help="0.001 if mocap sends mm")
     p.set_defaults(func=_serve)
 
 
@@ -43,6 +49,7 @@ def _serve(args: argparse.Namespace) -> int:
     from app.api.app import create_app
     from app.api.auth import console_urls, with_tokens
     from app.config import Settings
+    from app.devices.hardware import HardwareError
 
     overrides: dict[str, object] = {}
     for arg, key in (
@@ -51,6 +58,12 @@ def _serve(args: argparse.Namespace) -> int:
         ("viser_port", "viser_port"),
         ("rate", "rate_hz"),
         ("scene", "scene_file"),
+        ("robot", "robot"),
+        ("serial", "serial_url"),
+        ("baud", "serial_baud"),
+        ("mocap_udp", "mocap_udp"),
+        ("base_T_mocap", "base_t_mocap_file"),
+        ("mocap_scale", "mocap_scale"),
     ):
         if getattr(args, arg) is not None:
             overrides[key] = getattr(args, arg)
@@ -59,8 +72,10 @@ def _serve(args: argparse.Namespace) -> int:
         app = create_app(settings)
     except ValidationError as exc:
         err = exc.errors()[0]
-        raise CliError(f"{'.'.join(map(str, err['loc']))}: {err['msg']}") from None
-    except (OSError, ValueError) as exc:
+        where = ".".join(map(str, err["loc"]))
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        raise CliError(f"{where}: {msg}" if where else msg) from None
+    except (OSError, ValueError, HardwareError) as exc:
         raise CliError(str(exc).splitlines()[0]) from None
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if not _is_loopback(settings.host):

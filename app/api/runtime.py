@@ -40,7 +40,7 @@ from app.control.tick import (
     tick,
 )
 from app.devices.base import OperatorCommand, RobotBackend
-from app.devices.sim_robot import SimulatedRobot
+from app.devices.factory import open_robot
 from app.sim.scene import Scene, load_scene
 from app.sim.world import Observation
 from app.study.samples import Sample, record
@@ -71,7 +71,7 @@ class Runtime:
         scene = load_scene(settings.scene_file) if settings.scene_file else Scene()
         cfg = config or ControlConfig(scene=scene, use_grasp_sensor=settings.use_grasp_sensor)
         self._config = cfg
-        self._world: RobotBackend = robot or SimulatedRobot(scene=cfg.scene)
+        self._world: RobotBackend = robot or open_robot(settings, scene=cfg.scene)
         self.clock = clock
         self.period = 1.0 / settings.rate_hz
         self.watchdog_s = settings.watchdog_ms / 1000.0

@@ -59,3 +59,10 @@ class RobotBackend(ABC):
 
     @abstractmethod
     def step(self, cmd: MotorCommand, *, gripper_on: bool, dt: float) -> Observation: ...
+
+    def close(self) -> None:  # noqa: B027 - optional: only a backend with resources needs it
+        """Release ports and threads (the simulator has none)."""
+
+    def status(self) -> dict[str, object]:
+        """Health for ``GET /api/health``: a backend that can fail says how."""
+        return {"backend": type(self).__name__, "healthy": True, "fault": None}

@@ -11,6 +11,7 @@ once fresh data arrives.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -278,6 +279,16 @@ class HardwareRobot(RobotBackend):
     def telemetry(self) -> link.Telemetry | None:
         """The newest telemetry line (motor angles, length, pressure, MCU clock)."""
         return self._telemetry
+
+    def status(self) -> dict[str, object]:
+        """Link health: the fault holding the robot still (if any), counters, last MCU errors."""
+        return {
+            "backend": "hardware",
+            "healthy": self.healthy,
+            "fault": self.fault,
+            "stats": dataclasses.asdict(self.stats),
+            "mcu_errors": [f"E{e.code} {e.text}" for e in self.errors],
+        }
 
     def close(self) -> None:
         """Stop the motors, then release the port and the tip source."""

@@ -30,4 +30,5 @@ def health(runtime: RuntimeDep, settings: SettingsDep) -> dict[str, object]:
         "observers": max(0, len(runtime.hub.subscribers) - int(runtime.operator_connected)),
         "sink_errors": runtime.sink_errors,
         "viser_port": settings.viser_port or None,
+        "robot": runtime.world.status(),
     }
