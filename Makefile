@@ -6,12 +6,13 @@ STAMP   := $(VENV)/.installed
 HOST    ?= 127.0.0.1
 PORT    ?= 8000
 
-.PHONY: run test lint typecheck pytest bench system-deps clean help
+.PHONY: run test lint typecheck pytest bench accel system-deps clean help
 
 help:
 	@echo "make run    - start the console (simulator + SQLite) at http://$(HOST):$(PORT)/"
 	@echo "make test   - ruff, mypy and the whole test suite (installs Chromium/PostgreSQL if missing)"
-	@echo "make bench  - print the benchmark figures"
+	@echo "make bench  - print the benchmark figures (builds the compiled core first)"
+	@echo "make accel  - compile the core with mypyc: headless studies run 2-3x faster"
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -43,7 +44,10 @@ pytest: $(STAMP) system-deps
 
 test: lint typecheck pytest
 
-bench: $(STAMP)
+accel: $(STAMP)
+	$(BIN)/sgm accel build
+
+bench: accel
 	$(BIN)/python -m bench
 
 clean:

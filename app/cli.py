@@ -17,7 +17,7 @@ from typing import Any, NoReturn
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, ParadigmError, blended, preset
 
 # modules that add their own subcommands with ``add_parser(subparsers)``
-_PLUGINS = ("app.api.cli", "app.vision.cli", "app.study.cli", "app.devices.cli")
+_PLUGINS = ("app.api.cli", "app.vision.cli", "app.study.cli", "app.devices.cli", "app.accel")
 
 
 class CliError(Exception):

@@ -7,13 +7,15 @@ commands and returns observations (the simulator, or the hardware over serial).
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
 from app.control.mapping import Device, Mode
 from app.sim.robot import MotorCommand
 from app.sim.scene import Scene
-from app.sim.world import Observation
+
+if TYPE_CHECKING:  # the simulator implements RobotBackend, so only the type is imported here
+    from app.sim.world import Observation
 
 Vec3 = tuple[float, float, float]
 
@@ -41,28 +43,27 @@ class OperatorView:
     force_device: Vec3  # guidance force on the hand, device frame
 
 
-class Teleoperator(ABC):
-    """A source of operator commands."""
+class Teleoperator(Protocol):
+    """A source of operator commands (a person behind the WebSocket, or a simulated one)."""
 
-    @abstractmethod
     def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> None: ...
 
-    @abstractmethod
     def act(self, view: OperatorView, dt: float) -> OperatorCommand: ...
 
 
-class RobotBackend(ABC):
-    """A robot the control loop drives."""
+class RobotBackend(Protocol):
+    """A robot the control loop drives: the simulator, or the hardware.
 
-    @abstractmethod
+    A protocol rather than a base class, so the simulator can be compiled (``app.accel``)
+    while a backend written in plain Python may still subclass this to say what it is.
+    """
+
     def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> Observation: ...
 
-    @abstractmethod
     def step(self, cmd: MotorCommand, *, gripper_on: bool, dt: float) -> Observation: ...
 
-    def close(self) -> None:  # noqa: B027 - optional: only a backend with resources needs it
-        """Release ports and threads (the simulator has none)."""
+    def close(self) -> None:
+        """Release ports and threads."""
 
     def status(self) -> dict[str, object]:
         """Health for ``GET /api/health``: a backend that can fail says how."""
-        return {"backend": type(self).__name__, "healthy": True, "fault": None}

@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
-from app.devices.base import OperatorCommand, OperatorView, Teleoperator
+from app.devices.base import OperatorCommand, OperatorView
 from app.sim.scene import Scene
 
 Vec3 = tuple[float, float, float]
@@ -110,21 +110,20 @@ class _Move:
     delta: Vec3
 
 
-@dataclass(slots=True)
-class SimulatedOperator(Teleoperator):
-    """An expert or naive operator; ``reset(seed=...)`` makes it deterministic."""
+class SimulatedOperator:
+    """An expert or naive operator (a :class:`~app.devices.base.Teleoperator`);
+    ``reset(seed=...)`` makes it deterministic."""
 
-    profile: OperatorProfile
-    scene: Scene = field(default_factory=Scene)
-    rng: random.Random = field(default_factory=lambda: random.Random(0))
-    stage: Stage = "reach"
-    item: int = 0
-    move: _Move | None = None
-    busy_until: float = 0.0
-    gripper: bool = False
-    grasped: bool = False
-    premature: bool = False
-    last_tip: Vec3 = (0.0, 0.0, 0.0)
+    def __init__(self, profile: OperatorProfile, *, scene: Scene | None = None) -> None:
+        self.profile = profile
+        self.scene = scene or Scene()
+        self.rng = random.Random(0)
+        self.stage: Stage = "reach"
+        self.item = 0
+        self.move: _Move | None = None
+        self.busy_until = 0.0
+        self.gripper = self.grasped = self.premature = False
+        self.last_tip: Vec3 = self.scene.start_tip
 
     def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> None:
         if scene is not None:

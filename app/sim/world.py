@@ -43,7 +43,7 @@ class Observation:
 
 
 class SimWorld:
-    """The simulator behind the robot-backend interface."""
+    """The simulator; it implements :class:`app.devices.base.RobotBackend`."""
 
     def __init__(self, *, scene: Scene | None = None, params: SimParams | None = None) -> None:
         self.scene = scene or Scene()
@@ -107,6 +107,12 @@ class SimWorld:
             length=r.length,
             events=events,
         )
+
+    def close(self) -> None:
+        """Nothing to release: part of the robot-backend protocol."""
+
+    def status(self) -> dict[str, object]:
+        return {"backend": "simulator", "healthy": True, "fault": None}
 
     def item_status(self) -> tuple[str, ...]:
         return tuple(it.status for it in self.items)

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import threading
@@ -64,12 +66,7 @@ def test_samples_round_trip_exactly_through_the_recorder(engine: Engine) -> None
 
 def test_nan_survives_storage(engine: Engine) -> None:
     result = run_trial(preset("msae"), seed=1, rate_hz=20.0, max_time_s=1.0)
-    nan_sample = result.samples[0].__class__(
-        **{
-            **{k: getattr(result.samples[0], k) for k in result.samples[0].__slots__},
-            "tip_true": (math.nan, math.nan, math.nan),
-        }
-    )
+    nan_sample = dataclasses.replace(result.samples[0], tip_true=(math.nan, math.nan, math.nan))
     trial_id = _trial(engine)
     factory = session_factory(engine)
     rec = Recorder(factory)

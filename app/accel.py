@@ -1,0 +1,164 @@
+"""Optional compiled core: the tick, the simulator and the simulated operator built with mypyc.
+
+Headless studies run the same Python code 2-3 times faster when it is compiled. ``make accel``
+(``python -m app.accel build``) compiles the modules below into ``.venv/sgm-accel``; on import,
+``app`` activates that build only if it was made from exactly the current sources (a digest
+over the core packages, the Python and the mypyc version), so an edited module is never shadowed
+by a stale binary: the pure code runs until the next build. ``SGM_ACCEL=0`` turns it off.
+Compiled and pure code give the same numbers to the last bit (tests/test_accel.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+MODULES = (
+    "app.control.kinematics",
+    "app.control.lowlevel",
+    "app.control.assistance",
+    "app.control.goals",
+    "app.control.paradigms",
+    "app.control.mapping",
+    "app.control.tick",
+    "app.sim.robot",
+    "app.sim.gripper",
+    "app.sim.tracker",
+    "app.sim.world",
+    "app.operators.human",
+    "app.study.samples",
+    "app.study.metrics",
+    "app.study.trial",
+)
+APP_DIR = Path(__file__).resolve().parent
+PACKAGES = ("control", "sim", "devices", "operators", "study")  # the digest covers these
+active: Path | None = None  # the build in use, if any
+
+
+def default_dir() -> Path:
+    return Path(os.environ.get("SGM_ACCEL_DIR") or Path(sys.prefix) / "sgm-accel")
+
+
+def _mypyc_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("mypy")
+    except Exception:  # pragma: no cover - mypy is a test dependency
+        return "none"
+
+
+def digest() -> str:
+    """What a build must have been made from to be used."""
+    h = hashlib.sha256(f"{sys.version}|{_mypyc_version()}".encode())
+    for pkg in PACKAGES:
+        for path in sorted((APP_DIR / pkg).rglob("*.py")):
+            h.update(str(path.relative_to(APP_DIR)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+class _Finder(importlib.abc.MetaPathFinder):
+    def __init__(self, files: dict[str, Path]) -> None:
+        self.files = files
+
+    def find_spec(
+        self, fullname: str, path: Sequence[str] | None, target: ModuleType | None = None
+    ) -> importlib.machinery.ModuleSpec | None:
+        file = self.files.get(fullname)
+        return importlib.util.spec_from_file_location(fullname, file) if file else None
+
+
+def activate(directory: Path | None = None) -> bool:
+    """Use the compiled core if a fresh build exists and none of its modules is loaded yet."""
+    global active
+    if os.environ.get("SGM_ACCEL", "1") == "0" or active is not None:
+        return active is not None
+    d = directory or default_dir()
+    try:
+        manifest = json.loads((d / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False
+    if manifest.get("digest") != digest() or any(m in sys.modules for m in MODULES):
+        return False
+    files = {name: d / rel for name, rel in manifest["files"].items()}
+    if not all(f.exists() for f in files.values()):
+        return False
+    sys.meta_path.insert(0, _Finder(files))
+    active = d
+    return True
+
+
+def build(directory: Path | None = None) -> Path:
+    """Compile the core into ``directory`` (replacing what was there)."""
+    d = directory or default_dir()
+    with tempfile.TemporaryDirectory(prefix="sgm-accel-") as tmp:
+        src = Path(tmp) / "app"
+        shutil.copytree(APP_DIR, src, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+        files = [str(Path(*m.split(".")).with_suffix(".py")) for m in MODULES]
+        done = subprocess.run(
+            [sys.executable, "-m", "mypyc", *files], cwd=tmp, capture_output=True, text=True
+        )
+        if done.returncode != 0:
+            raise RuntimeError(f"mypyc failed:\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}")
+        staging = Path(
+            tempfile.mkdtemp(prefix="sgm-accel-", dir=d.parent if d.parent.exists() else None)
+        )
+        found: dict[str, str] = {}
+        for so in Path(tmp).rglob("*.so"):
+            rel = so.relative_to(tmp)
+            if rel.parts[0] == "build":
+                continue
+            name = ".".join((*rel.parts[:-1], rel.name.split(".")[0]))
+            (staging / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(so, staging / rel)
+            found[name] = str(rel)
+        missing = set(MODULES) - set(found)
+        if missing:
+            raise RuntimeError(f"mypyc built no module for {sorted(missing)}")
+        (staging / "manifest.json").write_text(
+            json.dumps({"digest": digest(), "files": found}, indent=1)
+        )
+    if d.exists():
+        shutil.rmtree(d)
+    staging.replace(d)
+    return d
+
+
+def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
+    p = sub.add_parser("accel", help="compile the core with mypyc for faster headless studies")
+    p.add_argument("action", choices=("build", "status"))
+    p.set_defaults(func=_command)
+
+
+def _command(args: argparse.Namespace) -> int:
+    d = default_dir()
+    if args.action == "build":
+        print(f"compiling the core with mypyc (about 30 s) into {d} ...", flush=True)
+        try:
+            build(d)
+        except RuntimeError as exc:
+            print(exc, file=sys.stderr)
+            return 1
+        print(f"built {d}; it is used from the next start on")
+        return 0
+    if active is not None:
+        print(f"compiled core in use: {active}")
+    elif os.environ.get("SGM_ACCEL", "1") == "0":
+        print("compiled core turned off (SGM_ACCEL=0)")
+    else:
+        print(f"pure Python core: no build at {d} matches these sources (run: make accel)")
+    return 0
