@@ -35,9 +35,21 @@ def sample(
         return last
     ts = k1 / params.rate_hz
     a = min(max((ts - t0) / dt, 0.0), 1.0)
-    n = params.noise_m
+    ex, ey, ez = normal3(rng, params.noise_m)
     return (
-        tip0[0] + a * (tip1[0] - tip0[0]) + rng.gauss(0.0, n),
-        tip0[1] + a * (tip1[1] - tip0[1]) + rng.gauss(0.0, n),
-        tip0[2] + a * (tip1[2] - tip0[2]) + rng.gauss(0.0, n),
+        tip0[0] + a * (tip1[0] - tip0[0]) + ex,
+        tip0[1] + a * (tip1[1] - tip0[1]) + ey,
+        tip0[2] + a * (tip1[2] - tip0[2]) + ez,
     )
+
+
+def normal3(rng: random.Random, sd: float) -> Vec3:
+    """Three independent N(0, sd^2) draws by Box-Muller from four uniforms.
+
+    ``random.Random.gauss`` is written in Python; this is the tracker's per-sample hot path.
+    """
+    r1 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
+    a1 = 2.0 * math.pi * rng.random()
+    r2 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
+    a2 = 2.0 * math.pi * rng.random()
+    return (r1 * math.cos(a1), r1 * math.sin(a1), r2 * math.cos(a2))

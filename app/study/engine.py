@@ -28,7 +28,7 @@ from app.study.design import plan
 from app.study.spec import StudySpec, Value, apply
 
 Record = dict[str, Any]
-CACHE_VERSION = 2  # bump when a change to the simulator or metrics invalidates cached runs
+CACHE_VERSION = 3  # bump when a change to the simulator or metrics invalidates cached runs
 
 
 @dataclass(frozen=True, slots=True)

@@ -146,7 +146,7 @@ def _boxes(ax: Axes, frame: pd.DataFrame, metric: str, ylabel: str) -> None:
     ax.set_xticks(range(len(paradigms)), [_label(p) for p in paradigms])
     ax.set_ylabel(ylabel)
     ax.grid(axis="y", alpha=0.3)
-    if operators:
+    if operators and ax.get_legend_handles_labels()[0]:
         ax.legend(title="operator", loc="upper right")
 
 
@@ -242,7 +242,8 @@ def _ratings(frame: pd.DataFrame, fig: Figure) -> None:
         ax.set_ylabel("rating (mean ± sd)")
         ax.set_title(q)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize="small", ncols=3, loc="upper left")
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize="small", ncols=3, loc="upper left")
 
 
 KINDS: dict[str, Callable[[pd.DataFrame, Figure], None]] = {

@@ -105,3 +105,16 @@ def test_same_seed_same_trajectory_to_the_last_bit() -> None:
 
     assert run(3) == run(3)
     assert run(3) != run(4)  # the seed matters (tracker noise)
+
+
+def test_tracker_noise_is_gaussian_with_the_configured_sd() -> None:
+    import statistics
+
+    from app.sim.tracker import normal3
+
+    rng = random.Random(1)
+    draws = [v for _ in range(20000) for v in normal3(rng, 0.0005)]
+    assert abs(statistics.fmean(draws)) < 2e-5
+    assert abs(statistics.stdev(draws) - 0.0005) < 1e-5
+    inside = sum(abs(v) < 0.0005 for v in draws) / len(draws)
+    assert abs(inside - 0.6827) < 0.01  # one sigma, as a normal distribution has

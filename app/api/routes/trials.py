@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Any
 
 from fastapi import APIRouter, Response
 from fastapi.concurrency import run_in_threadpool
-from pydantic import BaseModel
 
 from app.api.deps import ExperimenterDep, OperatorDep
 from app.api.routes.participants import http_error
+from app.api.routes.sessions import TrialBrief
 from app.study.db import Trial
 from app.study.mcap_export import write_mcap
 from app.study.samples import Sample, to_csv
@@ -19,16 +18,7 @@ from app.study.service import StudyDep, StudyError, StudyService
 router = APIRouter(prefix="/api/trials", tags=["study"])
 
 
-class TrialOut(BaseModel):
-    id: int
-    session_id: int
-    index: int
-    paradigm: str
-    repetition: int
-    status: str
-    seed: int | None
-    started_at: datetime | None
-    ended_at: datetime | None
+class TrialOut(TrialBrief):
     metrics: dict[str, Any] | None
     scene: dict[str, Any] | None
 
