@@ -13,7 +13,6 @@ import json
 import math
 import sys
 import time
-from collections.abc import Sequence
 from typing import Any
 
 from app.sim.robot import MotorCommand
@@ -144,24 +143,3 @@ def _check(args: argparse.Namespace) -> int:
         for key, value in result.items():
             print(f"{key:>17}: {value}")
     return 0 if faults == 0 else 1
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m app.devices.cli hardware ...``: the same commands without the main CLI."""
-    from app.cli import CliError
-
-    parser = argparse.ArgumentParser(prog="sgm")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    try:
-        code: int = args.func(args)
-    except CliError as exc:
-        print(f"sgm hardware: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
-    return code
-
-
-if __name__ == "__main__":
-    sys.exit(main())

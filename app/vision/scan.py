@@ -224,7 +224,12 @@ def scan_simulated(
 ) -> tuple[ScanResult, list[RenderedView]]:
     """Render the simulated four-camera rig looking at ``scene`` and scan it."""
     views = render_rig(scene, seed=seed)
-    inputs = [
+    return locate(inputs_from(views, use_depth=use_depth)), views
+
+
+def inputs_from(views: Sequence[RenderedView], *, use_depth: bool = True) -> list[CameraInput]:
+    """The scan's inputs from rendered simulator views."""
+    return [
         CameraInput(
             camera=v.camera_file,
             image=v.image,
@@ -233,4 +238,3 @@ def scan_simulated(
         )
         for v in views
     ]
-    return locate(inputs), views

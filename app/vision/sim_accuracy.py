@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from app.sim.cameras import SimBoard, render_rig
 from app.sim.scene import Scene
 from app.vision.geometry import rotation_angle_deg
-from app.vision.scan import CameraInput, ScanResult, locate
+from app.vision.scan import ScanResult, inputs_from, locate
 
 
 @dataclass(frozen=True)
@@ -99,16 +99,7 @@ def measure_accuracy(*, layouts: int = 10, seed: int = 0) -> AccuracyReport:
         yaws = {o.name: float(rng.uniform(0, np.pi / 2)) for o in scene.items} if k else {}
         views = render_rig(scene, seed=int(rng.integers(2**31)), yaws=yaws)
         for use_depth in (True, False):
-            inputs = [
-                CameraInput(
-                    camera=v.camera_file,
-                    image=v.image,
-                    depth=v.depth_mm if use_depth else None,
-                    name=v.camera.name,
-                )
-                for v in views
-            ]
-            result = locate(inputs)
+            result = locate(inputs_from(views, use_depth=use_depth))
             missing += len(result.missing)
             errs = _errors(result, scene)
             if use_depth:

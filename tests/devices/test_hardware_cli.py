@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from app.devices.cli import main
+from app.cli import main
 
 
 def _free_udp_port() -> int:
@@ -26,7 +26,7 @@ def fake_mcu() -> Iterator[tuple[str, str]]:
     """(pty path, mocap address) of a fake MCU running in a child process."""
     mocap = f"127.0.0.1:{_free_udp_port()}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "app.devices.cli", "hardware", "fake-mcu", "--mocap-udp", mocap],
+        [sys.executable, "-m", "app.cli", "hardware", "fake-mcu", "--mocap-udp", mocap],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
