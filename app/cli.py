@@ -42,6 +42,25 @@ def _positive(text: str) -> float:
     return v
 
 
+def param(text: str) -> tuple[str, float | int | bool | str]:
+    """``PATH=VALUE`` (e.g. ``aan.k_max=60``): a number, true/false, or text."""
+    path, sep, raw = text.partition("=")
+    if not sep or not path:
+        raise argparse.ArgumentTypeError(f"expected PATH=VALUE like aan.k_max=60, got {text!r}")
+    value: float | int | bool | str
+    if raw.lower() in ("true", "false"):
+        value = raw.lower() == "true"
+    else:
+        try:
+            value = int(raw)
+        except ValueError:
+            try:
+                value = float(raw)
+            except ValueError:
+                value = raw
+    return path.strip(), value
+
+
 def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     p = sub.add_parser("simulate", help="run one headless two-item trial with a simulated operator")
     p.add_argument("--paradigm", default=None, help=f"one of: {', '.join(SLUGS)}")
@@ -53,6 +72,15 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--max-time", type=_positive, default=300.0, help="give up after S seconds")
     p.add_argument("--scene", help="scene file (JSON); default: the paper's layout")
     p.add_argument("--samples", metavar="CSV", help="write the recorded samples to this CSV file")
+    p.add_argument(
+        "--param",
+        type=param,
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override a parameter, e.g. aan.k_max=60 or sim.tracker.noise_m=0.001 (repeat)",
+    )
+    p.add_argument("--list-params", action="store_true", help="list every parameter and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_simulate)
 
@@ -60,9 +88,15 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
 def _simulate(args: argparse.Namespace) -> int:
     from app.control.tick import ControlConfig
     from app.sim.scene import load_scene
+    from app.sim.world import SimParams
     from app.study.samples import to_csv
+    from app.study.spec import apply, parameter_paths
     from app.study.trial import run_trial
 
+    if args.list_params:
+        for path, default in parameter_paths().items():
+            print(f"{path:<40} {default}")
+        return 0
     try:
         if args.alpha is not None:
             if args.paradigm is not None:
@@ -71,16 +105,23 @@ def _simulate(args: argparse.Namespace) -> int:
         else:
             paradigm = preset(args.paradigm or "full-teleoperation")
         scene = load_scene(args.scene) if args.scene else None
+        base = ControlConfig(scene=scene) if scene is not None else ControlConfig()
+        overrides = dict(args.param)
+        config, sim, run = apply(base, SimParams(), overrides)
+        rate = float(run["rate_hz"]) if "rate_hz" in overrides else args.rate
+        max_time = float(run["max_time_s"]) if "max_time_s" in overrides else args.max_time
+        if not (math.isfinite(rate) and rate > 0 and math.isfinite(max_time) and max_time > 0):
+            raise CliError("rate_hz and max_time_s must be positive numbers")
     except (ParadigmError, ValueError, OSError) as exc:
         raise CliError(str(exc).splitlines()[0]) from None
-    config = ControlConfig(scene=scene) if scene is not None else ControlConfig()
     result = run_trial(
         paradigm,
         operator=args.operator,
         seed=args.seed,
-        rate_hz=args.rate,
-        max_time_s=args.max_time,
+        rate_hz=rate,
+        max_time_s=max_time,
         config=config,
+        sim=sim,
     )
     if args.samples:
         with open(args.samples, "w") as fh:

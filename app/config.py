@@ -57,6 +57,11 @@ class Settings(BaseSettings):
     mocap_scale: float = Field(default=1.0, gt=0.0, description="0.001 if mocap sends mm")
     tip_stale_ms: float = Field(default=50.0, gt=0.0)
     telemetry_stale_ms: float = Field(default=100.0, gt=0.0)
+    params: dict[str, float | int | bool | str] = Field(
+        default_factory=dict,
+        description="control/simulator parameter overrides by dotted path, e.g. "
+        '{"aan.k_max": 60, "sim.tracker.noise_m": 0.001} (see sgm simulate --list-params)',
+    )
     questionnaire_dir: str | None = Field(
         default=None, description="extra questionnaire files (JSON) besides the built-in ones"
     )

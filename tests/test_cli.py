@@ -66,6 +66,8 @@ def test_blended_run() -> None:
         (["--rate", "-5"], "positive"),
         (["--rate", "nan"], "positive"),
         (["--paradigm", "asme", "--alpha", "0,0,1"], "not both"),
+        (["--param", "aan.kmax=3"], "unknown parameter path 'aan.kmax'"),
+        (["--param", "aan.k_max"], "PATH=VALUE"),
     ],
 )
 def test_bad_input_gets_one_line_and_nonzero_exit(args: list[str], needle: str) -> None:
@@ -73,3 +75,13 @@ def test_bad_input_gets_one_line_and_nonzero_exit(args: list[str], needle: str) 
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_parameters_can_be_overridden() -> None:
+    base = ("simulate", "--paradigm", "fixed-assistance", "--seed", "1", "--json")
+    default = json.loads(sgm(*base).stdout)
+    stiffer = json.loads(sgm(*base, "--param", "fixed.k=20", "--param", "rate_hz=50").stdout)
+    assert stiffer["rate_hz"] == 50.0
+    assert stiffer["assistance_mean_n"] > default["assistance_mean_n"]
+    listed = sgm("simulate", "--list-params")
+    assert "aan.k_max" in listed.stdout and "sim.tracker.noise_m" in listed.stdout

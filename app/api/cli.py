@@ -7,7 +7,7 @@ import ipaddress
 import logging
 from typing import Any
 
-from app.cli import CliError
+from app.cli import CliError, param
 
 log = logging.getLogger("sgm.serve")
 
@@ -24,6 +24,15 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default 100)")
     p.add_argument("--scene", default=None, help="scene file (JSON); default: the paper's layout")
+    p.add_argument(
+        "--param",
+        type=param,
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override a control/simulator parameter, e.g. aan.k_max=60 (repeat; sgm simulate "
+        "--list-params lists them)",
+    )
     p.add_argument("--robot", choices=("sim", "hardware"), default=None, help="default: sim")
     p.add_argument("--serial", default=None, help="hardware: serial port or pyserial URL")
     p.add_argument("--baud", type=int, default=None, help="hardware: baud rate (115200)")
@@ -67,6 +76,8 @@ def _serve(args: argparse.Namespace) -> int:
     ):
         if getattr(args, arg) is not None:
             overrides[key] = getattr(args, arg)
+    if args.param:
+        overrides["params"] = dict(args.param)
     try:
         settings = with_tokens(Settings(**overrides))  # type: ignore[arg-type]
         app = create_app(settings)

@@ -42,8 +42,9 @@ from app.control.tick import (
 from app.devices.base import OperatorCommand, RobotBackend
 from app.devices.factory import open_robot
 from app.sim.scene import Scene, load_scene
-from app.sim.world import Observation
+from app.sim.world import Observation, SimParams
 from app.study.samples import Sample, record
+from app.study.spec import apply
 
 log = logging.getLogger("sgm.loop")
 
@@ -69,9 +70,11 @@ class Runtime:
     ) -> None:
         self.settings = settings
         scene = load_scene(settings.scene_file) if settings.scene_file else Scene()
-        cfg = config or ControlConfig(scene=scene, use_grasp_sensor=settings.use_grasp_sensor)
+        base = ControlConfig(scene=scene, use_grasp_sensor=settings.use_grasp_sensor)
+        tuned, sim, _ = apply(base, SimParams(), dict(settings.params))  # ValueError if unknown
+        cfg = config or tuned
         self._config = cfg
-        self._world: RobotBackend = robot or open_robot(settings, scene=cfg.scene)
+        self._world: RobotBackend = robot or open_robot(settings, scene=cfg.scene, sim=sim)
         self.clock = clock
         self.period = 1.0 / settings.rate_hz
         self.watchdog_s = settings.watchdog_ms / 1000.0

@@ -5,9 +5,10 @@ from __future__ import annotations
 from app.config import Settings
 from app.devices.base import RobotBackend
 from app.sim.scene import Scene
+from app.sim.world import SimParams
 
 
-def open_robot(settings: Settings, *, scene: Scene) -> RobotBackend:
+def open_robot(settings: Settings, *, scene: Scene, sim: SimParams | None = None) -> RobotBackend:
     """The simulator, or the real robot over serial and motion capture."""
     if settings.robot == "hardware":
         from app.devices.hardware import open_hardware
@@ -25,4 +26,4 @@ def open_robot(settings: Settings, *, scene: Scene) -> RobotBackend:
         )
     from app.devices.sim_robot import SimulatedRobot
 
-    return SimulatedRobot(scene=scene)
+    return SimulatedRobot(scene=scene, params=sim)
