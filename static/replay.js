@@ -49,6 +49,29 @@ function draw(k) {
     .flatMap(([k2, v]) => [el("dt", {}, k2), el("dd", {}, v)]));
 }
 
+// The 3D view follows the slider while a replay is on (at most ~10 requests per second).
+let replay3d = false, seekTimer = null;
+function seek3d() {
+  if (!replay3d || seekTimer) return;
+  seekTimer = setTimeout(async () => {
+    seekTimer = null;
+    const r = rows[Number($("time").value)];
+    const t = num(r, "t") - num(rows[0], "t");
+    try { await api("/api/replay", { method: "PUT", body: { t } }); } catch (e) { $("msg").textContent = e.message; }
+  }, 100);
+}
+
+async function show3d() {
+  const health = await api("/api/health");
+  if (!health.viser_port) throw new Error("the 3D view is off (sgm serve --viser-port 0)");
+  await api(`/api/trials/${trialId}/replay`, { method: "POST" });
+  replay3d = true;
+  const frame = $("view3d");
+  if (!frame.src) frame.src = `${location.protocol}//${location.hostname}:${health.viser_port}/`;
+  $("view3d-card").hidden = false;
+  seek3d();
+}
+
 async function main() {
   if (!trialId) { $("msg").textContent = "open with ?trial=ID"; return; }
   trial = await api(`/api/trials/${trialId}`);
@@ -56,14 +79,18 @@ async function main() {
   $("title").textContent = `· trial ${trial.id} · ${trial.paradigm} · ${trial.status}`;
   if (!rows.length) { $("msg").textContent = "this trial has no samples"; return; }
   $("time").max = rows.length - 1;
-  $("time").addEventListener("input", (ev) => draw(Number(ev.target.value)));
+  $("time").addEventListener("input", (ev) => { draw(Number(ev.target.value)); seek3d(); });
+  $("show3d").addEventListener("click", () => show3d().catch((e) => { $("msg").textContent = e.message; }));
+  $("live3d").addEventListener("click", async () => {
+    await api("/api/replay", { method: "DELETE" }); replay3d = false; $("view3d-card").hidden = true;
+  });
   $("play").addEventListener("click", () => {
     if (timer) { clearInterval(timer); timer = null; $("play").textContent = "Play"; return; }
     $("play").textContent = "Pause";
     const step = Math.max(1, Math.round(rows.length / 600));
     timer = setInterval(() => {
       const k = Math.min(rows.length - 1, Number($("time").value) + step);
-      $("time").value = k; draw(k);
+      $("time").value = k; draw(k); seek3d();
       if (k === rows.length - 1) { clearInterval(timer); timer = null; $("play").textContent = "Play"; }
     }, 20);
   });

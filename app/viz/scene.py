@@ -22,6 +22,7 @@ import viser
 
 from app.api.runtime import Runtime
 from app.sim.scene import Scene
+from app.viz.replay import Replay
 
 log = logging.getLogger("sgm.viz")
 
@@ -92,6 +93,7 @@ class SceneView:
         self._scene_version = -1
         self.frames = 0
         self._h: dict[str, Any] = {}
+        self.replay: Replay | None = None
 
     def start(self) -> None:
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
@@ -221,11 +223,46 @@ class SceneView:
 
                 button.on_click(on_click)
         self._h["readout"] = gui.add_markdown("…")
+        with gui.add_folder("Replay", visible=False) as folder:
+            self._h["replay_folder"] = folder
+            slider = gui.add_slider("time [s]", min=0.0, max=1.0, step=0.01, initial_value=0.0)
+            live = gui.add_button("Back to live")
+        self._h["replay_slider"] = slider
+
+        def on_seek(_: Any) -> None:
+            if self.replay is not None:
+                self.replay.seek(float(slider.value))
+
+        slider.on_update(on_seek)
+        live.on_click(lambda _: self.stop_replay())
+
+    # -- replay ---------------------------------------------------------------------------
+    def start_replay(self, replay: Replay) -> None:
+        """Show a recorded trial instead of the live robot (display only)."""
+        self.replay = replay
+        replay.seek(0.0)
+        slider = self._h["replay_slider"]
+        slider.max = max(replay.duration, 0.01)
+        slider.value = 0.0
+        self._h["replay_folder"].visible = True
+
+    def seek(self, t: float) -> float:
+        if self.replay is None:
+            raise LookupError("no replay is on: start one first")
+        shown = self.replay.seek(t)
+        self._h["replay_slider"].value = shown
+        return shown
+
+    def stop_replay(self) -> None:
+        self.replay = None
+        self._h["replay_folder"].visible = False
+        self._tick = -1  # redraw the live state
 
     def update(self) -> None:
         """Redraw from the latest snapshot (skipped when no tick happened since)."""
         assert self.server is not None
-        snap: dict[str, Any] = self.runtime.snapshot()
+        replay = self.replay
+        snap: dict[str, Any] = replay.snapshot() if replay else self.runtime.snapshot()
         tick = int(snap["tick"])
         if tick == self._tick:
             return
@@ -246,8 +283,9 @@ class SceneView:
             h["arrow"].points = g["arrow"]
             h["arrow"].visible = g["force_n"] > 1e-3
             if self.frames % 10 == 0:
+                what = f"**replay of trial {replay.trial_id}**  \n" if replay else ""
                 h["readout"].content = (
-                    f"**{snap['paradigm']}** · {snap['phase']} · item {snap['item']}  \n"
+                    f"{what}**{snap['paradigm']}** · {snap['phase']} · item {snap['item']}  \n"
                     f"force {g['force_n']:.2f} N · t {snap['t']:.1f} s"
                 )
         self.frames += 1

@@ -12,6 +12,6 @@ from app.api.routes import participants, questionnaires, sessions, trials  # noq
 
 ROUTERS += [participants.router, sessions.router, trials.router, questionnaires.router]
 
-from app.api.routes import studies, workspace  # noqa: E402
+from app.api.routes import replay, studies, workspace  # noqa: E402
 
-ROUTERS += [studies.router, workspace.router]
+ROUTERS += [studies.router, workspace.router, replay.router]

@@ -1,0 +1,84 @@
+"""Replay of a recorded trial in the 3D view (display only: the robot is not moved)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
+from pydantic import BaseModel, Field
+
+from app.api.deps import ExperimenterDep
+from app.api.routes.participants import http_error
+from app.study.service import StudyDep, StudyError
+from app.viz.replay import Replay
+
+if TYPE_CHECKING:  # viser is imported only when the 3D view runs
+    from app.viz.scene import SceneView
+
+router = APIRouter(prefix="/api", tags=["replay"])
+
+
+class Seek(BaseModel):
+    t: float = Field(ge=0.0, allow_inf_nan=False, description="seconds into the trial")
+
+
+def _view(request: Request) -> SceneView:
+    view: SceneView | None = getattr(request.app.state, "scene_view", None)
+    if view is None:
+        raise HTTPException(409, "the 3D view is off (viser_port 0): start sgm serve with one")
+    return view
+
+
+def _status(view: SceneView) -> dict[str, Any]:
+    r = view.replay
+    if r is None:
+        return {"replaying": False}
+    return {
+        "replaying": True,
+        "trial_id": r.trial_id,
+        "duration_s": r.duration,
+        "t": r.samples[r.index].t - r.samples[0].t,
+        "samples": len(r.samples),
+    }
+
+
+@router.post("/trials/{trial_id}/replay")
+async def start_replay(
+    trial_id: int, request: Request, study: StudyDep, _: ExperimenterDep
+) -> dict[str, Any]:
+    """Show this trial's recording in the 3D view, from its start."""
+    view = _view(request)
+    try:
+        samples, _n, _t = await run_in_threadpool(study.trial_samples, trial_id)
+        replay = Replay(trial_id, samples)
+    except StudyError as exc:
+        raise http_error(exc) from None
+    except ValueError as exc:
+        raise HTTPException(409, str(exc)) from None
+    view.start_replay(replay)
+    return _status(view)
+
+
+@router.get("/replay")
+def replay_status(request: Request) -> dict[str, Any]:
+    return _status(_view(request))
+
+
+@router.put("/replay")
+def seek(body: Seek, request: Request, _: ExperimenterDep) -> dict[str, Any]:
+    """Jump to ``t`` seconds into the trial on show."""
+    view = _view(request)
+    try:
+        view.seek(body.t)
+    except LookupError as exc:
+        raise HTTPException(409, str(exc)) from None
+    return _status(view)
+
+
+@router.delete("/replay")
+def stop_replay(request: Request, _: ExperimenterDep) -> dict[str, Any]:
+    """Back to the live robot."""
+    view = _view(request)
+    view.stop_replay()
+    return _status(view)

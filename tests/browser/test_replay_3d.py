@@ -1,0 +1,40 @@
+"""The replay page drives the 3D view: show a recorded trial there and scrub it."""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import pytest
+from playwright.sync_api import Browser, expect
+
+
+@pytest.mark.browser
+def test_replay_page_shows_the_trial_in_the_3d_view(
+    live_server_factory, free_port, browser: Browser
+) -> None:  # type: ignore[no-untyped-def]
+    server = live_server_factory(viser_port=free_port())
+    with httpx.Client(base_url=server.url, headers=server.experimenter_headers) as c:
+        pid = c.post("/api/participants", json={"code": "P3", "expertise": "naive"}).json()["id"]
+        body = {"participant_id": pid, "paradigms": ["asme"], "trials_per_paradigm": 1}
+        trial = c.post("/api/sessions", json=body).json()["schedule"][0]["id"]
+        c.post(f"/api/trials/{trial}/start")
+        time.sleep(1.0)
+        c.post(f"/api/trials/{trial}/stop")
+    page = browser.new_page(viewport={"width": 1300, "height": 1200})
+    page.goto(f"{server.url}/replay.html?trial={trial}&token={server.experimenter_token}")
+    page.click("#show3d")
+    expect(page.locator("#view3d-card")).to_be_visible()
+    view = server.app.state.scene_view
+    deadline = time.monotonic() + 10
+    while view.replay is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert view.replay is not None and view.replay.trial_id == trial
+    page.locator("#time").fill("80")  # the range input: sample 80 (0.8 s)
+    page.locator("#time").dispatch_event("input")
+    while view.replay.index != 80 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert view.replay.index == 80
+    page.click("#live3d")
+    expect(page.locator("#view3d-card")).to_be_hidden()
+    assert view.replay is None
