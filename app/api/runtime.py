@@ -91,6 +91,7 @@ class Runtime:
         self._last_warn = -math.inf
         self._last_check = (0.0, 0)
         self._tick_errors = 0
+        self._tick_waiters: list[asyncio.Future[None]] = []
         # operator slot
         self.operator_connected = False
         self._cmd = OperatorCommand(device="keyboard")
@@ -216,7 +217,21 @@ class Runtime:
                     log.exception("control tick failed (%d so far); holding", self._tick_errors)
             dl.done(self.clock(), now)
             self.hub.notify()
+            self._wake_tick_waiters()
             self._check_rate(now)
+
+    async def next_tick(self) -> None:
+        """Wait until the loop has finished its next tick: work done then (the 3D view) uses
+        the slack before the following deadline instead of landing on one."""
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._tick_waiters.append(fut)
+        await fut
+
+    def _wake_tick_waiters(self) -> None:
+        waiters, self._tick_waiters = self._tick_waiters, []
+        for fut in waiters:
+            if not fut.done():
+                fut.set_result(None)
 
     def _check_rate(self, now: float) -> None:
         t_last, missed_last = self._last_check

@@ -13,6 +13,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -113,12 +114,19 @@ class SceneView:
             self.server.stop()
 
     async def _run(self) -> None:
+        # redraw right after a tick, at most every `period`: the update then runs in the
+        # loop's slack, never across a tick deadline
+        last = -math.inf
         while True:
-            await asyncio.sleep(self.period)
+            await self.runtime.next_tick()
+            now = time.monotonic()
+            if now - last < self.period * 0.95:
+                continue
+            last = now
             try:
                 self.update()
             except Exception:
-                log.exception("3D view update failed; retrying next frame")
+                log.exception("3D view update failed; retrying in a second")
                 await asyncio.sleep(1.0)
 
     # -- scene ----------------------------------------------------------------------------
