@@ -83,6 +83,8 @@ def step_goal(
             break
     if phase == "done":
         goal = tip
+    if phase == state.phase and item == state.item and goal == state.goal:
+        return state  # the common case: nothing happened this tick
     return GoalState(phase, item, goal)
 
 

@@ -66,8 +66,10 @@ def step_items(
 ) -> tuple[tuple[Item, ...], list[GripperEvent]]:
     """Advance the cubes by ``dt`` given the gripper level and the (true) tip motion."""
     events: list[GripperEvent] = []
-    out = list(items)
     holding = held_index(items)
+    if holding is None and not gripper_on and all(it.status == "table" for it in items):
+        return items, events  # cubes at rest and nothing to catch them: nothing changes
+    out = list(items)
     rest_z = table_z - 0.5 * cube
     for i, it in enumerate(items):
         if it.status == "held":

@@ -59,6 +59,10 @@ class SimWorld:
         self.params = replace(self.params, robot=rp)
         self.robot = rb.initial_state(self.scene.start_tip, params=rp)
         self.items = tuple(Item(self.scene.item_center(i)) for i in range(len(self.scene.items)))
+        self._seen_items: tuple[Item, ...] = ()
+        self._holding: int | None = None
+        self._positions: tuple[Vec3, ...] = ()
+        self._status: tuple[str, ...] = ()
         self._meas = self.robot.tip
         return self._observe(())
 
@@ -96,13 +100,18 @@ class SimWorld:
 
     def _observe(self, events: tuple[GripperEvent, ...]) -> Observation:
         r = self.robot
+        if self.items is not self._seen_items:  # derived views, rebuilt only on a change
+            self._seen_items = self.items
+            self._holding = held_index(self.items)
+            self._positions = tuple(it.pos for it in self.items)
+            self._status = tuple(it.status for it in self.items)
         return Observation(
             t=r.t,
             tip=self._meas,
             tip_true=r.tip,
             pressure=r.pressure,
-            holding=held_index(self.items),
-            items=tuple(it.pos for it in self.items),
+            holding=self._holding,
+            items=self._positions,
             wrinkle=r.wrinkle,
             length=r.length,
             events=events,
@@ -115,7 +124,7 @@ class SimWorld:
         return {"backend": "simulator", "healthy": True, "fault": None}
 
     def item_status(self) -> tuple[str, ...]:
-        return tuple(it.status for it in self.items)
+        return self._status
 
     def all_settled(self) -> bool:
         """No cube in the gripper or in the air."""
