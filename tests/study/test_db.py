@@ -128,3 +128,30 @@ def test_sqlite_runs_in_wal_mode(tmp_path: object) -> None:
     with e.connect() as c:
         assert c.execute(text("PRAGMA journal_mode")).scalar() == "wal"
     e.dispose()
+
+
+def test_an_in_memory_database_is_shared_by_the_recorder_thread() -> None:
+    from app.study.db import make_engine
+
+    engine = make_engine("sqlite:///:memory:")
+    trial_id = _trial(engine)
+    factory = session_factory(engine)
+    rec = Recorder(factory)
+    rec.begin(trial_id)
+    result = run_trial(preset("msae"), seed=1, rate_hz=20.0, max_time_s=1.0)
+    errors: list[BaseException] = []
+    thread = threading.Thread(target=lambda: _record_all(rec, result.samples, errors))
+    thread.start()
+    thread.join()
+    assert not errors
+    with factory() as s:
+        assert len(load_samples(s, trial_id)) == len(result.samples)
+
+
+def _record_all(rec: Recorder, samples: list, errors: list[BaseException]) -> None:  # type: ignore[type-arg]
+    try:
+        for sample in samples:
+            rec.sample(sample)
+        rec.flush()
+    except BaseException as exc:
+        errors.append(exc)
