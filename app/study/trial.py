@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass, field
 
 from app.control.paradigms import Paradigm
@@ -62,37 +63,45 @@ def run_trial(
     force_device = (0.0, 0.0, 0.0)
     samples: list[Sample] = []
     completed = False
-    for k in range(int(max_time_s * rate_hz) + 1):
-        t = k * dt
-        view = OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force_device)
-        cmd = human.act(view, dt)
-        inp = TickInput(
-            vector=cmd.vector,
-            mode=cmd.mode,
-            device=cmd.device,
-            gripper=cmd.gripper,
-            grasped=cmd.grasped,
-            tip=obs.tip,
-            pressure=obs.pressure,
-            holding_truth=obs.holding,
-        )
-        state, out = tick(state, inp, dt, config=cfg)
-        force_device = out.force_device
-        samples.append(
-            record(
-                t=t,
-                obs=obs,
-                out=out,
-                state=state,
-                device=cmd.vector,
+    # the loop allocates a few objects per tick and frees them by reference counting; the
+    # cyclic collector would only rescan the growing sample list (5-10 % of a run), so it waits
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        for k in range(int(max_time_s * rate_hz) + 1):
+            t = k * dt
+            view = OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force_device)
+            cmd = human.act(view, dt)
+            inp = TickInput(
+                vector=cmd.vector,
+                mode=cmd.mode,
+                device=cmd.device,
                 gripper=cmd.gripper,
                 grasped=cmd.grasped,
-                item_status=world.item_status(),
+                tip=obs.tip,
+                pressure=obs.pressure,
+                holding_truth=obs.holding,
             )
-        )
-        if out.phase == "done" and world.all_settled():
-            completed = True
-            break
-        obs = world.step(out.motor, gripper_on=cmd.gripper, dt=dt)
+            state, out = tick(state, inp, dt, config=cfg)
+            force_device = out.force_device
+            samples.append(
+                record(
+                    t=t,
+                    obs=obs,
+                    out=out,
+                    state=state,
+                    device=cmd.vector,
+                    gripper=cmd.gripper,
+                    grasped=cmd.grasped,
+                    item_status=world.item_status(),
+                )
+            )
+            if out.phase == "done" and world.all_settled():
+                completed = True
+                break
+            obs = world.step(out.motor, gripper_on=cmd.gripper, dt=dt)
+    finally:
+        if collecting:
+            gc.enable()
     metrics = compute(samples, cfg.scene, completed=completed)
     return TrialResult(paradigm, operator, seed, rate_hz, metrics, samples)
