@@ -114,9 +114,8 @@ def build(directory: Path | None = None) -> Path:
         )
         if done.returncode != 0:
             raise RuntimeError(f"mypyc failed:\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}")
-        staging = Path(
-            tempfile.mkdtemp(prefix="sgm-accel-", dir=d.parent if d.parent.exists() else None)
-        )
+        d.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=".sgm-accel-", dir=d.parent))  # same filesystem
         found: dict[str, str] = {}
         for so in Path(tmp).rglob("*.so"):
             rel = so.relative_to(tmp)
