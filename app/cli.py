@@ -61,6 +61,19 @@ def param(text: str) -> tuple[str, float | int | bool | str]:
     return path.strip(), value
 
 
+def add_param_argument(p: argparse.ArgumentParser) -> None:
+    """``--param PATH=VALUE`` (repeatable): the study files' parameter paths, for one run."""
+    p.add_argument(
+        "--param",
+        type=param,
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override a control or simulator parameter, e.g. aan.k_max=60 or "
+        "sim.tracker.noise_m=0.001 (repeat; sgm simulate --list-params lists them)",
+    )
+
+
 def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     p = sub.add_parser("simulate", help="run one headless two-item trial with a simulated operator")
     p.add_argument("--paradigm", default=None, help=f"one of: {', '.join(SLUGS)}")
@@ -72,14 +85,7 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--max-time", type=_positive, default=300.0, help="give up after S seconds")
     p.add_argument("--scene", help="scene file (JSON); default: the paper's layout")
     p.add_argument("--samples", metavar="CSV", help="write the recorded samples to this CSV file")
-    p.add_argument(
-        "--param",
-        type=param,
-        action="append",
-        default=[],
-        metavar="PATH=VALUE",
-        help="override a parameter, e.g. aan.k_max=60 or sim.tracker.noise_m=0.001 (repeat)",
-    )
+    add_param_argument(p)
     p.add_argument("--list-params", action="store_true", help="list every parameter and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_simulate)

@@ -7,7 +7,7 @@ import ipaddress
 import logging
 from typing import Any
 
-from app.cli import CliError, param
+from app.cli import CliError, add_param_argument
 
 log = logging.getLogger("sgm.serve")
 
@@ -24,15 +24,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default 100)")
     p.add_argument("--scene", default=None, help="scene file (JSON); default: the paper's layout")
-    p.add_argument(
-        "--param",
-        type=param,
-        action="append",
-        default=[],
-        metavar="PATH=VALUE",
-        help="override a control/simulator parameter, e.g. aan.k_max=60 (repeat; sgm simulate "
-        "--list-params lists them)",
-    )
+    add_param_argument(p)
     p.add_argument("--robot", choices=("sim", "hardware"), default=None, help="default: sim")
     p.add_argument("--serial", default=None, help="hardware: serial port or pyserial URL")
     p.add_argument("--baud", type=int, default=None, help="hardware: baud rate (115200)")

@@ -12,7 +12,7 @@ import pytest
 
 from app.sim.cameras import RenderedView, render_rig
 from app.sim.scene import Scene
-from app.vision.scan import CameraInput, ScanResult
+from app.vision.scan import CameraInput, ScanResult, inputs_from
 from app.vision.sim_accuracy import random_layout, truth
 
 XY_TOL_M = 0.003
@@ -20,15 +20,7 @@ Z_TOL_M = 0.005
 
 
 def inputs(views: Sequence[RenderedView], *, depth: bool = True) -> list[CameraInput]:
-    return [
-        CameraInput(
-            camera=v.camera_file,
-            image=v.image,
-            depth=v.depth_mm if depth else None,
-            name=v.camera.name,
-        )
-        for v in views
-    ]
+    return inputs_from(views, use_depth=depth)
 
 
 def errors_mm(result: ScanResult, scene: Scene) -> dict[str, tuple[float, float]]:
