@@ -33,11 +33,11 @@ from app.control.paradigms import PRESETS, Paradigm
 from app.control.tick import (
     ControlConfig,
     ControllerState,
-    TickInput,
     TickOutput,
     initial,
     switch,
     tick,
+    tick_input,
 )
 from app.devices.base import OperatorCommand, RobotBackend
 from app.devices.factory import open_robot
@@ -272,17 +272,7 @@ class Runtime:
                 self._buttons = buttons
                 self._emit("button", {"gripper": buttons[0], "grasped": buttons[1], "t": state.t})
         gripper, grasped = self._buttons
-        inp = TickInput(
-            vector=cmd.vector,
-            mode=cmd.mode,
-            device=cmd.device,
-            gripper=gripper,
-            grasped=grasped,
-            hold=hold,
-            tip=obs.tip,
-            pressure=obs.pressure,
-            holding_truth=obs.holding,
-        )
+        inp = tick_input(cmd, obs, gripper=gripper, grasped=grasped, hold=hold)
         t = state.t
         state, out = tick(state, inp, self.period, config=cfg)
         self._state = state

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 from app.control import assistance as assist
 from app.control import goals
@@ -26,6 +27,10 @@ from app.control.mapping import (
 from app.control.paradigms import PRESETS, Paradigm, autonomy_step, blend, ramp
 from app.sim.robot import MotorCommand
 from app.sim.scene import Scene
+
+if TYPE_CHECKING:
+    from app.devices.base import OperatorCommand
+    from app.sim.world import Observation
 
 Vec3 = tuple[float, float, float]
 ZERO: Vec3 = (0.0, 0.0, 0.0)
@@ -73,6 +78,28 @@ class TickInput:
     tip: Vec3 = ZERO  # measured tip
     pressure: float = 0.0
     holding_truth: int | None = None  # simulator's grasp sensor
+
+
+def tick_input(
+    command: OperatorCommand,
+    obs: Observation,
+    *,
+    gripper: bool,
+    grasped: bool,
+    hold: bool = False,
+) -> TickInput:
+    """The tick's input from an operator command and the robot's latest observation."""
+    return TickInput(
+        vector=command.vector,
+        mode=command.mode,
+        device=command.device,
+        gripper=gripper,
+        grasped=grasped,
+        hold=hold,
+        tip=obs.tip,
+        pressure=obs.pressure,
+        holding_truth=obs.holding,
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,7 +6,7 @@ import gc
 from dataclasses import dataclass, field
 
 from app.control.paradigms import Paradigm
-from app.control.tick import ControlConfig, TickInput, initial, tick
+from app.control.tick import ControlConfig, initial, tick, tick_input
 from app.devices.base import OperatorView
 from app.devices.sim_robot import SimulatedRobot
 from app.operators.human import PROFILES, SimulatedOperator
@@ -72,16 +72,7 @@ def run_trial(
             t = k * dt
             view = OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force_device)
             cmd = human.act(view, dt)
-            inp = TickInput(
-                vector=cmd.vector,
-                mode=cmd.mode,
-                device=cmd.device,
-                gripper=cmd.gripper,
-                grasped=cmd.grasped,
-                tip=obs.tip,
-                pressure=obs.pressure,
-                holding_truth=obs.holding,
-            )
+            inp = tick_input(cmd, obs, gripper=cmd.gripper, grasped=cmd.grasped)
             state, out = tick(state, inp, dt, config=cfg)
             force_device = out.force_device
             samples.append(
