@@ -46,6 +46,14 @@ async def _refuse(ws: WebSocket, code: str, message: str, close_code: int) -> No
     await ws.close(code=close_code, reason=code)
 
 
+async def _authorize(ws: WebSocket, settings: Settings, *, hint: str) -> Role | None:
+    """The role of ``?token=``; without a valid one the socket is refused with ``hint``."""
+    role = role_for(ws.query_params.get("token"), settings)
+    if role is None:
+        await _refuse(ws, "unauthorized", hint, proto.CLOSE_UNAUTHORIZED)
+    return role
+
+
 async def _sender(ws: WebSocket, sub: Subscriber) -> None:
     while True:
         for frame in await sub.next():
@@ -146,14 +154,8 @@ async def operator_ws(ws: WebSocket) -> None:
     """Drive the robot. ``?token=`` (operator or experimenter); ``?takeover=1`` to take over."""
     settings: Settings = ws.app.state.settings
     runtime: Runtime = ws.app.state.runtime
-    role = role_for(ws.query_params.get("token"), settings)
+    role = await _authorize(ws, settings, hint="add ?token=<operator token> (printed at start-up)")
     if role is None:
-        await _refuse(
-            ws,
-            "unauthorized",
-            "add ?token=<operator token> (printed at start-up)",
-            proto.CLOSE_UNAUTHORIZED,
-        )
         return
     slot = _slot(ws)
     takeover = ws.query_params.get("takeover", "") in ("1", "true", "yes")
@@ -195,14 +197,8 @@ async def observer_ws(ws: WebSocket) -> None:
     """Watch the state stream, read-only. ``?token=`` (either role); ``?hz=`` state rate."""
     settings: Settings = ws.app.state.settings
     runtime: Runtime = ws.app.state.runtime
-    role = role_for(ws.query_params.get("token"), settings)
+    role = await _authorize(ws, settings, hint="add ?token=<operator or experimenter token>")
     if role is None:
-        await _refuse(
-            ws,
-            "unauthorized",
-            "add ?token=<operator or experimenter token>",
-            proto.CLOSE_UNAUTHORIZED,
-        )
         return
     try:
         hz = float(ws.query_params.get("hz", settings.observer_hz))
