@@ -45,6 +45,9 @@ MODULES = (
 )
 APP_DIR = Path(__file__).resolve().parent
 PACKAGES = ("control", "sim", "devices", "operators", "study")  # the digest covers these
+# numpy modules in those packages that are never compiled and that no compiled module imports:
+# they cannot make a build stale, so the digest leaves them out (tests/test_accel.py checks it)
+UNCOMPILED = ("control/batch.py", "sim/batch.py")
 active: Path | None = None  # the build in use, if any
 
 
@@ -66,6 +69,8 @@ def digest() -> str:
     h = hashlib.sha256(f"{sys.version}|{_mypyc_version()}".encode())
     for pkg in PACKAGES:
         for path in sorted((APP_DIR / pkg).rglob("*.py")):
+            if path.relative_to(APP_DIR).as_posix() in UNCOMPILED:
+                continue
             h.update(str(path.relative_to(APP_DIR)).encode())
             h.update(path.read_bytes())
     return h.hexdigest()

@@ -56,3 +56,35 @@ def test_a_stale_build_is_never_used(build: Path, tmp_path: Path) -> None:
     assert "pure Python core" in r.stdout, r.stdout
     off = sgm("accel", "status", env={"SGM_ACCEL_DIR": str(build), "SGM_ACCEL": "0"})
     assert "turned off" in off.stdout
+
+
+def test_the_uncompiled_numpy_modules_cannot_stale_a_build(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The digest skips app/*/batch.py (never compiled, imported by no compiled module), so
+    editing them keeps the compiled core in use; any other source still counts."""
+    import ast
+    import shutil
+
+    from app import accel
+
+    skipped = {"app." + rel.removesuffix(".py").replace("/", ".") for rel in accel.UNCOMPILED}
+    assert not skipped & set(accel.MODULES)
+    for module in accel.MODULES:
+        source = accel.APP_DIR.joinpath(*module.split(".")[1:]).with_suffix(".py")
+        imported: set[str] = set()
+        for node in ast.walk(ast.parse(source.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                imported |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+        assert not imported & skipped, module
+    copy = tmp_path / "app"
+    shutil.copytree(accel.APP_DIR, copy, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    monkeypatch.setattr(accel, "APP_DIR", copy)
+    before = accel.digest()
+    for rel in accel.UNCOMPILED:
+        (copy / rel).write_text((copy / rel).read_text() + "\n# edited\n")
+    assert accel.digest() == before
+    (copy / "sim" / "robot.py").write_text((copy / "sim" / "robot.py").read_text() + "\n")
+    assert accel.digest() != before
