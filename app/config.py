@@ -35,7 +35,10 @@ class Settings(BaseSettings):
     gil_switch_ms: float = Field(
         default=0.5, gt=0.0, le=5.0, description="sys.setswitchinterval while serving"
     )
-    spin_ms: float = Field(default=1.0, ge=0.0, le=5.0, description="yield-wait before a tick")
+    spin_ms: float = Field(default=1.0, ge=0.0, le=5.0, description="clock polling before a tick")
+    realtime_priority: int = Field(
+        default=50, ge=0, le=99, description="SCHED_FIFO priority of the control loop; 0: off"
+    )
     operator_may_set_paradigm: bool = Field(
         default=False, description="let the operator token switch paradigms (else experimenter)"
     )

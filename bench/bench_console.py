@@ -2,8 +2,9 @@
 
 Measures, on a real uvicorn server in a subprocess (its own interpreter, so the clients do not
 share its GIL), the command-to-acknowledgement latency (a command's ``seq`` sent until the
-first state frame whose ``seq_ack`` reaches it), the loop's tick lateness and missed deadlines
-(from ``/api/health``, over the server's last 1000 ticks plus its running maximum and count).
+first state frame whose ``seq_ack`` reaches it), the lateness of every tick during the load
+(each state frame carries its tick's) and the missed deadlines (``/api/health``'s count, before
+and after).
 
     .venv/bin/python -m bench.bench_console [seconds]
 """
@@ -16,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+from typing import Any
 
 import httpx
 
@@ -35,6 +37,8 @@ def _free_port() -> int:
 async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> dict[str, float]:
     sent: dict[int, float] = {}
     latencies: list[float] = []
+    delivery: list[float] = []  # the acking tick's start until the frame is parsed here (ms)
+    lateness: dict[int, float] = {}  # tick -> its lateness (ms), from the operator's stream
     frames = [0] * observers
     stop = asyncio.Event()
 
@@ -45,15 +49,22 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
                 await o.ws.recv()  # not parsed: the observers must not slow the operator
                 frames[i] += 1
 
+    measuring = False
     async with ConsoleClient(url, TOKEN) as op:
 
         async def receive() -> None:
             acked = 0
             while not stop.is_set():
                 msg = await op.recv(timeout=5)
-                if msg.get("type") != "state" or msg["seq_ack"] is None:
+                if msg.get("type") != "state":
+                    continue
+                if measuring:
+                    lateness[msg["tick"]] = msg["loop"]["lateness_ms"]
+                if msg["seq_ack"] is None:
                     continue
                 now = time.perf_counter()
+                if msg["seq_ack"] > acked:  # same clock as the server's (CLOCK_MONOTONIC)
+                    delivery.append((time.monotonic() - msg["server_t"]) * 1e3)
                 for seq in range(acked + 1, msg["seq_ack"] + 1):
                     t = sent.pop(seq, None)
                     if t is not None:
@@ -65,6 +76,8 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
             tasks += [asyncio.create_task(observe(i)) for i in range(observers)]
         await asyncio.sleep(1.0)  # everyone connected
         latencies.clear()
+        delivery.clear()
+        measuring = True
         period = 1.0 / rate_hz
         t0 = time.perf_counter()
         k = 0
@@ -74,6 +87,7 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
             k += 1
             await asyncio.sleep(max(0.0, t0 + k * period - time.perf_counter()))
         await asyncio.sleep(0.2)
+        measuring = False
         stop.set()
         for t in tasks:
             t.cancel()
@@ -84,12 +98,18 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
         "p50": percentile(latencies, 50),
         "p99": percentile(latencies, 99),
         "max": max(latencies) if latencies else float("nan"),
+        "delivery_p50": percentile(delivery, 50),
+        "delivery_p99": percentile(delivery, 99),
         "observer_fps": sum(frames) / max(1, observers) / (seconds + 1.2),
+        "ticks_seen": float(len(lateness)),
+        "lat_p50": percentile(list(lateness.values()), 50),
+        "lat_p99": percentile(list(lateness.values()), 99),
+        "lat_max": max(lateness.values(), default=float("nan")),
     }
 
 
 def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.0,
-            viser: bool = True) -> dict[str, float]:  # fmt: skip
+            viser: bool = True) -> dict[str, Any]:  # fmt: skip
     port = _free_port()
     env = {
         **os.environ,
@@ -126,11 +146,9 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
         proc.wait(timeout=10)
     return {
         **result,
-        "lat_p50": loop["lateness_p50_ms"],
-        "lat_p99": loop["lateness_p99_ms"],
-        "lat_max": loop["lateness_max_ms"],
         "missed": float(loop["missed"] - before["missed"]),
         "achieved_hz": loop["achieved_hz"] or float("nan"),
+        "scheduling": loop["scheduling"],
         "period_ms": 1000.0 / rate_hz,
     }
 
@@ -144,11 +162,14 @@ def run(seconds: float | None = None) -> list[tuple[str, str]]:
          f"{m['p50']:.2f} / {m['p99']:.2f} / {m['max']:.2f} ms "
          f"(target p99 < {m['period_ms'] + 2:.0f} ms; "
          f"{m['acked']:.0f} of {m['commands']:.0f} acked)"),
-        ("console load: tick lateness p50 / p99 / max (last 1000 ticks; max over the run)",
-         f"{m['lat_p50']:.3f} / {m['lat_p99']:.3f} / {m['lat_max']:.3f} ms (target p99 < 1 ms)"),
+        ("console load: of which the acking tick's start to the client, p50 / p99",
+         f"{m['delivery_p50']:.2f} / {m['delivery_p99']:.2f} ms (the rest waits for the tick)"),
+        ("console load: tick lateness p50 / p99 / max, every tick of the load",
+         f"{m['lat_p50']:.3f} / {m['lat_p99']:.3f} / {m['lat_max']:.3f} ms (target p99 < 1 ms; "
+         f"{m['ticks_seen']:.0f} ticks)"),
         ("console load: missed deadlines during the load", f"{m['missed']:.0f} (target 0)"),
-        ("console load: loop rate / observer frames per s",
-         f"{m['achieved_hz']:.2f} Hz / {m['observer_fps']:.1f}"),
+        ("console load: loop rate / observer frames per s / loop scheduling",
+         f"{m['achieved_hz']:.2f} Hz / {m['observer_fps']:.1f} / {m['scheduling']}"),
     ]  # fmt: skip
 
 

@@ -19,7 +19,7 @@ import pytest
 import uvicorn
 from fastapi import FastAPI
 
-from app.api.app import create_app
+from app.api.app import create_app, server_config
 from app.api.runtime import Runtime
 from app.config import Settings
 
@@ -70,10 +70,7 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
     }
     settings = Settings(**values)
     app = create_app(settings)
-    config = uvicorn.Config(
-        app, host="127.0.0.1", port=port, log_level="warning", ws_max_size=1 << 20
-    )
-    server = uvicorn.Server(config)
+    server = uvicorn.Server(server_config(app, settings, log_level="warning"))
     thread = threading.Thread(target=server.run, name=f"uvicorn-{port}", daemon=True)
     thread.start()
     deadline = time.monotonic() + 20

@@ -9,6 +9,8 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
+import anyio
+import uvicorn
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
@@ -23,6 +25,10 @@ log = logging.getLogger("sgm.app")
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 
 
+def _warm() -> None:
+    """Run once in a worker thread at start-up, so the first request does not start the pool."""
+
+
 def create_app(settings: Settings | None = None, *, runtime: Runtime | None = None) -> FastAPI:
     """The console app. Empty tokens in ``settings`` are generated (see ``app.state.settings``)."""
     settings = with_tokens(settings or Settings())
@@ -34,14 +40,17 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
         # the GIL, which would show up as tick lateness
         switch = sys.getswitchinterval()
         sys.setswitchinterval(settings.gil_switch_ms / 1000.0)
-        rt.start()
+        # everything that imports or spins up threads happens before the first deadline: done
+        # later, viser's import alone holds the event loop for half a second
         view = None
         if settings.viser_port:
             from app.viz.scene import SceneView
 
             view = SceneView(rt, host=settings.host, port=settings.viser_port, hz=settings.viz_hz)
             view.start()
+        await anyio.to_thread.run_sync(_warm)  # the worker threads that serve sync routes
         app.state.scene_view = view
+        rt.start()
         try:
             yield
         finally:
@@ -69,3 +78,19 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
     else:
         log.warning("no console at %s: only the API is served", static)
     return app
+
+
+def server_config(app: FastAPI, settings: Settings, *, log_level: str = "info") -> uvicorn.Config:
+    """How uvicorn serves the console (``sgm serve`` and the tests' live servers).
+
+    No permessage-deflate: a state frame is about 1.5 kB, so compressing it for every client at
+    100 Hz costs the event loop more CPU than the bytes it saves, even over a lab network.
+    """
+    return uvicorn.Config(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level=log_level,
+        ws_max_size=1 << 20,
+        ws_per_message_deflate=False,
+    )

@@ -1,15 +1,16 @@
 """Fan-out of the state stream: serialise once per tick, bounded per-client queues.
 
-The control loop only calls :meth:`Hub.notify`; the hub's own task serialises the latest
-snapshot once and appends the same text to every subscriber's queue. Each queue is bounded and
-drops its oldest state frame when a client reads too slowly, so one slow observer never delays
-the loop or the others. Control frames (pong, error, reset) have their own small queue and go
-first.
+The control loop only calls :meth:`Hub.notify` (from its own thread); on the server's event
+loop the hub then serialises the latest snapshot once and appends the same text to every
+subscriber's queue, the operator's first. Each queue is bounded and drops its oldest state frame
+when a client reads too slowly, so one slow observer never delays the loop or the others.
+Control frames (pong, error, reset) have their own small queue and go first.
 """
 
 from __future__ import annotations
 
 import asyncio
+import threading
 from collections import deque
 from collections.abc import Callable
 
@@ -17,8 +18,9 @@ from collections.abc import Callable
 class Subscriber:
     """One client's outgoing frames."""
 
-    def __init__(self, *, maxlen: int, every: int = 1) -> None:
+    def __init__(self, *, maxlen: int, every: int = 1, first: bool = False) -> None:
         self.every = max(1, every)
+        self.first = first
         self.states: deque[str] = deque(maxlen=maxlen)
         self.control: deque[str] = deque(maxlen=64)
         self.event = asyncio.Event()
@@ -51,36 +53,61 @@ class Subscriber:
 
 
 class Hub:
-    """Serialises the snapshot once per notified tick and queues it for every subscriber."""
+    """Serialises the snapshot once per tick and queues it for every subscriber."""
 
     def __init__(self, source: Callable[[], tuple[int, str]]) -> None:
         self._source = source
-        self._event = asyncio.Event()
         self.subscribers: set[Subscriber] = set()
+        self._order: tuple[Subscriber, ...] = ()  # the ``first`` ones, then the rest
+        self._sent_tick: int | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: int | None = None
+
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The event loop the subscribers live on; calls from other threads are handed to it."""
+        self._loop, self._thread = loop, threading.get_ident()
+
+    def _on_loop(self, fn: Callable[..., None], *args: object) -> None:
+        loop = self._loop
+        if loop is None or threading.get_ident() == self._thread:
+            fn(*args)
+        elif not loop.is_closed():
+            loop.call_soon_threadsafe(fn, *args)
 
     def notify(self) -> None:
-        """Called by the loop after each tick: O(1)."""
-        self._event.set()
+        """After each tick, from any thread: every subscriber due gets the tick's frame."""
+        self._on_loop(self._fan_out)
 
-    def subscribe(self, *, maxlen: int, every: int = 1) -> Subscriber:
-        sub = Subscriber(maxlen=maxlen, every=every)
+    def _fan_out(self) -> None:
+        if not self._order:
+            return
+        tick, text = self._source()
+        if tick == self._sent_tick:  # notifications that queued up while the loop was busy
+            return
+        self._sent_tick = tick
+        for sub in self._order:
+            if tick % sub.every == 0:
+                sub.push_state(text)
+
+    def subscribe(self, *, maxlen: int, every: int = 1, first: bool = False) -> Subscriber:
+        """``first``: queued (and so sent) before the others each tick; the operator's frame
+        carries the acknowledgement whose latency counts, the observers' can wait."""
+        sub = Subscriber(maxlen=maxlen, every=every, first=first)
         self.subscribers.add(sub)
+        self._reorder()
         return sub
 
     def unsubscribe(self, sub: Subscriber) -> None:
         self.subscribers.discard(sub)
+        self._reorder()
+
+    def _reorder(self) -> None:
+        self._order = tuple(sorted(self.subscribers, key=lambda s: not s.first))
 
     def broadcast_control(self, text: str) -> None:
+        """A control frame to everyone; callable from any thread (a REST worker resets)."""
+        self._on_loop(self._push_control, text)
+
+    def _push_control(self, text: str) -> None:
         for sub in tuple(self.subscribers):
             sub.push_control(text)
-
-    async def run(self) -> None:
-        while True:
-            await self._event.wait()
-            self._event.clear()
-            if not self.subscribers:
-                continue
-            tick, text = self._source()
-            for sub in tuple(self.subscribers):
-                if tick % sub.every == 0:
-                    sub.push_state(text)

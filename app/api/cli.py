@@ -47,7 +47,7 @@ def _serve(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from app.api.app import create_app
+    from app.api.app import create_app, server_config
     from app.api.auth import console_urls, with_tokens
     from app.config import Settings
     from app.devices.hardware import HardwareError
@@ -92,5 +92,5 @@ def _serve(args: argparse.Namespace) -> int:
     print(f"    operator:     {urls['operator']}", flush=True)
     if settings.viser_port:
         print(f"    3D view only: http://{settings.host}:{settings.viser_port}/", flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info", ws_max_size=1 << 20)
+    uvicorn.Server(server_config(app, settings)).run()
     return 0

@@ -1,6 +1,7 @@
 """The live system: one robot, one controller, one operator slot, and the control loop.
 
-The loop is an asyncio task that keeps absolute deadlines (:mod:`app.api.timing`). Each tick it
+The loop is an asyncio task on an event loop of its own, in its own thread, and keeps absolute
+deadlines (:mod:`app.api.timing`): nothing the web server does can delay a tick. Each tick it
 takes the operator's latest command (or holds still when the watchdog has fired), runs the pure
 :func:`app.control.tick.tick`, steps the robot, hands the tick's
 :class:`~app.study.samples.Sample` to every sample sink and publishes a snapshot. Nothing slow
@@ -19,6 +20,8 @@ import contextlib
 import json
 import logging
 import math
+import os
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -26,7 +29,7 @@ from dataclasses import replace
 
 from app.api.broadcast import Hub
 from app.api.protocol import PROTOCOL_VERSION, Command, paradigm_dict
-from app.api.timing import Deadlines, TimingStats, wait_until
+from app.api.timing import Deadlines, TimingStats, use_realtime, wait_until
 from app.config import Settings
 from app.control.mapping import DEFAULT_MAPPINGS, to_device_force
 from app.control.paradigms import PRESETS, Paradigm
@@ -57,6 +60,15 @@ def _v(p: Vec3) -> list[float | None]:
     return [x if math.isfinite(x) else None for x in p]
 
 
+def _event_loop() -> asyncio.AbstractEventLoop:
+    """uvloop where it is installed (its timers wake closer to their time), else asyncio's."""
+    try:
+        import uvloop
+    except ImportError:  # pragma: no cover - uvicorn[standard] brings it on Linux and macOS
+        return asyncio.new_event_loop()
+    return uvloop.new_event_loop()
+
+
 class Runtime:
     """Owns the robot backend, the controller state, its configuration and the loop task."""
 
@@ -85,8 +97,11 @@ class Runtime:
         self._lock = threading.Lock()
         self.deadlines = Deadlines(rate_hz=settings.rate_hz, clock=clock)
         self.hub = Hub(self._frame)
+        self._thread: threading.Thread | None = None
+        self.scheduling = "not started"  # what the loop's thread runs under (see use_realtime)
+        self._loop: asyncio.AbstractEventLoop | None = None  # the control loop's own
         self._task: asyncio.Task[None] | None = None
-        self._hub_task: asyncio.Task[None] | None = None
+        self._main_loop: asyncio.AbstractEventLoop | None = None  # the server's
         self._cache: tuple[int, str] = (-1, "")
         self._last_warn = -math.inf
         self._last_check = (0.0, 0)
@@ -94,9 +109,12 @@ class Runtime:
         self._tick_waiters: list[asyncio.Future[None]] = []
         # operator slot
         self.operator_connected = False
-        self._cmd = OperatorCommand(device="keyboard")
-        self._cmd_seq: int | None = None
-        self._cmd_at = -math.inf
+        # the latest command, its seq and when it came, replaced as one (the loop's thread reads)
+        self._latest: tuple[OperatorCommand, int | None, float] = (
+            OperatorCommand(device="keyboard"),
+            None,
+            -math.inf,
+        )
         self._seq_ack: int | None = None
         self._watchdog = True
         self._buttons = (False, False)
@@ -165,14 +183,13 @@ class Runtime:
     # -- operator slot (called by the WebSocket handlers) ---------------------------------
     def submit(self, msg: Command) -> None:
         """Latest command wins; applied at the next tick (O(1), no lock needed)."""
-        gripper, grasped = self._cmd.gripper, self._cmd.grasped
+        gripper, grasped = self._latest[0].gripper, self._latest[0].grasped
         if msg.buttons is not None:
             gripper, grasped = msg.buttons.gripper, msg.buttons.grasped
-        self._cmd = OperatorCommand(
+        cmd = OperatorCommand(
             vector=msg.vector, mode=msg.mode, device=msg.device, gripper=gripper, grasped=grasped
         )
-        self._cmd_seq = msg.seq
-        self._cmd_at = self.clock()
+        self._latest = (cmd, msg.seq, self.clock())
 
     def connect_operator(self, *, takeover: bool) -> None:
         self.operator_connected = True
@@ -180,31 +197,67 @@ class Runtime:
 
     def disconnect_operator(self) -> None:
         self.operator_connected = False
-        self._cmd_at = -math.inf  # a dropped connection is a silent operator: hold still
+        cmd, seq, _ = self._latest
+        self._latest = (cmd, seq, -math.inf)  # a dropped connection is a silent operator: hold
         self._emit("connection", {"role": "operator", "connected": False, "takeover": False})
 
     # -- the loop -------------------------------------------------------------------------
     def start(self) -> None:
-        """Start the loop and the broadcaster as tasks of the running event loop."""
-        if self._task is None:
+        """Start the control loop on its own thread; it publishes to the running event loop.
+
+        The control loop is an asyncio task of an event loop that runs nothing else, so that
+        no work of the web server (a burst of WebSocket handshakes, a large export, the 3D
+        view) can stand between a deadline and its tick; the GIL is handed over within
+        ``gil_switch_ms``. Everything the rest of the server reads is published by replacing
+        one reference, and the tick's own hooks are thread-safe.
+        """
+        if self._thread is not None:
+            return
+        main = asyncio.get_running_loop()
+        self._main_loop = main
+        self.hub.bind(main)
+        started = threading.Event()
+
+        def serve() -> None:
+            self.scheduling = use_realtime(self.settings.realtime_priority)
+            if not self.scheduling.startswith("SCHED_FIFO") and self.settings.realtime_priority:
+                log.warning(
+                    "control loop on the %s scheduler: ticks can be late while the machine is "
+                    "busy. For real-time scheduling give the interpreter CAP_SYS_NICE (sudo "
+                    "setcap cap_sys_nice+ep %s; docker: --cap-add SYS_NICE) or an rtprio limit "
+                    "(/etc/security/limits.conf); SGM_REALTIME_PRIORITY=0 silences this.",
+                    self.scheduling,
+                    os.path.realpath(sys.executable),
+                )
+            loop = _event_loop()
             self.deadlines.restart()
-            self._task = asyncio.create_task(self.run(), name="sgm-control-loop")
-            self._hub_task = asyncio.create_task(self.hub.run(), name="sgm-broadcast")
+            self._task = loop.create_task(self.run(), name="sgm-control-loop")
+            self._loop = loop
+            started.set()
+            with contextlib.suppress(asyncio.CancelledError):
+                loop.run_until_complete(self._task)
+            loop.close()
+
+        self._thread = threading.Thread(target=serve, name="sgm-control-loop", daemon=True)
+        self._thread.start()
+        started.wait()
 
     async def stop(self) -> None:
-        for task in (self._task, self._hub_task):
-            if task is not None:
-                task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await task
-        self._task = self._hub_task = None
+        thread, loop, task = self._thread, self._loop, self._task
+        if thread is not None and loop is not None and task is not None:
+            loop.call_soon_threadsafe(task.cancel)
+            await asyncio.to_thread(thread.join, 10.0)
+        self._thread = self._loop = self._task = None
+        self._wake_tick_waiters()
 
     @property
     def running(self) -> bool:
         return self._task is not None and not self._task.done()
 
     async def run(self) -> None:
-        spin = self.settings.spin_ms / 1000.0
+        """The loop itself: wait for the deadline, tick, publish. Runs on the loop's thread."""
+        # polling the clock costs CPU (and, under SCHED_FIFO, the core): never most of a period
+        spin = min(self.settings.spin_ms / 1000.0, 0.25 * self.period)
         dl = self.deadlines
         while True:
             now = await wait_until(dl.deadline(), spin=spin, clock=self.clock)
@@ -216,9 +269,15 @@ class Runtime:
                 if self._tick_errors <= 3 or self._tick_errors % 1000 == 0:
                     log.exception("control tick failed (%d so far); holding", self._tick_errors)
             dl.done(self.clock(), now)
-            self.hub.notify()
-            self._wake_tick_waiters()
+            main = self._main_loop
+            if main is not None and not main.is_closed():
+                main.call_soon_threadsafe(self._published)
             self._check_rate(now)
+
+    def _published(self) -> None:
+        """On the server's loop, after each tick: the broadcaster and the 3D view go."""
+        self.hub.notify()
+        self._wake_tick_waiters()
 
     async def next_tick(self) -> None:
         """Wait until the loop has finished its next tick: work done then (the 3D view) uses
@@ -260,13 +319,13 @@ class Runtime:
 
     def _step_locked(self, now: float, lateness_s: float) -> None:
         obs, state, cfg = self._obs, self._state, self._config
-        cmd = self._cmd
-        hold = (not self.operator_connected) or (now - self._cmd_at > self.watchdog_s)
+        cmd, seq, at = self._latest
+        hold = (not self.operator_connected) or (now - at > self.watchdog_s)
         if hold != self._watchdog:
             self._watchdog = hold
             self._emit("watchdog", {"on": hold, "t": state.t})
         if not hold:
-            self._seq_ack = self._cmd_seq
+            self._seq_ack = seq
             buttons = (cmd.gripper, cmd.grasped)
             if buttons != self._buttons:
                 self._buttons = buttons
@@ -297,7 +356,7 @@ class Runtime:
         if done and not self._done:
             self._done = True
             self._emit("task_done", {"t": t, "tick": state.tick})
-        self._snapshot = self._make_snapshot(obs, out, state, status, hold, now)
+        self._snapshot = self._make_snapshot(obs, out, state, status, hold, now, cmd.device)
         self._obs = self._world.step(out.motor, gripper_on=gripper, dt=self.period)
 
     def _make_snapshot(
@@ -308,6 +367,7 @@ class Runtime:
         status: tuple[str, ...],
         hold: bool,
         now: float,
+        device: str,
     ) -> dict[str, object]:
         dl = self.deadlines
         lat = dl.lateness[-1] * 1e3 if dl.lateness else 0.0
@@ -332,7 +392,7 @@ class Runtime:
             "distance": out.distance,
             "force": list(out.force),
             "force_device": list(out.force_device),
-            "device": self._cmd.device,
+            "device": device,
             "stiffness": out.stiffness,
             "holding": None if obs.holding is None else obs.holding + 1,
             "items": [_v(p) for p in obs.items],
@@ -359,12 +419,14 @@ class Runtime:
             self.scene_version += 1
         self._obs = self._world.reset(seed=seed, scene=scene)
         self._state = initial(self._config, tip=self._obs.tip, paradigm=paradigm)
-        self._cmd = replace(self._cmd, vector=(0.0, 0.0, 0.0), gripper=False, grasped=False)
+        cmd, seq, at = self._latest
+        cmd = replace(cmd, vector=(0.0, 0.0, 0.0), gripper=False, grasped=False)
+        self._latest = (cmd, seq, at)
         self._buttons = (False, False)
         self._done = False
         hold = not self.operator_connected
         cfg = self._config
-        mapping = cfg.mappings.get(self._cmd.device, DEFAULT_MAPPINGS["keyboard"])
+        mapping = cfg.mappings.get(cmd.device, DEFAULT_MAPPINGS["keyboard"])
         self._snapshot = {
             "type": "state",
             "protocol": PROTOCOL_VERSION,
@@ -385,7 +447,7 @@ class Runtime:
             "distance": math.dist(self._state.goal.goal, self._obs.tip),
             "force": [0.0, 0.0, 0.0],
             "force_device": list(to_device_force((0.0, 0.0, 0.0), mapping)),
-            "device": self._cmd.device,
+            "device": cmd.device,
             "stiffness": 0.0,
             "holding": None,
             "items": [_v(p) for p in self._obs.items],

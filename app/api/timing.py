@@ -2,15 +2,16 @@
 
 A bare ``sleep(period)`` drifts by the tick's own duration and the scheduler's slack. The loop
 instead waits for ``t0 + k * period``; asyncio's timers are millisecond-coarse (epoll rounds its
-timeout up to 1 ms), so it sleeps until ``spin`` before the deadline and yields to the event loop
-for the rest, which keeps the other tasks running while it waits. A deadline passed by more than
-one period is missed: the loop skips it rather than bursting to catch up.
+timeout up to 1 ms), so it sleeps on them until ``spin`` before the deadline and polls the clock
+for the rest. A deadline passed by more than one period is missed: the loop skips it rather
+than bursting to catch up.
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
+import os
 import time
 from collections import deque
 from collections.abc import Callable
@@ -132,13 +133,39 @@ class Deadlines:
 
 
 async def wait_until(deadline: float, *, spin: float, clock: Callable[[], float]) -> float:
-    """Sleep until ``spin`` seconds before ``deadline``, then yield until it; the time then."""
+    """Wait for ``deadline``; the time then.
+
+    Timers wake late: the event loop's are millisecond-coarse, and even a precise sleep
+    oversleeps by 0.3 ms typically and 1 ms at p99 on a virtual machine. So it sleeps on the
+    event loop until ``spin`` before the deadline and polls the clock for the rest, handing
+    the GIL to other threads between polls. The poll blocks the event loop it runs on, which
+    is why the control loop has one of its own.
+    """
     now = clock()
     coarse = deadline - spin - now
     if coarse > 0:
         await asyncio.sleep(coarse)
-    now = clock()
+        now = clock()
     while now < deadline:
-        await asyncio.sleep(0)
+        time.sleep(0)
         now = clock()
     return now
+
+
+def use_realtime(priority: int) -> str:
+    """Put the calling thread under real-time (SCHED_FIFO) scheduling; what it runs under now.
+
+    As ros2_control does for its controller manager: on a busy machine the normal scheduler
+    lets every other runnable thread go first for milliseconds, a real-time thread preempts
+    them. It only helps the control loop, which sleeps most of each period. Without the
+    privilege (CAP_SYS_NICE or an rtprio limit) the thread stays on the normal scheduler.
+    """
+    if priority <= 0:
+        return "normal (real-time scheduling off)"
+    if not hasattr(os, "sched_setscheduler"):
+        return "normal (no real-time scheduling on this platform)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        return f"normal (SCHED_FIFO refused: {exc.strerror or exc})"
+    return f"SCHED_FIFO {priority}"

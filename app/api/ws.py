@@ -172,7 +172,7 @@ async def operator_ws(ws: WebSocket) -> None:
     if previous is not None:
         previous.push_control(proto.error_frame("taken_over", "another operator took over"))
         previous.close(proto.CLOSE_BUSY, "taken_over")
-    sub = runtime.hub.subscribe(maxlen=settings.queue_frames)
+    sub = runtime.hub.subscribe(maxlen=settings.queue_frames, first=True)
     slot.holder = sub
     if previous is None:
         runtime.connect_operator(takeover=False)
