@@ -105,6 +105,7 @@ class Runtime:
         self._cache: tuple[int, str] = (-1, "")
         self._last_warn = -math.inf
         self._last_check = (0.0, 0)
+        self._busy_s = 0.0  # tick work since the last rate check
         self._tick_errors = 0
         self._tick_waiters: list[asyncio.Future[None]] = []
         # operator slot
@@ -268,10 +269,11 @@ class Runtime:
                 self._tick_errors += 1
                 if self._tick_errors <= 3 or self._tick_errors % 1000 == 0:
                     log.exception("control tick failed (%d so far); holding", self._tick_errors)
-            dl.done(self.clock(), now)
             main = self._main_loop
             if main is not None and not main.is_closed():
                 main.call_soon_threadsafe(self._published)
+            dl.done(self.clock(), now)
+            self._busy_s += dl.tick_s
             self._check_rate(now)
 
     def _published(self) -> None:
@@ -298,6 +300,16 @@ class Runtime:
             return
         dl = self.deadlines
         self._last_check = (now, dl.missed)
+        busy, self._busy_s = self._busy_s / (now - t_last), 0.0
+        if busy > 0.5 and self.scheduling.startswith("SCHED_FIFO"):
+            # a real-time thread that works most of each period starves the server: give up
+            self.scheduling = use_realtime(0)
+            log.warning(
+                "the control ticks take %.0f%% of each period at %.0f Hz: the loop leaves "
+                "real-time scheduling so the rest of the server keeps running; lower the rate",
+                100 * busy,
+                dl.rate_hz,
+            )
         achieved = dl.achieved_hz()
         slow = dl.missed > missed_last or (achieved == achieved and achieved < 0.95 * dl.rate_hz)
         if slow and now - self._last_warn >= 5.0:

@@ -158,12 +158,14 @@ def use_realtime(priority: int) -> str:
     As ros2_control does for its controller manager: on a busy machine the normal scheduler
     lets every other runnable thread go first for milliseconds, a real-time thread preempts
     them. It only helps the control loop, which sleeps most of each period. Without the
-    privilege (CAP_SYS_NICE or an rtprio limit) the thread stays on the normal scheduler.
+    privilege (CAP_SYS_NICE or an rtprio limit) the thread stays on the normal scheduler;
+    ``priority`` 0 puts it back there.
     """
-    if priority <= 0:
-        return "normal (real-time scheduling off)"
     if not hasattr(os, "sched_setscheduler"):
         return "normal (no real-time scheduling on this platform)"
+    if priority <= 0:  # also leaves it: going back to the normal scheduler is always allowed
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return "normal (real-time scheduling off)"
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (PermissionError, OSError) as exc:
