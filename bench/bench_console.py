@@ -3,8 +3,11 @@
 Measures, on a real uvicorn server in a subprocess (its own interpreter, so the clients do not
 share its GIL), the command-to-acknowledgement latency (a command's ``seq`` sent until the
 first state frame whose ``seq_ack`` reaches it), the lateness of every tick during the load
-(each state frame carries its tick's) and the missed deadlines (``/api/health``'s count, before
-and after).
+(each state frame carries its tick's) and the deadlines missed during it.
+
+Beside it runs a reference probe, like cyclictest: a process that waits for the same deadlines
+in the same way under the same scheduler, with no server. Its stalls are the machine's (on a VM,
+the hypervisor's); a missed deadline of the server that falls in one is counted apart.
 
     .venv/bin/python -m bench.bench_console [seconds]
 """
@@ -12,6 +15,7 @@ and after).
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import socket
 import subprocess
@@ -21,8 +25,9 @@ from typing import Any
 
 import httpx
 
-from app.api.timing import percentile
+from app.api.timing import Deadlines, percentile, use_realtime, wait_until
 from app.client import ConsoleClient
+from app.config import Settings
 
 TOKEN = "bench-token"
 
@@ -39,6 +44,8 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
     latencies: list[float] = []
     delivery: list[float] = []  # the acking tick's start until the frame is parsed here (ms)
     lateness: dict[int, float] = {}  # tick -> its lateness (ms), from the operator's stream
+    misses: list[tuple[float, float]] = []  # (start, end) of the stalls that skipped deadlines
+    last_missed: list[int] = []
     frames = [0] * observers
     stop = asyncio.Event()
 
@@ -60,6 +67,11 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
                     continue
                 if measuring:
                     lateness[msg["tick"]] = msg["loop"]["lateness_ms"]
+                    missed = msg["loop"]["missed"]
+                    if last_missed and missed > last_missed[-1]:
+                        t = msg["server_t"]
+                        misses.append((t - (missed - last_missed[-1] + 1) / rate_hz, t))
+                    last_missed.append(missed)
                 if msg["seq_ack"] is None:
                     continue
                 now = time.perf_counter()
@@ -105,6 +117,8 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
         "lat_p50": percentile(list(lateness.values()), 50),
         "lat_p99": percentile(list(lateness.values()), 99),
         "lat_max": max(lateness.values(), default=float("nan")),
+        "misses": misses,
+        "missed_load": float(last_missed[-1] - last_missed[0]) if last_missed else float("nan"),
     }
 
 
@@ -135,18 +149,27 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
                  str(seconds + 1.5), str(rate_hz)],
                 stdout=subprocess.PIPE, text=True,
             )  # fmt: skip
-        before = httpx.get(f"{url}/api/health").json()["loop"]
+        probe = subprocess.Popen(
+            [sys.executable, "-m", "bench.bench_console", "--probe", str(seconds + 2.0),
+             str(rate_hz)], stdout=subprocess.PIPE, text=True, env=env,
+        )  # fmt: skip
         result = asyncio.run(_load(url, seconds=seconds, observers=0, rate_hz=rate_hz))
         loop = httpx.get(f"{url}/api/health").json()["loop"]
         if watchers is not None:
             out, _ = watchers.communicate(timeout=30)
             result["observer_fps"] = float(out.strip() or "nan")
+        ref = json.loads(probe.communicate(timeout=30)[0])
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+    stalls = [(a, b) for a, b in ref["stalls"]]
+    shared = sum(any(a < e and s < b for a, b in stalls) for s, e in result.pop("misses"))
     return {
         **result,
-        "missed": float(loop["missed"] - before["missed"]),
+        "missed": result["missed_load"],
+        "missed_since_start": float(loop["missed"]),
+        "missed_with_machine": float(shared),
+        "probe": ref,
         "achieved_hz": loop["achieved_hz"] or float("nan"),
         "scheduling": loop["scheduling"],
         "period_ms": 1000.0 / rate_hz,
@@ -156,6 +179,7 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
 def run(seconds: float | None = None) -> list[tuple[str, str]]:
     secs = seconds if seconds is not None else float(os.environ.get("SGM_BENCH_SECONDS", "30"))
     m = measure(seconds=secs)
+    pr = m["probe"]
     head = f"console load ({secs:g} s, 1 operator @100 Hz + 16 observers @100 Hz, viser on)"
     return [
         (f"{head}: command->ack latency p50 / p99 / max",
@@ -167,7 +191,13 @@ def run(seconds: float | None = None) -> list[tuple[str, str]]:
         ("console load: tick lateness p50 / p99 / max, every tick of the load",
          f"{m['lat_p50']:.3f} / {m['lat_p99']:.3f} / {m['lat_max']:.3f} ms (target p99 < 1 ms; "
          f"{m['ticks_seen']:.0f} ticks)"),
-        ("console load: missed deadlines during the load", f"{m['missed']:.0f} (target 0)"),
+        ("console load: missed deadlines during the load",
+         f"{m['missed']:.0f} (target 0; {m['missed_with_machine']:.0f} of them while the "
+         f"reference probe stalled too; {m['missed_since_start']:.0f} since start-up)"),
+        ("machine reference: a probe process with the loop's wait and scheduler, no server: "
+         "lateness p50 / p99 / max, stalls > half a period",
+         f"{pr['p50']:.3f} / {pr['p99']:.3f} / {pr['max']:.3f} ms, {len(pr['stalls'])} "
+         f"({pr['scheduling']})"),
         ("console load: loop rate / observer frames per s / loop scheduling",
          f"{m['achieved_hz']:.2f} Hz / {m['observer_fps']:.1f} / {m['scheduling']}"),
     ]  # fmt: skip
@@ -191,7 +221,39 @@ async def _observe_only(url: str, n: int, seconds: float, rate_hz: float) -> flo
     return sum(frames) / n / seconds
 
 
-if __name__ == "__main__" and sys.argv[1:2] == ["--observe"]:
+async def _probe(seconds: float, rate_hz: float) -> dict[str, Any]:
+    """The control loop's wait (same scheduler, same spin), with no server and no GIL to
+    share: what the machine alone does to a periodic thread, like cyclictest."""
+    settings = Settings()
+    scheduling = use_realtime(settings.realtime_priority)
+    dl = Deadlines(rate_hz=rate_hz, window=1 << 20)
+    spin = min(settings.spin_ms / 1000.0, 0.25 * dl.period)
+    stalls: list[tuple[float, float]] = []
+    end = time.monotonic() + seconds
+    while True:
+        deadline = dl.deadline()
+        if deadline > end:
+            break
+        now = await wait_until(deadline, spin=spin, clock=time.monotonic)
+        if now - deadline > 0.5 * dl.period:
+            stalls.append((deadline, now))
+        dl.arrived(now)
+    lat = [x * 1e3 for x in dl.lateness]
+    return {
+        "scheduling": scheduling,
+        "p50": percentile(lat, 50),
+        "p99": percentile(lat, 99),
+        "max": max(lat, default=float("nan")),
+        "stalls": stalls,
+    }
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["--probe"]:
+    from app.api.runtime import _event_loop
+
+    loop = _event_loop()
+    print(json.dumps(loop.run_until_complete(_probe(float(sys.argv[2]), float(sys.argv[3])))))
+elif __name__ == "__main__" and sys.argv[1:2] == ["--observe"]:
     _, _, url_, n_, secs_, hz_ = sys.argv
     print(asyncio.run(_observe_only(url_, int(n_), float(secs_), float(hz_))))
 elif __name__ == "__main__":

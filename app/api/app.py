@@ -3,6 +3,7 @@ that starts the control loop (and the 3D view) with the server and stops them wi
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 from collections.abc import AsyncIterator
@@ -50,6 +51,10 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
             view.start()
         await anyio.to_thread.run_sync(_warm)  # the worker threads that serve sync routes
         app.state.scene_view = view
+        # the start-up heap (viser, FastAPI, numpy...) is long-lived: a full collection of it
+        # holds the GIL, and so every thread, for 25-190 ms here; frozen, it is never scanned
+        gc.collect()
+        gc.freeze()
         rt.start()
         try:
             yield
@@ -58,6 +63,7 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
                 await view.stop()
             await rt.stop()
             rt.world.close()
+            gc.unfreeze()
             sys.setswitchinterval(switch)
             app.state.study.close()  # study: a running trial ends interrupted, queue flushed
 
