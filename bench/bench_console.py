@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import random
 import socket
 import subprocess
 import sys
@@ -39,8 +40,8 @@ def _free_port() -> int:
         return port
 
 
-async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> dict[str, float]:
-    sent: dict[int, float] = {}
+async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> dict[str, Any]:
+    sent: dict[int, float] = {}  # seq -> when it was sent (time.monotonic: the server's clock)
     latencies: list[float] = []
     delivery: list[float] = []  # the acking tick's start until the frame is parsed here (ms)
     lateness: dict[int, float] = {}  # tick -> its lateness (ms), from the operator's stream
@@ -74,9 +75,9 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
                     last_missed.append(missed)
                 if msg["seq_ack"] is None:
                     continue
-                now = time.perf_counter()
-                if msg["seq_ack"] > acked:  # same clock as the server's (CLOCK_MONOTONIC)
-                    delivery.append((time.monotonic() - msg["server_t"]) * 1e3)
+                now = time.monotonic()  # CLOCK_MONOTONIC, as the server's server_t
+                if msg["seq_ack"] > acked:
+                    delivery.append((now - msg["server_t"]) * 1e3)
                 for seq in range(acked + 1, msg["seq_ack"] + 1):
                     t = sent.pop(seq, None)
                     if t is not None:
@@ -91,13 +92,17 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
         delivery.clear()
         measuring = True
         period = 1.0 / rate_hz
-        t0 = time.perf_counter()
+        rng = random.Random(0)
+        t0 = time.monotonic()
         k = 0
-        while time.perf_counter() - t0 < seconds:
-            sent[op.seq + 1] = time.perf_counter()
+        while time.monotonic() - t0 < seconds:
+            # one command per period, each at a random point of it: a device's clock does not
+            # line up with the server's, so every phase is measured, not one lucky or unlucky
+            await asyncio.sleep(max(0.0, t0 + (k + rng.random()) * period - time.monotonic()))
+            sent[op.seq + 1] = time.monotonic()
             await op.command((0.01, 0.0, 0.0), device="haptic")
             k += 1
-            await asyncio.sleep(max(0.0, t0 + k * period - time.perf_counter()))
+            await asyncio.sleep(max(0.0, t0 + k * period - time.monotonic()))
         await asyncio.sleep(0.2)
         measuring = False
         stop.set()
@@ -182,7 +187,7 @@ def run(seconds: float | None = None) -> list[tuple[str, str]]:
     pr = m["probe"]
     head = f"console load ({secs:g} s, 1 operator @100 Hz + 16 observers @100 Hz, viser on)"
     return [
-        (f"{head}: command->ack latency p50 / p99 / max",
+        (f"{head}: command->ack latency p50 / p99 / max, commands at random phases",
          f"{m['p50']:.2f} / {m['p99']:.2f} / {m['max']:.2f} ms "
          f"(target p99 < {m['period_ms'] + 2:.0f} ms; "
          f"{m['acked']:.0f} of {m['commands']:.0f} acked)"),
