@@ -269,12 +269,14 @@ class Runtime:
                 self._tick_errors += 1
                 if self._tick_errors <= 3 or self._tick_errors % 1000 == 0:
                     log.exception("control tick failed (%d so far); holding", self._tick_errors)
-            main = self._main_loop
-            if main is not None and not main.is_closed():
-                main.call_soon_threadsafe(self._published)
             dl.done(self.clock(), now)
             self._busy_s += dl.tick_s
             self._check_rate(now)
+            # last, right before this thread sleeps and lets go of the GIL: the server's
+            # thread, woken now, finds it free
+            main = self._main_loop
+            if main is not None and not main.is_closed():
+                main.call_soon_threadsafe(self._published)
 
     def _published(self) -> None:
         """On the server's loop, after each tick: the broadcaster and the 3D view go."""
