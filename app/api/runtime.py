@@ -220,24 +220,32 @@ class Runtime:
         started = threading.Event()
 
         def serve() -> None:
-            self.scheduling = use_realtime(self.settings.realtime_priority)
-            if not self.scheduling.startswith("SCHED_FIFO") and self.settings.realtime_priority:
-                log.warning(
-                    "control loop on the %s scheduler: ticks can be late while the machine is "
-                    "busy. For real-time scheduling give the interpreter CAP_SYS_NICE (sudo "
-                    "setcap cap_sys_nice+ep %s; docker: --cap-add SYS_NICE) or an rtprio limit "
-                    "(/etc/security/limits.conf); SGM_REALTIME_PRIORITY=0 silences this.",
-                    self.scheduling,
-                    os.path.realpath(sys.executable),
-                )
-            loop = _event_loop()
-            self.deadlines.restart()
-            self._task = loop.create_task(self.run(), name="sgm-control-loop")
-            self._loop = loop
-            started.set()
-            with contextlib.suppress(asyncio.CancelledError):
+            try:
+                self.scheduling = use_realtime(self.settings.realtime_priority)
+                if self.settings.realtime_priority and not self.scheduling.startswith("SCHED"):
+                    log.warning(
+                        "control loop on the %s scheduler: ticks can be late while the machine "
+                        "is busy. For real-time scheduling give the interpreter CAP_SYS_NICE "
+                        "(sudo setcap cap_sys_nice+ep %s; docker: --cap-add SYS_NICE) or an "
+                        "rtprio limit (/etc/security/limits.conf); SGM_REALTIME_PRIORITY=0 "
+                        "silences this.",
+                        self.scheduling,
+                        os.path.realpath(sys.executable),
+                    )
+                loop = _event_loop()
+                self.deadlines.restart()
+                self._task = loop.create_task(self.run(), name="sgm-control-loop")
+                self._loop = loop
+            finally:
+                started.set()  # even when the set-up failed: start() must not wait forever
+            try:
                 loop.run_until_complete(self._task)
-            loop.close()
+            except asyncio.CancelledError:
+                pass
+            except Exception:  # run() catches a tick's errors; this is the loop itself failing
+                log.exception("the control loop stopped")
+            finally:
+                loop.close()
 
         self._thread = threading.Thread(target=serve, name="sgm-control-loop", daemon=True)
         self._thread.start()
@@ -246,7 +254,8 @@ class Runtime:
     async def stop(self) -> None:
         thread, loop, task = self._thread, self._loop, self._task
         if thread is not None and loop is not None and task is not None:
-            loop.call_soon_threadsafe(task.cancel)
+            with contextlib.suppress(RuntimeError):  # already ended by itself
+                loop.call_soon_threadsafe(task.cancel)
             await asyncio.to_thread(thread.join, 10.0)
         self._thread = self._loop = self._task = None
         self._wake_tick_waiters()
@@ -276,7 +285,8 @@ class Runtime:
             # thread, woken now, finds it free
             main = self._main_loop
             if main is not None and not main.is_closed():
-                main.call_soon_threadsafe(self._published)
+                with contextlib.suppress(RuntimeError):  # the server's loop closed meanwhile
+                    main.call_soon_threadsafe(self._published)
 
     def _published(self) -> None:
         """On the server's loop, after each tick: the broadcaster and the 3D view go."""

@@ -86,3 +86,22 @@ async def test_an_overloaded_loop_leaves_real_time_scheduling() -> None:
         assert os.sched_getscheduler(thread.native_id) == os.SCHED_OTHER
     finally:
         await rt.stop()
+
+
+async def test_a_broken_loop_is_logged_and_stops_cleanly(caplog: pytest.LogCaptureFixture) -> None:
+    """Outside a tick nothing should fail; if the loop itself does, it says so and stop() works."""
+    rt = _runtime()
+
+    def broken(now: float) -> float:
+        raise RuntimeError("clock went away")
+
+    rt.deadlines.arrived = broken  # type: ignore[method-assign]
+    with caplog.at_level("ERROR", logger="sgm.loop"):
+        rt.start()
+        for _ in range(100):
+            if not rt.running:
+                break
+            await asyncio.sleep(0.01)
+        assert not rt.running
+        await asyncio.wait_for(rt.stop(), timeout=5)
+    assert "the control loop stopped" in caplog.text
