@@ -44,6 +44,7 @@ from app.control.tick import (
 )
 from app.devices.base import OperatorCommand, RobotBackend
 from app.devices.factory import open_robot
+from app.sim.robot import MotorCommand
 from app.sim.scene import Scene, load_scene
 from app.sim.world import Observation, SimParams
 from app.study.samples import Sample, record
@@ -380,7 +381,17 @@ class Runtime:
         if done and not self._done:
             self._done = True
             self._emit("task_done", {"t": t, "tick": state.tick})
-        self._snapshot = self._make_snapshot(obs, out, state, status, hold, now, cmd.device)
+        self._snapshot = self._make_snapshot(
+            obs,
+            out,
+            state,
+            status,
+            hold,
+            now,
+            cmd.device,
+            lateness_ms=lateness_s * 1e3,
+            tick_ms=self.deadlines.tick_s * 1e3,
+        )
         self._obs = self._world.step(out.motor, gripper_on=gripper, dt=self.period)
 
     def _make_snapshot(
@@ -392,9 +403,12 @@ class Runtime:
         hold: bool,
         now: float,
         device: str,
+        *,
+        lateness_ms: float,
+        tick_ms: float,
     ) -> dict[str, object]:
+        """The ``state`` frame (docs/protocol.md), after a tick or, idle, after a reset."""
         dl = self.deadlines
-        lat = dl.lateness[-1] * 1e3 if dl.lateness else 0.0
         par = state.paradigm
         return {
             "type": "state",
@@ -430,8 +444,8 @@ class Runtime:
             "scene_version": self.scene_version,
             "loop": {
                 "rate_hz": dl.rate_hz,
-                "lateness_ms": lat,
-                "tick_ms": dl.tick_s * 1e3,
+                "lateness_ms": lateness_ms,
+                "tick_ms": tick_ms,
                 "missed": dl.missed,
             },
         }
@@ -448,48 +462,31 @@ class Runtime:
         self._latest = (cmd, seq, at)
         self._buttons = (False, False)
         self._done = False
-        hold = not self.operator_connected
-        cfg = self._config
-        mapping = cfg.mappings.get(cmd.device, DEFAULT_MAPPINGS["keyboard"])
-        self._snapshot = {
-            "type": "state",
-            "protocol": PROTOCOL_VERSION,
-            "tick": 0,
-            "t": 0.0,
-            "server_t": self.clock(),
-            "paradigm": paradigm.name,
-            "alpha": list(self._state.alpha),
-            "alpha_target": list(paradigm.alpha),
-            "guidance": paradigm.guidance,
-            "phase": self._state.goal.phase,
-            "item": self._state.goal.item + 1,
-            "tip": _v(self._obs.tip),
-            "tip_true": _v(self._obs.tip_true),
-            "desired": list(self._state.desired),
-            "command": list(self._state.cmd),
-            "goal": list(self._state.goal.goal),
-            "distance": math.dist(self._state.goal.goal, self._obs.tip),
-            "force": [0.0, 0.0, 0.0],
-            "force_device": list(to_device_force((0.0, 0.0, 0.0), mapping)),
-            "device": cmd.device,
-            "stiffness": 0.0,
-            "holding": None,
-            "items": [_v(p) for p in self._obs.items],
-            "item_status": list(self._status()),
-            "gripper": False,
-            "grasped": False,
-            "seq_ack": self._seq_ack,
-            "watchdog": hold,
-            "operator": self.operator_connected,
-            "done": False,
-            "scene_version": self.scene_version,
-            "loop": {
-                "rate_hz": self.settings.rate_hz,
-                "lateness_ms": 0.0,
-                "tick_ms": 0.0,
-                "missed": self.deadlines.missed,
-            },
-        }
+        mapping = self._config.mappings.get(cmd.device, DEFAULT_MAPPINGS["keyboard"])
+        goal = self._state.goal
+        idle = TickOutput(  # no tick yet: at rest, no force
+            desired=self._state.desired,
+            goal=goal.goal,
+            force=(0.0, 0.0, 0.0),
+            force_device=to_device_force((0.0, 0.0, 0.0), mapping),
+            distance=math.dist(goal.goal, self._obs.tip),
+            stiffness=0.0,
+            phase=goal.phase,
+            item=goal.item + 1,
+            motor=MotorCommand.hold(),
+            psi=(0.0, 0.0, 0.0, 0.0),
+        )
+        self._snapshot = self._make_snapshot(
+            self._obs,
+            idle,
+            self._state,
+            self._status(),
+            not self.operator_connected,
+            self.clock(),
+            cmd.device,
+            lateness_ms=0.0,
+            tick_ms=0.0,
+        )
 
     def _status(self) -> tuple[str, ...]:
         fn = getattr(self._world, "item_status", None)
