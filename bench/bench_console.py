@@ -26,7 +26,7 @@ from typing import Any
 
 import httpx
 
-from app.api.timing import Deadlines, percentile, use_realtime, wait_until
+from app.api.timing import Deadlines, percentile, poll_window, use_realtime, wait_until
 from app.client import ConsoleClient
 from app.config import Settings
 
@@ -232,7 +232,7 @@ async def _probe(seconds: float, rate_hz: float) -> dict[str, Any]:
     settings = Settings()
     scheduling = use_realtime(settings.realtime_priority)
     dl = Deadlines(rate_hz=rate_hz, window=1 << 20)
-    spin = min(settings.spin_ms / 1000.0, 0.25 * dl.period)
+    spin = poll_window(settings.spin_ms, dl.period)
     stalls: list[tuple[float, float]] = []
     end = time.monotonic() + seconds
     while True:

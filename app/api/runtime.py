@@ -29,7 +29,7 @@ from dataclasses import replace
 
 from app.api.broadcast import Hub
 from app.api.protocol import PROTOCOL_VERSION, Command, paradigm_dict
-from app.api.timing import Deadlines, TimingStats, use_realtime, wait_until
+from app.api.timing import Deadlines, TimingStats, poll_window, use_realtime, wait_until
 from app.config import Settings
 from app.control.mapping import DEFAULT_MAPPINGS, to_device_force
 from app.control.paradigms import PRESETS, Paradigm
@@ -267,8 +267,7 @@ class Runtime:
 
     async def run(self) -> None:
         """The loop itself: wait for the deadline, tick, publish. Runs on the loop's thread."""
-        # polling the clock costs CPU (and, under SCHED_FIFO, the core): never most of a period
-        spin = min(self.settings.spin_ms / 1000.0, 0.25 * self.period)
+        spin = poll_window(self.settings.spin_ms, self.period)
         dl = self.deadlines
         while True:
             now = await wait_until(dl.deadline(), spin=spin, clock=self.clock)

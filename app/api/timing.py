@@ -132,6 +132,12 @@ class Deadlines:
         )
 
 
+def poll_window(spin_ms: float, period: float) -> float:
+    """How long before a deadline :func:`wait_until` polls the clock (s): ``spin_ms``, but never
+    more than a quarter of the period, since polling costs CPU (under SCHED_FIFO, the core)."""
+    return min(spin_ms / 1000.0, 0.25 * period)
+
+
 async def wait_until(deadline: float, *, spin: float, clock: Callable[[], float]) -> float:
     """Wait for ``deadline``; the time then.
 
