@@ -17,16 +17,22 @@ U8 = NDArray[np.uint8]
 F64 = NDArray[np.float64]
 
 
+def _decoded(data: bytes | NDArray[np.generic], flags: int, error: str) -> NDArray[np.generic]:
+    """An array as it is; encoded bytes through ``cv2.imdecode``, or ``error`` if they fail."""
+    if isinstance(data, np.ndarray):
+        return data
+    buf = np.frombuffer(data, dtype=np.uint8)
+    decoded = cv2.imdecode(buf, flags) if buf.size else None
+    if decoded is None:
+        raise ImageReadError(error)
+    return np.asarray(decoded)
+
+
 def decode_image(data: bytes | U8, *, name: str = "image") -> U8:
     """A BGR uint8 image from encoded bytes (PNG, JPEG, ...) or an already decoded array."""
-    if isinstance(data, np.ndarray):
-        img: NDArray[np.generic] = data
-    else:
-        buf = np.frombuffer(data, dtype=np.uint8)
-        decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
-        if decoded is None:
-            raise ImageReadError(f"cannot decode image {name}: not a PNG/JPEG image, or corrupt")
-        img = np.asarray(decoded)
+    img = _decoded(
+        data, cv2.IMREAD_COLOR, f"cannot decode image {name}: not a PNG/JPEG image, or corrupt"
+    )
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise ImageReadError(
             f"image {name}: need an 8-bit colour image, got {img.dtype} {img.shape}"
@@ -42,14 +48,9 @@ def decode_depth(
 ) -> F64:
     """Depth in metres (0 = no reading) from a 16-bit PNG of millimetres, checked to be
     ``shape`` (rows, cols) like its colour image."""
-    if isinstance(data, np.ndarray):
-        raw: NDArray[np.generic] = data
-    else:
-        buf = np.frombuffer(data, dtype=np.uint8)
-        decoded = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
-        if decoded is None:
-            raise ImageReadError(f"cannot decode depth image {name}: not a PNG, or corrupt")
-        raw = np.asarray(decoded)
+    raw = _decoded(
+        data, cv2.IMREAD_UNCHANGED, f"cannot decode depth image {name}: not a PNG, or corrupt"
+    )
     if raw.dtype != np.uint16 or raw.ndim != 2:
         raise ImageReadError(
             f"depth image {name}: need a single-channel 16-bit PNG of millimetres, "
