@@ -39,6 +39,13 @@ class Settings(BaseSettings):
     realtime_priority: int = Field(
         default=50, ge=0, le=99, description="SCHED_FIFO priority of the control loop; 0: off"
     )
+    cpu_wake_latency_us: int = Field(
+        default=0,
+        ge=-1,
+        le=2_000_000_000,
+        description="while serving, idle CPUs wake within this (PM QoS, /dev/cpu_dma_latency); "
+        "-1: no request",
+    )
     operator_may_set_paradigm: bool = Field(
         default=False, description="let the operator token switch paradigms (else experimenter)"
     )

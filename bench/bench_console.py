@@ -177,6 +177,7 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
         "probe": ref,
         "achieved_hz": loop["achieved_hz"] or float("nan"),
         "scheduling": loop["scheduling"],
+        "wake_latency": loop["cpu_wake_latency"],
         "period_ms": 1000.0 / rate_hz,
     }
 
@@ -203,8 +204,9 @@ def run(seconds: float | None = None) -> list[tuple[str, str]]:
          "lateness p50 / p99 / max, stalls > half a period",
          f"{pr['p50']:.3f} / {pr['p99']:.3f} / {pr['max']:.3f} ms, {len(pr['stalls'])} "
          f"({pr['scheduling']})"),
-        ("console load: loop rate / observer frames per s / loop scheduling",
-         f"{m['achieved_hz']:.2f} Hz / {m['observer_fps']:.1f} / {m['scheduling']}"),
+        ("console load: loop rate / observer frames per s / loop scheduling / CPU wake-up",
+         f"{m['achieved_hz']:.2f} Hz / {m['observer_fps']:.1f} / {m['scheduling']} / "
+         f"{m['wake_latency']}"),
     ]  # fmt: skip
 
 

@@ -29,7 +29,14 @@ from dataclasses import replace
 
 from app.api.broadcast import Hub
 from app.api.protocol import PROTOCOL_VERSION, Command, paradigm_dict
-from app.api.timing import Deadlines, TimingStats, poll_window, use_realtime, wait_until
+from app.api.timing import (
+    Deadlines,
+    TimingStats,
+    WakeLatency,
+    poll_window,
+    use_realtime,
+    wait_until,
+)
 from app.config import Settings
 from app.control.mapping import DEFAULT_MAPPINGS, to_device_force
 from app.control.paradigms import PRESETS, Paradigm
@@ -100,6 +107,7 @@ class Runtime:
         self.hub = Hub(self._frame)
         self._thread: threading.Thread | None = None
         self.scheduling = "not started"  # what the loop's thread runs under (see use_realtime)
+        self.wake_latency = WakeLatency()  # held while the loop runs
         self._loop: asyncio.AbstractEventLoop | None = None  # the control loop's own
         self._task: asyncio.Task[None] | None = None
         self._main_loop: asyncio.AbstractEventLoop | None = None  # the server's
@@ -218,6 +226,7 @@ class Runtime:
         main = asyncio.get_running_loop()
         self._main_loop = main
         self.hub.bind(main)
+        self._request_wake_latency()
         started = threading.Event()
 
         def serve() -> None:
@@ -259,7 +268,20 @@ class Runtime:
                 loop.call_soon_threadsafe(task.cancel)
             await asyncio.to_thread(thread.join, 10.0)
         self._thread = self._loop = self._task = None
+        self.wake_latency.release()
         self._wake_tick_waiters()
+
+    def _request_wake_latency(self) -> None:
+        want = self.settings.cpu_wake_latency_us
+        self.wake_latency.request(want)
+        if want >= 0 and not self.wake_latency.held:
+            log.warning(
+                "CPU wake-up latency %s: each hop of a command starts with waking an idle CPU, "
+                "which costs up to a millisecond (more in a virtual machine). Run as root or "
+                "let the server's user write /dev/cpu_dma_latency (a udev rule); "
+                "SGM_CPU_WAKE_LATENCY_US=-1 silences this.",
+                self.wake_latency.label,
+            )
 
     @property
     def running(self) -> bool:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import struct
 import time
 from collections import deque
 from collections.abc import Callable
@@ -177,3 +178,53 @@ def use_realtime(priority: int) -> str:
     except (PermissionError, OSError) as exc:
         return f"normal (SCHED_FIFO refused: {exc.strerror or exc})"
     return f"SCHED_FIFO {priority}"
+
+
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+
+
+class WakeLatency:
+    """A standing request to the kernel (PM QoS) that idle CPUs wake within ``max_us``.
+
+    An idle CPU sleeps in the deepest idle state the kernel allows, and the deeper the state,
+    the longer the wake-up: in a virtual machine a halted CPU costs an exit to the host. Every
+    hop of a command (the server's thread, the control loop's, the client's) starts with such a
+    wake-up; held at 0 here, idle CPUs poll instead, which halves the time from a tick to its
+    client and the oversleep of timers. cyclictest asks for the same. The request lasts while
+    the file stays open, so it ends with the process whatever happens.
+    """
+
+    def __init__(self) -> None:
+        self._fd: int | None = None
+        self.label = "not requested"
+
+    def request(self, max_us: int, *, path: str = CPU_DMA_LATENCY) -> str:
+        """Ask for wake-ups within ``max_us`` (negative: no request); what was granted."""
+        self.release()
+        if max_us < 0:
+            return self.label
+        try:
+            fd = os.open(path, os.O_WRONLY)
+        except OSError as exc:
+            self.label = f"not requested ({path}: {exc.strerror or exc})"
+            return self.label
+        try:
+            os.write(fd, struct.pack("=i", max_us))  # the kernel reads a native 32-bit int
+        except OSError as exc:
+            os.close(fd)
+            self.label = f"not requested ({path}: {exc.strerror or exc})"
+            return self.label
+        self._fd = fd
+        self.label = f"{max_us} us"
+        return self.label
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def release(self) -> None:
+        """Withdraw the request: the CPUs may sleep deeply again."""
+        fd, self._fd = self._fd, None
+        self.label = "not requested"
+        if fd is not None:
+            os.close(fd)

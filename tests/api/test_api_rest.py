@@ -16,6 +16,9 @@ def test_health_reports_a_running_loop(live_server) -> None:
     assert body["loop"]["rate_hz"] == 100.0
     assert body["watchdog"] is True  # nobody drives yet
     assert body["operator_connected"] is False
+    assert body["loop"]["cpu_wake_latency"] == "0 us" or body["loop"][
+        "cpu_wake_latency"
+    ].startswith("not requested (")
     for key in ("missed", "lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "achieved_hz"):
         assert key in body["loop"]
     first = body["tick"]

@@ -37,6 +37,25 @@ async def test_ticks_go_on_while_the_server_loop_is_blocked() -> None:
     assert "sgm-control-loop" not in {t.name for t in threading.enumerate()}
 
 
+async def test_the_loop_holds_the_wake_latency_request_while_it_runs() -> None:
+    rt = _runtime(cpu_wake_latency_us=0)
+    rt.start()
+    try:
+        if os.access("/dev/cpu_dma_latency", os.W_OK):
+            assert rt.wake_latency.held and rt.wake_latency.label == "0 us"
+        else:
+            assert rt.wake_latency.label.startswith("not requested (/dev/cpu_dma_latency")
+    finally:
+        await rt.stop()
+    assert not rt.wake_latency.held
+    off = _runtime(cpu_wake_latency_us=-1)
+    off.start()
+    try:
+        assert off.wake_latency.label == "not requested" and not off.wake_latency.held
+    finally:
+        await off.stop()
+
+
 async def test_a_failing_tick_does_not_stop_the_loop() -> None:
     rt = _runtime()
     calls = [0]

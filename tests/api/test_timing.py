@@ -1,15 +1,24 @@
-"""The loop's schedule: absolute deadlines, missed ones skipped, never early, real-time policy."""
+"""The loop's schedule: absolute deadlines, missed ones skipped, never early, real-time policy,
+and the CPU wake-up latency request."""
 
 from __future__ import annotations
 
 import asyncio
 import os
+import struct
 import threading
 import time
 
 import pytest
 
-from app.api.timing import Deadlines, percentile, use_realtime, wait_until
+from app.api.timing import (
+    CPU_DMA_LATENCY,
+    Deadlines,
+    WakeLatency,
+    percentile,
+    use_realtime,
+    wait_until,
+)
 
 
 class FakeClock:
@@ -111,3 +120,41 @@ def test_the_event_loop_helper_is_usable() -> None:
         assert loop.run_until_complete(asyncio.sleep(0, result=7)) == 7
     finally:
         loop.close()
+
+
+def test_wake_latency_writes_the_request_and_holds_it_until_released(tmp_path) -> None:
+    target = tmp_path / "cpu_dma_latency"
+    target.touch()
+    wl = WakeLatency()
+    assert wl.request(25, path=str(target)) == "25 us"
+    assert wl.held
+    assert target.read_bytes() == struct.pack("=i", 25)  # the kernel's format: a native int32
+    fd = wl._fd
+    assert fd is not None
+    wl.release()
+    assert not wl.held and wl.label == "not requested"
+    with pytest.raises(OSError):
+        os.fstat(fd)  # closed: the kernel drops the request with the last close
+    wl.release()  # twice is harmless
+
+
+def test_wake_latency_says_why_it_holds_nothing(tmp_path) -> None:
+    wl = WakeLatency()
+    missing = tmp_path / "no" / "such"
+    label = wl.request(0, path=str(missing))
+    assert not wl.held
+    assert label.startswith("not requested (") and str(missing) in label
+    assert wl.request(-1, path=str(tmp_path / "untouched")) == "not requested"
+    assert not (tmp_path / "untouched").exists()  # negative: no request at all
+
+
+@pytest.mark.skipif(not os.access(CPU_DMA_LATENCY, os.W_OK), reason="needs root or a udev rule")
+def test_the_kernel_holds_the_request_while_it_is_open() -> None:
+    """Reading the device gives the tightest latency anybody holds: 0 while ours is open."""
+    wl = WakeLatency()
+    assert wl.request(0) == "0 us"
+    try:
+        with open(CPU_DMA_LATENCY, "rb") as f:
+            assert struct.unpack("=i", f.read(4))[0] == 0
+    finally:
+        wl.release()

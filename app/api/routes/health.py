@@ -24,7 +24,11 @@ def health(runtime: RuntimeDep, settings: SettingsDep) -> dict[str, object]:
         "status": "ok" if runtime.running else "stopped",
         "protocol": PROTOCOL_VERSION,
         "tick": snap["tick"],
-        "loop": {**timing, "scheduling": runtime.scheduling},
+        "loop": {
+            **timing,
+            "scheduling": runtime.scheduling,
+            "cpu_wake_latency": runtime.wake_latency.label,
+        },
         "operator_connected": runtime.operator_connected,
         "watchdog": snap["watchdog"],
         "observers": max(0, len(runtime.hub.subscribers) - int(runtime.operator_connected)),
