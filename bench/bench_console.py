@@ -5,9 +5,10 @@ share its GIL), the command-to-acknowledgement latency (a command's ``seq`` sent
 first state frame whose ``seq_ack`` reaches it), the lateness of every tick during the load
 (each state frame carries its tick's) and the deadlines missed during it.
 
-Beside it runs a reference probe, like cyclictest: a process that waits for the same deadlines
-in the same way under the same scheduler, with no server. Its stalls are the machine's (on a VM,
-the hypervisor's); a missed deadline of the server that falls in one is counted apart.
+Beside it run reference probes, like cyclictest: one process pinned to each CPU that sleeps to
+the same deadlines under the same real-time scheduler (one priority lower), with no server.
+Their stalls are the machine's (on a VM, the hypervisor's); a missed deadline of the server that
+falls in one is counted apart.
 
     .venv/bin/python -m bench.bench_console [seconds]
 """
@@ -26,7 +27,7 @@ from typing import Any
 
 import httpx
 
-from app.api.timing import Deadlines, percentile, poll_window, use_realtime, wait_until
+from app.api.timing import Deadlines, percentile, use_realtime
 from app.client import ConsoleClient
 from app.config import Settings
 
@@ -154,27 +155,34 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
                  str(seconds + 1.5), str(rate_hz)],
                 stdout=subprocess.PIPE, text=True,
             )  # fmt: skip
-        probe = subprocess.Popen(
-            [sys.executable, "-m", "bench.bench_console", "--probe", str(seconds + 2.0),
-             str(rate_hz)], stdout=subprocess.PIPE, text=True, env=env,
-        )  # fmt: skip
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [None]
+        probe = [sys.executable, "-m", "bench.bench_console", "--probe", str(seconds + 2.0)]
+        probes = [
+            subprocess.Popen(
+                [*probe, str(rate_hz), "-" if cpu is None else str(cpu)],
+                stdout=subprocess.PIPE,
+                text=True,
+                env=env,
+            )
+            for cpu in cpus
+        ]
         result = asyncio.run(_load(url, seconds=seconds, observers=0, rate_hz=rate_hz))
         loop = httpx.get(f"{url}/api/health").json()["loop"]
         if watchers is not None:
             out, _ = watchers.communicate(timeout=30)
             result["observer_fps"] = float(out.strip() or "nan")
-        ref = json.loads(probe.communicate(timeout=30)[0])
+        refs = [json.loads(p.communicate(timeout=30)[0]) for p in probes]
     finally:
         proc.terminate()
         proc.wait(timeout=10)
-    stalls = [(a, b) for a, b in ref["stalls"]]
+    stalls = [(a, b) for ref in refs for a, b in ref["stalls"]]
     shared = sum(any(a < e and s < b for a, b in stalls) for s, e in result.pop("misses"))
     return {
         **result,
         "missed": result["missed_load"],
         "missed_since_start": float(loop["missed"]),
         "missed_with_machine": float(shared),
-        "probe": ref,
+        "probes": refs,
         "achieved_hz": loop["achieved_hz"] or float("nan"),
         "scheduling": loop["scheduling"],
         "wake_latency": loop["cpu_wake_latency"],
@@ -185,7 +193,6 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
 def run(seconds: float | None = None) -> list[tuple[str, str]]:
     secs = seconds if seconds is not None else float(os.environ.get("SGM_BENCH_SECONDS", "30"))
     m = measure(seconds=secs)
-    pr = m["probe"]
     head = f"console load ({secs:g} s, 1 operator @100 Hz + 16 observers @100 Hz, viser on)"
     return [
         (f"{head}: command->ack latency p50 / p99 / max, commands at random phases",
@@ -199,11 +206,11 @@ def run(seconds: float | None = None) -> list[tuple[str, str]]:
          f"{m['ticks_seen']:.0f} ticks)"),
         ("console load: missed deadlines during the load",
          f"{m['missed']:.0f} (target 0; {m['missed_with_machine']:.0f} of them while the "
-         f"reference probe stalled too; {m['missed_since_start']:.0f} since start-up)"),
-        ("machine reference: a probe process with the loop's wait and scheduler, no server: "
-         "lateness p50 / p99 / max, stalls > half a period",
-         f"{pr['p50']:.3f} / {pr['p99']:.3f} / {pr['max']:.3f} ms, {len(pr['stalls'])} "
-         f"({pr['scheduling']})"),
+         f"reference probes stalled too; {m['missed_since_start']:.0f} since start-up)"),
+        *((f"machine reference, CPU {pr['cpu']}: a sleeping probe process, no server: "
+           "lateness p50 / p99 / max, stalls > half a period",
+           f"{pr['p50']:.3f} / {pr['p99']:.3f} / {pr['max']:.3f} ms, {len(pr['stalls'])} "
+           f"({pr['scheduling']})") for pr in m["probes"]),
         ("console load: loop rate / observer frames per s / loop scheduling / CPU wake-up",
          f"{m['achieved_hz']:.2f} Hz / {m['observer_fps']:.1f} / {m['scheduling']} / "
          f"{m['wake_latency']}"),
@@ -228,25 +235,26 @@ async def _observe_only(url: str, n: int, seconds: float, rate_hz: float) -> flo
     return sum(frames) / n / seconds
 
 
-async def _probe(seconds: float, rate_hz: float) -> dict[str, Any]:
-    """The control loop's wait (same scheduler, same spin), with no server and no GIL to
-    share: what the machine alone does to a periodic thread, like cyclictest."""
-    settings = Settings()
-    scheduling = use_realtime(settings.realtime_priority)
+def _probe(seconds: float, rate_hz: float, cpu: int | None) -> dict[str, Any]:
+    """What the machine alone does to a periodic real-time thread, as cyclictest measures it:
+    absolute deadlines, plain sleeps, pinned to ``cpu``, one priority below the control loop
+    (so it never delays the loop it stands beside), no server and no GIL to share."""
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {cpu})
+    scheduling = use_realtime(max(0, Settings().realtime_priority - 1))
     dl = Deadlines(rate_hz=rate_hz, window=1 << 20)
-    spin = poll_window(settings.spin_ms, dl.period)
     stalls: list[tuple[float, float]] = []
     end = time.monotonic() + seconds
-    while True:
-        deadline = dl.deadline()
-        if deadline > end:
-            break
-        now = await wait_until(deadline, spin=spin, clock=time.monotonic)
+    while (deadline := dl.deadline()) <= end:
+        if (left := deadline - time.monotonic()) > 0:
+            time.sleep(left)
+        now = time.monotonic()
         if now - deadline > 0.5 * dl.period:
             stalls.append((deadline, now))
         dl.arrived(now)
     lat = [x * 1e3 for x in dl.lateness]
     return {
+        "cpu": cpu,
         "scheduling": scheduling,
         "p50": percentile(lat, 50),
         "p99": percentile(lat, 99),
@@ -256,10 +264,8 @@ async def _probe(seconds: float, rate_hz: float) -> dict[str, Any]:
 
 
 if __name__ == "__main__" and sys.argv[1:2] == ["--probe"]:
-    from app.api.runtime import _event_loop
-
-    loop = _event_loop()
-    print(json.dumps(loop.run_until_complete(_probe(float(sys.argv[2]), float(sys.argv[3])))))
+    _, _, secs_, hz_, cpu_ = sys.argv
+    print(json.dumps(_probe(float(secs_), float(hz_), int(cpu_) if cpu_ != "-" else None)))
 elif __name__ == "__main__" and sys.argv[1:2] == ["--observe"]:
     _, _, url_, n_, secs_, hz_ = sys.argv
     print(asyncio.run(_observe_only(url_, int(n_), float(secs_), float(hz_))))

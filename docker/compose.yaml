@@ -28,6 +28,10 @@ services:
       DATABASE_URL: postgresql+psycopg://sgm:sgm@db:5432/sgm
       SGM_EXPERIMENTER_TOKEN: ${SGM_EXPERIMENTER_TOKEN:-}
       SGM_OPERATOR_TOKEN: ${SGM_OPERATOR_TOKEN:-}
+    # the control loop's real-time scheduling and fast CPU wake-ups (docs/console.md); without
+    # them the console runs and logs what it misses
+    cap_add: [SYS_NICE]
+    devices: ["/dev/cpu_dma_latency:/dev/cpu_dma_latency"]
     ports:
       - "127.0.0.1:8000:8000"
       - "127.0.0.1:8080:8080"
