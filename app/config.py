@@ -31,6 +31,13 @@ class Settings(BaseSettings):
     use_grasp_sensor: bool = Field(default=False, description="simulator truth as grasp button")
     watchdog_ms: float = Field(default=250.0, gt=0.0, description="hold still after this silence")
     observer_hz: float = Field(default=50.0, gt=0.0, description="state rate for observers")
+    observer_delay_ms: float = Field(
+        default=2.0,
+        ge=0.0,
+        le=50.0,
+        description="observers' frames and the 3D view follow each tick this much later, so the "
+        "operator's frame and its client get the CPUs first (at most a quarter period)",
+    )
     viz_hz: float = Field(default=60.0, gt=0.0, le=120.0, description="3D view update rate")
     gil_switch_ms: float = Field(
         default=0.5, gt=0.0, le=5.0, description="sys.setswitchinterval while serving"

@@ -2,9 +2,11 @@
 
 The control loop only calls :meth:`Hub.notify` (from its own thread); on the server's event
 loop the hub then serialises the latest snapshot once and appends the same text to every
-subscriber's queue, the operator's first. Each queue is bounded and drops its oldest state frame
-when a client reads too slowly, so one slow observer never delays the loop or the others.
-Control frames (pong, error, reset) have their own small queue and go first.
+subscriber's queue: the operator's at once, the observers' ``defer_s`` later, so that the
+operator's frame, and the operator's client reading it, have the CPUs to themselves. Each
+queue is bounded and drops its oldest state frame when a client reads too slowly, so one slow
+observer never delays the loop or the others. Control frames (pong, error, reset) have their
+own small queue and go first.
 """
 
 from __future__ import annotations
@@ -55,10 +57,12 @@ class Subscriber:
 class Hub:
     """Serialises the snapshot once per tick and queues it for every subscriber."""
 
-    def __init__(self, source: Callable[[], tuple[int, str]]) -> None:
+    def __init__(self, source: Callable[[], tuple[int, str]], *, defer_s: float = 0.0) -> None:
         self._source = source
+        self.defer_s = defer_s
         self.subscribers: set[Subscriber] = set()
-        self._order: tuple[Subscriber, ...] = ()  # the ``first`` ones, then the rest
+        self._first: tuple[Subscriber, ...] = ()  # the operator: queued as the tick comes
+        self._rest: tuple[Subscriber, ...] = ()  # observers: ``defer_s`` later
         self._sent_tick: int | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: int | None = None
@@ -79,19 +83,31 @@ class Hub:
         self._on_loop(self._fan_out)
 
     def _fan_out(self) -> None:
-        if not self._order:
+        if not self.subscribers:
             return
         tick, text = self._source()
         if tick == self._sent_tick:  # notifications that queued up while the loop was busy
             return
         self._sent_tick = tick
-        for sub in self._order:
+        for sub in self._first:
+            if tick % sub.every == 0:
+                sub.push_state(text)
+        if not self._rest:
+            return
+        if self.defer_s > 0 and self._loop is not None:
+            self._loop.call_later(self.defer_s, self._fan_out_rest, tick, text)
+        else:
+            self._fan_out_rest(tick, text)
+
+    def _fan_out_rest(self, tick: int, text: str) -> None:
+        for sub in self._rest:  # those subscribed now: one gone meanwhile gets nothing
             if tick % sub.every == 0:
                 sub.push_state(text)
 
     def subscribe(self, *, maxlen: int, every: int = 1, first: bool = False) -> Subscriber:
-        """``first``: queued (and so sent) before the others each tick; the operator's frame
-        carries the acknowledgement whose latency counts, the observers' can wait."""
+        """``first``: queued (and so sent) as soon as the tick comes, the others ``defer_s``
+        later; the operator's frame carries the acknowledgement whose latency counts, the
+        observers' can wait."""
         sub = Subscriber(maxlen=maxlen, every=every, first=first)
         self.subscribers.add(sub)
         self._reorder()
@@ -102,7 +118,8 @@ class Hub:
         self._reorder()
 
     def _reorder(self) -> None:
-        self._order = tuple(sorted(self.subscribers, key=lambda s: not s.first))
+        self._first = tuple(s for s in self.subscribers if s.first)
+        self._rest = tuple(s for s in self.subscribers if not s.first)
 
     def broadcast_control(self, text: str) -> None:
         """A control frame to everyone; callable from any thread (a REST worker resets)."""

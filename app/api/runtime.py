@@ -104,7 +104,9 @@ class Runtime:
         self._failed_sinks: set[int] = set()
         self._lock = threading.Lock()
         self.deadlines = Deadlines(rate_hz=settings.rate_hz, clock=clock)
-        self.hub = Hub(self._frame)
+        # the best-effort work after a tick (observers, the 3D view) waits this long
+        self.follow_s = min(settings.observer_delay_ms / 1000.0, 0.25 * self.period)
+        self.hub = Hub(self._frame, defer_s=self.follow_s)
         self._thread: threading.Thread | None = None
         self.scheduling = "not started"  # what the loop's thread runs under (see use_realtime)
         self.wake_latency = WakeLatency()  # held while the loop runs
@@ -311,13 +313,19 @@ class Runtime:
                     main.call_soon_threadsafe(self._published)
 
     def _published(self) -> None:
-        """On the server's loop, after each tick: the broadcaster and the 3D view go."""
+        """On the server's loop, after each tick: the operator's frame goes at once, the
+        observers' frames and the 3D view ``follow_s`` later."""
         self.hub.notify()
-        self._wake_tick_waiters()
+        main = self._main_loop
+        if self.follow_s > 0 and main is not None:
+            main.call_later(self.follow_s, self._wake_tick_waiters)
+        else:
+            self._wake_tick_waiters()
 
     async def next_tick(self) -> None:
-        """Wait until the loop has finished its next tick: work done then (the 3D view) uses
-        the slack before the following deadline instead of landing on one."""
+        """Wait until the loop has finished its next tick (and the operator has its frame):
+        work done then (the 3D view) uses the slack before the following deadline instead of
+        landing on one."""
         fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         self._tick_waiters.append(fut)
         await fut
