@@ -276,8 +276,8 @@ class Runtime:
     def _request_wake_latency(self) -> None:
         want = self.settings.cpu_wake_latency_us
         self.wake_latency.request(want)
-        if want >= 0 and not self.wake_latency.held:
-            log.warning(
+        if want >= 0 and not self.wake_latency.held:  # an optimisation missed, not a fault
+            log.info(
                 "CPU wake-up latency %s: each hop of a command starts with waking an idle CPU, "
                 "which costs up to a millisecond (more in a virtual machine). Run as root or "
                 "let the server's user write /dev/cpu_dma_latency (a udev rule); "
