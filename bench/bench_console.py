@@ -46,7 +46,8 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
     latencies: list[float] = []
     delivery: list[float] = []  # the acking tick's start until the frame is parsed here (ms)
     lateness: dict[int, float] = {}  # tick -> its lateness (ms), from the operator's stream
-    misses: list[tuple[float, float]] = []  # (start, end) of the stalls that skipped deadlines
+    # (start, end, deadlines skipped) of each stall that skipped deadlines
+    misses: list[tuple[float, float, int]] = []
     last_missed: list[int] = []
     frames = [0] * observers
     stop = asyncio.Event()
@@ -72,7 +73,8 @@ async def _load(url: str, *, seconds: float, observers: int, rate_hz: float) -> 
                     missed = msg["loop"]["missed"]
                     if last_missed and missed > last_missed[-1]:
                         t = msg["server_t"]
-                        misses.append((t - (missed - last_missed[-1] + 1) / rate_hz, t))
+                        n = missed - last_missed[-1]
+                        misses.append((t - (n + 1) / rate_hz, t, n))
                     last_missed.append(missed)
                 if msg["seq_ack"] is None:
                     continue
@@ -176,7 +178,7 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
         proc.terminate()
         proc.wait(timeout=10)
     stalls = [(a, b) for ref in refs for a, b in ref["stalls"]]
-    shared = sum(any(a < e and s < b for a, b in stalls) for s, e in result.pop("misses"))
+    shared = sum(n for s, e, n in result.pop("misses") if any(a < e and s < b for a, b in stalls))
     return {
         **result,
         "missed": result["missed_load"],
@@ -190,8 +192,10 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
     }
 
 
-def run(seconds: float | None = None) -> list[tuple[str, str]]:
-    secs = seconds if seconds is not None else float(os.environ.get("SGM_BENCH_SECONDS", "30"))
+def run(seconds: float | None = None, *, quick: bool = False) -> list[tuple[str, str]]:
+    """The figures; ``seconds`` of load (``SGM_BENCH_SECONDS``, 30; ``quick``: 3)."""
+    default = 3.0 if quick else float(os.environ.get("SGM_BENCH_SECONDS", "30"))
+    secs = seconds if seconds is not None else default
     m = measure(seconds=secs)
     head = f"console load ({secs:g} s, 1 operator @100 Hz + 16 observers @100 Hz, viser on)"
     return [

@@ -6,9 +6,10 @@ from __future__ import annotations
 import gc
 import logging
 import sys
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, MutableMapping
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 import anyio
 import uvicorn
@@ -28,6 +29,44 @@ STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 
 def _warm() -> None:
     """Run once in a worker thread at start-up, so the first request does not start the pool."""
+
+
+async def _warm_routes(app: FastAPI) -> int:
+    """Send one request that no route matches through the whole app; its status (404).
+
+    Starlette builds the middleware stack on the first request and FastAPI each included
+    router's routes (a pydantic validator per endpoint) on the first request that reaches it:
+    20 ms here, holding the GIL, so the first clients made the loop miss deadlines. A path no
+    router matches walks them all before the static files answer 404.
+    """
+    status = 0
+
+    async def receive() -> dict[str, object]:
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message: MutableMapping[str, Any]) -> None:
+        nonlocal status
+        if message["type"] == "http.response.start":
+            status = int(message["status"])
+
+    path = "/.sgm-warm-up/none"
+    scope = {
+        "type": "http",
+        "asgi": {"version": "3.0"},
+        "http_version": "1.1",
+        "method": "GET",
+        "scheme": "http",
+        "path": path,
+        "raw_path": path.encode(),
+        "root_path": "",
+        "query_string": b"",
+        "headers": [],
+        "client": ("127.0.0.1", 0),
+        "server": ("127.0.0.1", 0),
+        "state": {},
+    }
+    await app(scope, receive, send)
+    return status
 
 
 def create_app(settings: Settings | None = None, *, runtime: Runtime | None = None) -> FastAPI:
@@ -51,6 +90,7 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
             view.start()
         await anyio.to_thread.run_sync(_warm)  # the worker threads that serve sync routes
         app.state.scene_view = view
+        await _warm_routes(app)
         # the start-up heap (viser, FastAPI, numpy...) is long-lived: a full collection of it
         # holds the GIL, and so every thread, for 25-190 ms here; frozen, it is never scanned
         gc.collect()
