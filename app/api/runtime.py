@@ -68,6 +68,12 @@ def _v(p: Vec3) -> list[float | None]:
     return [x if math.isfinite(x) else None for x in p]
 
 
+def _wake(waiters: list[asyncio.Future[None]]) -> None:
+    for fut in waiters:
+        if not fut.done():
+            fut.set_result(None)
+
+
 def _event_loop() -> asyncio.AbstractEventLoop:
     """uvloop where it is installed (its timers wake closer to their time), else asyncio's."""
     try:
@@ -316,11 +322,12 @@ class Runtime:
         """On the server's loop, after each tick: the operator's frame goes at once, the
         observers' frames and the 3D view ``follow_s`` later."""
         self.hub.notify()
+        waiters, self._tick_waiters = self._tick_waiters, []  # those waiting for this tick
         main = self._main_loop
-        if self.follow_s > 0 and main is not None:
-            main.call_later(self.follow_s, self._wake_tick_waiters)
+        if waiters and self.follow_s > 0 and main is not None:
+            main.call_later(self.follow_s, _wake, waiters)
         else:
-            self._wake_tick_waiters()
+            _wake(waiters)
 
     async def next_tick(self) -> None:
         """Wait until the loop has finished its next tick (and the operator has its frame):
@@ -332,9 +339,7 @@ class Runtime:
 
     def _wake_tick_waiters(self) -> None:
         waiters, self._tick_waiters = self._tick_waiters, []
-        for fut in waiters:
-            if not fut.done():
-                fut.set_result(None)
+        _wake(waiters)
 
     def _check_rate(self, now: float) -> None:
         t_last, missed_last = self._last_check

@@ -188,10 +188,10 @@ class WakeLatency:
 
     An idle CPU sleeps in the deepest idle state the kernel allows, and the deeper the state,
     the longer the wake-up: in a virtual machine a halted CPU costs an exit to the host. Every
-    hop of a command (the server's thread, the control loop's, the client's) starts with such a
-    wake-up; held at 0 here, idle CPUs poll instead, which halves the time from a tick to its
-    client and the oversleep of timers. cyclictest asks for the same. The request lasts while
-    the file stays open, so it ends with the process whatever happens.
+    hop of a command (the server's thread, the control loop's, the client's) starts with such
+    a wake-up; held at 0 here, idle CPUs poll instead, which cuts the time from a tick to its
+    client by a third to a half, and the oversleep of timers too. cyclictest asks for the same.
+    The request lasts while the file stays open, so it ends with the process whatever happens.
     """
 
     def __init__(self) -> None:
@@ -205,13 +205,12 @@ class WakeLatency:
             return self.label
         try:
             fd = os.open(path, os.O_WRONLY)
+            try:
+                os.write(fd, struct.pack("=i", max_us))  # the kernel reads a native 32-bit int
+            except OSError:
+                os.close(fd)
+                raise
         except OSError as exc:
-            self.label = f"not requested ({path}: {exc.strerror or exc})"
-            return self.label
-        try:
-            os.write(fd, struct.pack("=i", max_us))  # the kernel reads a native 32-bit int
-        except OSError as exc:
-            os.close(fd)
             self.label = f"not requested ({path}: {exc.strerror or exc})"
             return self.label
         self._fd = fd

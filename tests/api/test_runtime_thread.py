@@ -56,6 +56,24 @@ async def test_the_loop_holds_the_wake_latency_request_while_it_runs() -> None:
         await off.stop()
 
 
+async def test_next_tick_waits_for_a_tick_after_it_was_called() -> None:
+    """The 3D view's wake-up follows a tick by ``follow_s``; a waiter that comes in between
+    waits for the next tick, not for the one it came after."""
+    rt = _runtime(observer_delay_ms=2.0)
+    loop = asyncio.get_running_loop()
+    rt._main_loop = loop
+    rt.hub.bind(loop)
+    before = asyncio.ensure_future(rt.next_tick())
+    await asyncio.sleep(0)
+    rt._published()  # a tick ends
+    after = asyncio.ensure_future(rt.next_tick())
+    await asyncio.wait_for(before, timeout=1.0)
+    await asyncio.sleep(5 * rt.follow_s)
+    assert not after.done()
+    rt._published()  # the next one
+    await asyncio.wait_for(after, timeout=1.0)
+
+
 async def test_a_failing_tick_does_not_stop_the_loop() -> None:
     rt = _runtime()
     calls = [0]
