@@ -32,6 +32,9 @@ from app.client import ConsoleClient
 from app.config import Settings
 
 TOKEN = "bench-token"
+# a probe woken this late was stalled: its p99 is about 0.1 ms, and a stall of a CPU that ends
+# between two of its deadlines shows only as the part that ran past the next one
+STALL_S = 0.002
 
 
 def _free_port() -> int:
@@ -212,7 +215,7 @@ def run(seconds: float | None = None, *, quick: bool = False) -> list[tuple[str,
          f"{m['missed']:.0f} (target 0; {m['missed_with_machine']:.0f} of them while the "
          f"reference probes stalled too; {m['missed_since_start']:.0f} since start-up)"),
         *((f"machine reference, CPU {pr['cpu']}: a sleeping probe process, no server: "
-           "lateness p50 / p99 / max, stalls > half a period",
+           f"lateness p50 / p99 / max, stalls > {STALL_S * 1e3:g} ms",
            f"{pr['p50']:.3f} / {pr['p99']:.3f} / {pr['max']:.3f} ms, {len(pr['stalls'])} "
            f"({pr['scheduling']})") for pr in m["probes"]),
         ("console load: loop rate / observer frames per s / loop scheduling / CPU wake-up",
@@ -253,7 +256,7 @@ def _probe(seconds: float, rate_hz: float, cpu: int | None) -> dict[str, Any]:
         if (left := deadline - time.monotonic()) > 0:
             time.sleep(left)
         now = time.monotonic()
-        if now - deadline > 0.5 * dl.period:
+        if now - deadline > STALL_S:
             stalls.append((deadline, now))
         dl.arrived(now)
     lat = [x * 1e3 for x in dl.lateness]
