@@ -2,8 +2,9 @@
 
 The control loop only calls :meth:`Hub.notify` (from its own thread); on the server's event
 loop the hub then serialises the latest snapshot once and appends the same text to every
-subscriber's queue: the operator's at once, the observers' ``defer_s`` later, so that the
-operator's frame, and the operator's client reading it, have the CPUs to themselves. Each
+subscriber's queue. :meth:`Hub.publish` queues it for the operator at once and leaves the
+observers for later (the runtime lets them follow by a couple of milliseconds, so that the
+operator's frame, and the operator's client reading it, have the CPUs to themselves). Each
 queue is bounded and drops its oldest state frame when a client reads too slowly, so one slow
 observer never delays the loop or the others. Control frames (pong, error, reset) have their
 own small queue and go first.
@@ -15,6 +16,10 @@ import asyncio
 import threading
 from collections import deque
 from collections.abc import Callable
+
+
+def _nothing() -> None:
+    pass
 
 
 class Subscriber:
@@ -57,12 +62,11 @@ class Subscriber:
 class Hub:
     """Serialises the snapshot once per tick and queues it for every subscriber."""
 
-    def __init__(self, source: Callable[[], tuple[int, str]], *, defer_s: float = 0.0) -> None:
+    def __init__(self, source: Callable[[], tuple[int, str]]) -> None:
         self._source = source
-        self.defer_s = defer_s
         self.subscribers: set[Subscriber] = set()
         self._first: tuple[Subscriber, ...] = ()  # the operator: queued as the tick comes
-        self._rest: tuple[Subscriber, ...] = ()  # observers: ``defer_s`` later
+        self._rest: tuple[Subscriber, ...] = ()  # observers: when the publisher says
         self._sent_tick: int | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: int | None = None
@@ -80,34 +84,32 @@ class Hub:
 
     def notify(self) -> None:
         """After each tick, from any thread: every subscriber due gets the tick's frame."""
-        self._on_loop(self._fan_out)
+        self._on_loop(lambda: self.publish()())
 
-    def _fan_out(self) -> None:
+    def publish(self) -> Callable[[], None]:
+        """On the hub's loop, after a tick: the ``first`` subscribers get its frame now; the
+        call returned gives it to the others (those subscribed then) when it is made."""
         if not self.subscribers:
-            return
+            return _nothing
         tick, text = self._source()
         if tick == self._sent_tick:  # notifications that queued up while the loop was busy
-            return
+            return _nothing
         self._sent_tick = tick
         for sub in self._first:
             if tick % sub.every == 0:
                 sub.push_state(text)
-        if not self._rest:
-            return
-        if self.defer_s > 0 and self._loop is not None:
-            self._loop.call_later(self.defer_s, self._fan_out_rest, tick, text)
-        else:
-            self._fan_out_rest(tick, text)
 
-    def _fan_out_rest(self, tick: int, text: str) -> None:
-        for sub in self._rest:  # those subscribed now: one gone meanwhile gets nothing
-            if tick % sub.every == 0:
-                sub.push_state(text)
+        def rest() -> None:
+            for sub in self._rest:
+                if tick % sub.every == 0:
+                    sub.push_state(text)
+
+        return rest
 
     def subscribe(self, *, maxlen: int, every: int = 1, first: bool = False) -> Subscriber:
-        """``first``: queued (and so sent) as soon as the tick comes, the others ``defer_s``
-        later; the operator's frame carries the acknowledgement whose latency counts, the
-        observers' can wait."""
+        """``first``: queued (and so sent) as soon as the tick comes, the others when the
+        publisher lets them; the operator's frame carries the acknowledgement whose latency
+        counts, the observers' can wait."""
         sub = Subscriber(maxlen=maxlen, every=every, first=first)
         self.subscribers.add(sub)
         self._reorder()

@@ -112,7 +112,7 @@ class Runtime:
         self.deadlines = Deadlines(rate_hz=settings.rate_hz, clock=clock)
         # the best-effort work after a tick (observers, the 3D view) waits this long
         self.follow_s = min(settings.observer_delay_ms / 1000.0, 0.25 * self.period)
-        self.hub = Hub(self._frame, defer_s=self.follow_s)
+        self.hub = Hub(self._frame)
         self._thread: threading.Thread | None = None
         self.scheduling = "not started"  # what the loop's thread runs under (see use_realtime)
         self.wake_latency = WakeLatency()  # held while the loop runs
@@ -321,13 +321,18 @@ class Runtime:
     def _published(self) -> None:
         """On the server's loop, after each tick: the operator's frame goes at once, the
         observers' frames and the 3D view ``follow_s`` later."""
-        self.hub.notify()
+        observers = self.hub.publish()
         waiters, self._tick_waiters = self._tick_waiters, []  # those waiting for this tick
-        main = self._main_loop
-        if waiters and self.follow_s > 0 and main is not None:
-            main.call_later(self.follow_s, _wake, waiters)
-        else:
+
+        def follow() -> None:
+            observers()
             _wake(waiters)
+
+        main = self._main_loop
+        if self.follow_s > 0 and main is not None:
+            main.call_later(self.follow_s, follow)
+        else:
+            follow()
 
     async def next_tick(self) -> None:
         """Wait until the loop has finished its next tick (and the operator has its frame):

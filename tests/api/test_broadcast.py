@@ -87,18 +87,17 @@ async def test_notify_and_control_frames_from_another_thread_wake_the_subscriber
     assert frames == ['{"type": "reset"}', '{"tick": 1}']
 
 
-async def test_observers_follow_the_operator_by_defer_s() -> None:
-    """The operator's frame is queued as the tick comes; the observers' after ``defer_s``, and
-    only for those still subscribed then."""
-    hub = Hub(lambda: (5, "five"), defer_s=0.05)
-    hub.bind(asyncio.get_running_loop())
+def test_publish_gives_the_observers_their_frame_when_told() -> None:
+    """The operator's frame is queued as the tick comes; the observers' when the call that
+    ``publish`` returns is made, and only for those still subscribed then."""
+    hub = Hub(lambda: (5, "five"))
     operator = hub.subscribe(maxlen=4, first=True)
     observer = hub.subscribe(maxlen=4)
     leaving = hub.subscribe(maxlen=4)
-    hub.notify()  # on the loop's own thread: fans out at once
+    rest = hub.publish()
     assert list(operator.states) == ["five"]
     assert not observer.states and not leaving.states
     hub.unsubscribe(leaving)
-    frames = await asyncio.wait_for(observer.next(), timeout=2.0)
-    assert frames == ["five"]
+    rest()
+    assert list(observer.states) == ["five"]
     assert not leaving.states
