@@ -27,7 +27,9 @@ from types import ModuleType
 from typing import Any
 
 MODULES = (
-    "app.control.kinematics",
+    "app.core.vectors",
+    "app.core.kinematics",
+    "app.core.messages",
     "app.control.lowlevel",
     "app.control.assistance",
     "app.control.goals",
@@ -44,10 +46,10 @@ MODULES = (
     "app.study.trial",
 )
 APP_DIR = Path(__file__).resolve().parent
-PACKAGES = ("control", "sim", "devices", "operators", "study")  # the digest covers these
+PACKAGES = ("core", "control", "sim", "devices", "operators", "study")  # the digest covers these
 # numpy modules in those packages that are never compiled and that no compiled module imports:
 # they cannot make a build stale, so the digest leaves them out (tests/test_accel.py checks it)
-UNCOMPILED = ("control/batch.py", "sim/batch.py")
+UNCOMPILED = ("control/batch.py", "control/closed_loop.py", "core/arrays.py", "sim/batch.py")
 active: Path | None = None  # the build in use, if any
 
 

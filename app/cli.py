@@ -15,13 +15,10 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, ParadigmError, blended, preset
+from app.core.cliargs import CliError, add_param_argument
 
 # modules that add their own subcommands with ``add_parser(subparsers)``
 _PLUGINS = ("app.api.cli", "app.vision.cli", "app.study.cli", "app.devices.cli", "app.accel")
-
-
-class CliError(Exception):
-    """A user error: printed as one line, exit code 2."""
 
 
 def _floats(text: str) -> list[float]:
@@ -40,38 +37,6 @@ def _positive(text: str) -> float:
     if not math.isfinite(v) or v <= 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
     return v
-
-
-def param(text: str) -> tuple[str, float | int | bool | str]:
-    """``PATH=VALUE`` (e.g. ``aan.k_max=60``): a number, true/false, or text."""
-    path, sep, raw = text.partition("=")
-    if not sep or not path:
-        raise argparse.ArgumentTypeError(f"expected PATH=VALUE like aan.k_max=60, got {text!r}")
-    value: float | int | bool | str
-    if raw.lower() in ("true", "false"):
-        value = raw.lower() == "true"
-    else:
-        try:
-            value = int(raw)
-        except ValueError:
-            try:
-                value = float(raw)
-            except ValueError:
-                value = raw
-    return path.strip(), value
-
-
-def add_param_argument(p: argparse.ArgumentParser) -> None:
-    """``--param PATH=VALUE`` (repeatable): the study files' parameter paths, for one run."""
-    p.add_argument(
-        "--param",
-        type=param,
-        action="append",
-        default=[],
-        metavar="PATH=VALUE",
-        help="override a control or simulator parameter, e.g. aan.k_max=60 or "
-        "sim.tracker.noise_m=0.001 (repeat; sgm simulate --list-params lists them)",
-    )
 
 
 def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
@@ -93,7 +58,7 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
 
 def _simulate(args: argparse.Namespace) -> int:
     from app.control.tick import ControlConfig
-    from app.sim.scene import load_scene
+    from app.core.scene import load_scene
     from app.sim.world import SimParams
     from app.study.samples import to_csv
     from app.study.spec import apply, parameter_paths

@@ -21,9 +21,9 @@ from urllib.parse import urlencode, urlsplit, urlunsplit
 import websockets
 from websockets.asyncio.client import ClientConnection
 
-from app.devices.base import OperatorCommand, OperatorView
+from app.core.messages import OperatorCommand, OperatorView
+from app.core.vectors import Vec3
 
-Vec3 = tuple[float, float, float]
 Role = Literal["operator", "observer"]
 
 
@@ -237,8 +237,8 @@ async def run_simulated_operator(
     It answers every state frame with one command, so it runs at the control rate. Stops when
     the state says ``done`` (with ``until_done``) or after ``max_time_s`` of trial time.
     """
+    from app.core.scene import Scene
     from app.operators.human import PROFILES, SimulatedOperator
-    from app.sim.scene import Scene
     from app.study.trial import OPERATOR_SEED_OFFSET
 
     async with ConsoleClient(base_url, token, takeover=takeover) as c:

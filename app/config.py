@@ -60,7 +60,9 @@ class Settings(BaseSettings):
     max_msgs_per_s: float = Field(default=1000.0, gt=0.0, description="token bucket refill rate")
     burst_msgs: int = Field(default=500, ge=1, description="token bucket size")
     queue_frames: int = Field(default=8, ge=1, description="per-client queue, drop-oldest")
-    static_dir: str | None = Field(default=None, description="default: the repo's static/")
+    static_dir: str | None = Field(
+        default=None, description="the console's files; default: the package's app/static/"
+    )
     seed: int = Field(default=0, description="simulator seed of the first trial")
     studies_dir: str = Field(
         default="var/studies", description="finished studies shown by the console"

@@ -27,9 +27,9 @@ from typing import Any
 
 import httpx
 
-from app.api.timing import Deadlines, percentile, use_realtime
 from app.client import ConsoleClient
 from app.config import Settings
+from app.live.timing import Deadlines, percentile, use_realtime
 
 TOKEN = "bench-token"
 # a probe woken this late was stalled: its p99 is about 0.1 ms, and a stall of a CPU that ends

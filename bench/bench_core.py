@@ -5,8 +5,9 @@ Two workloads, labelled apart:
 * full trials: simulated operator, paradigm, goal selection, gripper and cubes, recording
   (``run_trial``), one run and then many on a process pool;
 * closed loop only: the low-level controller, the robot model and the tracker, the desired tip
-  moving at 0.1 m/s through the task layout's points (``app.sim.batch``), as one scalar run
-  (``ScalarLoop``) and vectorised over N runs (``BatchLoop``) in one process and on every core.
+  moving at 0.1 m/s through the task layout's points (``app.control.closed_loop``), as one
+  scalar run (``ScalarLoop``) and vectorised over N runs (``BatchLoop``) in one process and on
+  every core.
 
 Every figure is measured here; a real-time factor is simulated seconds over wall seconds, summed
 over the runs for an aggregate.
@@ -19,8 +20,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 from app import accel
+from app.control.closed_loop import BatchLoop, ScalarLoop
 from app.control.paradigms import PRESETS, SLUGS
-from app.sim.batch import BatchLoop, ScalarLoop
 from app.study.trial import run_trial
 
 BATCH_N = 1024

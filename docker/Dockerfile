@@ -8,11 +8,11 @@ WORKDIR /app
 
 COPY pyproject.toml README.md ./
 COPY app ./app
-COPY static ./static
+# the console's files are package data (app/static), installed with the package
 RUN pip install .
 
 # SQLite by default (a volume at /app/var); compose.yaml points DATABASE_URL at PostgreSQL.
-ENV SGM_STATIC_DIR=/app/static DATABASE_URL=sqlite:////app/var/sgm.sqlite
+ENV DATABASE_URL=sqlite:////app/var/sgm.sqlite
 VOLUME ["/app/var"]
 EXPOSE 8000 8080
 

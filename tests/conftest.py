@@ -3,10 +3,23 @@
 ``live_server`` starts the app (simulated robot, temp SQLite path, known tokens, no 3D view) in a
 background thread and yields a :class:`LiveServer`; ``live_server_factory(**settings)`` starts
 one with other settings (e.g. ``viser_port=free_port()``) and stops it at teardown.
+
+Hypothesis runs under one of two profiles (``HYPOTHESIS_PROFILE=NAME`` picks one explicitly):
+
+* ``ci`` when the ``CI`` environment variable is set (CI sets ``CI=true``; ``0``/``false`` do
+  not count): derandomized, so every run tries the same examples and a failure reproduces
+  from the commit alone; no example database (nothing carries over between runs); the failing
+  example's ``@reproduce_failure`` blob printed.
+* ``dev``, the default locally: random search, so every run explores new examples, with the
+  default database in ``.hypothesis/`` replaying earlier failures first.
+
+Neither has a deadline or the too-slow health check: both are timed assertions, which this
+suite does not make (shared 2-core machines and CI runners are slow at random moments).
 """
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
@@ -18,13 +31,25 @@ from typing import Any
 import pytest
 import uvicorn
 from fastapi import FastAPI
+from hypothesis import HealthCheck
+from hypothesis import settings as hypothesis_settings
 
 from app.api.app import create_app, server_config
-from app.api.runtime import Runtime
 from app.config import Settings
+from app.live.runtime import Runtime
 
 EXPERIMENTER_TOKEN = "test-experimenter-token"
 OPERATOR_TOKEN = "test-operator-token"
+
+# both from Hypothesis's built-in defaults, not from whatever it loaded on its own CI detection
+_untimed = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow]}
+_defaults = hypothesis_settings.get_profile("default")
+hypothesis_settings.register_profile(
+    "ci", _defaults, derandomize=True, database=None, print_blob=True, **_untimed
+)
+hypothesis_settings.register_profile("dev", _defaults, **_untimed)
+_ci = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if _ci else "dev"))
 
 
 def free_port() -> int:

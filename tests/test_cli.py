@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.study.metrics import compute
 from app.study.samples import from_csv
 

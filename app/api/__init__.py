@@ -1,1 +1,2 @@
-"""The live console: FastAPI routes, the WebSocket protocol and the asyncio control loop."""
+"""The API layer: FastAPI routes, the WebSocket endpoints and auth; a thin shell over
+:mod:`app.live` and :mod:`app.study`."""

@@ -8,6 +8,7 @@ import logging
 import sys
 from collections.abc import AsyncIterator, MutableMapping
 from contextlib import asynccontextmanager
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -19,12 +20,20 @@ from fastapi.staticfiles import StaticFiles
 from app.api import ws
 from app.api.auth import with_tokens
 from app.api.routes import ROUTERS
-from app.api.runtime import Runtime
 from app.config import Settings
+from app.live.runtime import Runtime
 from app.study.service import install as install_study
 
 log = logging.getLogger("sgm.app")
-STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
+
+
+def static_dir() -> Path:
+    """The browser console's files: the package's ``static/`` folder (``app/static``).
+
+    Found through the package, not the repository, so a wheel (which ships it as package data)
+    serves the console as a checkout does. ``Settings.static_dir`` overrides it.
+    """
+    return Path(str(resources.files("app") / "static")).resolve()
 
 
 def _warm() -> None:
@@ -118,7 +127,7 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
     for router in ROUTERS:
         app.include_router(router)
     app.include_router(ws.router)
-    static = Path(settings.static_dir) if settings.static_dir else STATIC_DIR
+    static = Path(settings.static_dir) if settings.static_dir else static_dir()
     if static.is_dir():
         app.mount("/", StaticFiles(directory=static, html=True), name="static")
     else:

@@ -7,7 +7,7 @@ import ipaddress
 import logging
 from typing import Any
 
-from app.cli import CliError, add_param_argument
+from app.core.cliargs import CliError, add_param_argument
 
 log = logging.getLogger("sgm.serve")
 

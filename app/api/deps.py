@@ -8,8 +8,8 @@ from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from app.api.auth import Role, role_for
-from app.api.runtime import Runtime
 from app.config import Settings
+from app.live.runtime import Runtime
 
 _bearer = HTTPBearer(auto_error=False, description="the token printed at start-up")
 

@@ -1,7 +1,7 @@
 """The two WebSockets: ``/ws/operator`` (one at a time) and ``/ws/observer`` (many).
 
 Each connection has a receiver (this handler: validate, apply, answer errors) and a sender task
-that drains the connection's bounded queue (:mod:`app.api.broadcast`), so a slow client only
+that drains the connection's bounded queue (:mod:`app.live.broadcast`), so a slow client only
 loses its own oldest state frames. Protocol: docs/protocol.md.
 """
 
@@ -15,11 +15,11 @@ from typing import Literal
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.websockets import WebSocketState
 
-from app.api import protocol as proto
 from app.api.auth import Role, role_for
-from app.api.broadcast import Subscriber
-from app.api.runtime import Runtime
 from app.config import Settings
+from app.live import protocol as proto
+from app.live.broadcast import Subscriber
+from app.live.runtime import Runtime
 
 log = logging.getLogger("sgm.ws")
 router = APIRouter()

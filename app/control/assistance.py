@@ -18,7 +18,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-Vec3 = tuple[float, float, float]
+from app.core.vectors import Vec3
+
 AanMode = Literal["start", "reached", "steady", "away", "closer"]
 ZERO: Vec3 = (0.0, 0.0, 0.0)
 

@@ -10,15 +10,15 @@ sweeps). Not compiled by ``make accel``: it is numpy code, and no compiled modul
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from app.control.kinematics import motor_error
 from app.control.lowlevel import ControlGains
+from app.core.arrays import as_finite, check_dt, check_n
+from app.core.kinematics import motor_error
 
 Array = NDArray[np.float64]
 Index = NDArray[np.intp]
@@ -167,26 +167,3 @@ def _motor_error(d: Array, a: Array, gains: BatchGains) -> Array:
     for eps, idx in groups:
         psi[idx] = motor_error(d[idx], a[idx], epsilon=eps)
     return psi
-
-
-def check_n(n: int) -> int:
-    """``n`` as an int, or ``ValueError`` unless it is an integer >= 1."""
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"n: need an integer number of runs >= 1, got {n!r}")
-    return int(n)
-
-
-def check_dt(dt: float) -> None:
-    """``ValueError`` unless ``dt`` is a finite period > 0."""
-    if not (isinstance(dt, float | int) and math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt: need a finite period > 0 s, got {dt!r}")
-
-
-def as_finite(value: ArrayLike, shape: tuple[int, ...], name: str) -> Array:
-    """``value`` as a float array of ``shape``, or ``ValueError`` naming it (shape, NaN, inf)."""
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != shape:
-        raise ValueError(f"{name}: need shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: values must be finite (got NaN or inf)")
-    return arr

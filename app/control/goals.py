@@ -13,9 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from app.sim.scene import Scene
+from app.core.scene import Scene
+from app.core.vectors import Vec3
 
-Vec3 = tuple[float, float, float]
 Phase = Literal["grasping", "lifting-with-item", "placing", "lifting-without-item", "done"]
 PHASES: tuple[Phase, ...] = (
     "grasping",

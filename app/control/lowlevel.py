@@ -12,10 +12,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from app.control.kinematics import motor_error_scalar
-from app.sim.robot import MotorCommand
+from app.core.kinematics import motor_error_scalar
+from app.core.messages import MotorCommand
+from app.core.vectors import Vec3
 
-Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
 
 

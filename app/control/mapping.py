@@ -10,12 +10,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
-Vec3 = tuple[float, float, float]
-Mode = Literal["position", "rate"]
-Device = Literal["haptic", "gamepad", "keyboard"]
-DEVICES: tuple[Device, ...] = ("haptic", "gamepad", "keyboard")
+from app.core.messages import Device
+from app.core.vectors import Vec3
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -11,7 +11,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-Vec3 = tuple[float, float, float]
+from app.core.vectors import Vec3
+
 Guidance = Literal["none", "assist-as-needed", "fixed"]
 GUIDANCE_MODES: tuple[Guidance, ...] = get_args(Guidance)
 BLENDED = "blended"

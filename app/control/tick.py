@@ -18,21 +18,18 @@ from app.control import goals
 from app.control.lowlevel import ControlGains, ControlState, control_step
 from app.control.mapping import (
     DEFAULT_MAPPINGS,
-    Device,
     DeviceMapping,
-    Mode,
     to_device_force,
     to_robot,
 )
 from app.control.paradigms import PRESETS, Paradigm, autonomy_step, blend, ramp
-from app.sim.robot import MotorCommand
-from app.sim.scene import Scene
+from app.core.messages import Device, Mode, MotorCommand
+from app.core.scene import Scene
+from app.core.vectors import Vec3
 
 if TYPE_CHECKING:
-    from app.devices.base import OperatorCommand
-    from app.sim.world import Observation
+    from app.core.messages import Observation, OperatorCommand
 
-Vec3 = tuple[float, float, float]
 ZERO: Vec3 = (0.0, 0.0, 0.0)
 _NO_AAN = assist.AanState()
 _NO_FIXED = assist.FixedState()

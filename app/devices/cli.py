@@ -15,11 +15,11 @@ import sys
 import time
 from typing import Any
 
-from app.sim.robot import MotorCommand
+from app.core.messages import MotorCommand
 
 
 def _error(message: str) -> Exception:
-    from app.cli import CliError
+    from app.core.cliargs import CliError
 
     return CliError(message)
 
@@ -51,9 +51,9 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 
 
 def _fake_mcu(args: argparse.Namespace) -> int:
+    from app.core.scene import load_scene
     from app.devices.fake_mcu import FakeMcu
     from app.devices.mocap import MocapError, load_transform, parse_address
-    from app.sim.scene import load_scene
 
     try:
         scene = load_scene(args.scene) if args.scene else None

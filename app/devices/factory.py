@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from app.config import Settings
-from app.devices.base import RobotBackend
-from app.sim.scene import Scene
+from app.core.interfaces import RobotBackend
+from app.core.scene import Scene
 from app.sim.world import SimParams
 
 
@@ -24,6 +24,6 @@ def open_robot(settings: Settings, *, scene: Scene, sim: SimParams | None = None
             tip_stale_s=settings.tip_stale_ms / 1000.0,
             telemetry_stale_s=settings.telemetry_stale_ms / 1000.0,
         )
-    from app.devices.sim_robot import SimulatedRobot
+    from app.sim.world import SimWorld
 
-    return SimulatedRobot(scene=scene, params=sim)
+    return SimWorld(scene=scene, params=sim)

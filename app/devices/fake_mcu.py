@@ -27,14 +27,14 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
+from app.core.messages import MotorCommand
+from app.core.scene import Scene
+from app.core.vectors import Vec3
 from app.devices import link
 from app.devices.mocap import invert, send_tip
 from app.sim import robot as rb
-from app.sim.scene import Scene
 
 log = logging.getLogger("sgm.fake_mcu")
-
-Vec3 = tuple[float, float, float]
 
 
 class FakeMcu:
@@ -79,7 +79,7 @@ class FakeMcu:
         self.mocap_enabled = mocap_to is not None
         self._lock = threading.Lock()
         self._state = rb.initial_state(self.scene.start_tip, params=self.params)
-        self._cmd = rb.MotorCommand.hold()
+        self._cmd = MotorCommand.hold()
         self.gripper = False
         self.commands: deque[link.Command] = deque(maxlen=256)  # newest last
         self.received = 0
@@ -170,7 +170,7 @@ class FakeMcu:
                 self._cmd = msg.motor()
                 self.gripper = msg.gripper
             elif isinstance(msg, link.Stop):
-                self._cmd = rb.MotorCommand.hold()
+                self._cmd = MotorCommand.hold()
                 self.stops += 1
             else:
                 self.bad_lines += 1
@@ -207,7 +207,7 @@ class FakeMcu:
                     tripped = True
                     self.watchdog_trips += 1
                     with self._lock:
-                        self._cmd = rb.MotorCommand.hold()
+                        self._cmd = MotorCommand.hold()
                     ms = round(1000 * self.watchdog_s)
                     text = f"watchdog: no command for {ms} ms, motors stopped"
                     self._send(link.encode(link.McuError(link.ERR_WATCHDOG, text)))

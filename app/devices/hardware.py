@@ -1,4 +1,4 @@
-"""The real robot behind :class:`~app.devices.base.RobotBackend`: a serial link and a tip source.
+"""The real robot behind :class:`~app.core.interfaces.RobotBackend`: a serial link and a tip source.
 
 Motor commands go to the microcontroller as protocol lines (:mod:`app.devices.link`), telemetry
 (motor angles, everted length, pressure) comes back on the same line, and the tip position
@@ -21,16 +21,15 @@ from dataclasses import dataclass
 
 import serial
 
+from app.core.interfaces import RobotBackend
+from app.core.messages import MotorCommand, Observation
+from app.core.scene import Scene
+from app.core.vectors import Vec3
 from app.devices import link
-from app.devices.base import RobotBackend
 from app.devices.mocap import TipSource, UdpTipSource, load_transform, parse_address
-from app.sim.robot import MotorCommand
-from app.sim.scene import Scene
-from app.sim.world import Observation
 
 log = logging.getLogger("sgm.hardware")
 
-Vec3 = tuple[float, float, float]
 _READ_MAX = 4096  # bytes drained per step at most (~35 lines)
 
 
@@ -289,6 +288,14 @@ class HardwareRobot(RobotBackend):
             "stats": dataclasses.asdict(self.stats),
             "mcu_errors": [f"E{e.code} {e.text}" for e in self.errors],
         }
+
+    def item_status(self) -> tuple[str, ...]:
+        """The real robot has no sensor on the cubes: each is ``"unknown"`` in the record."""
+        return ("unknown",) * len(self._items)
+
+    def all_settled(self) -> bool:
+        """Without a sensor on the cubes, a finished task is over when the controller says so."""
+        return True
 
     def close(self) -> None:
         """Stop the motors, then release the port and the tip source."""

@@ -18,9 +18,8 @@ import math
 import re
 from dataclasses import dataclass
 
-from app.sim.robot import MotorCommand
-
-Vec3 = tuple[float, float, float]
+from app.core.messages import MotorCommand
+from app.core.vectors import Vec3
 
 SEQ_MOD = 1 << 16  # sequence numbers count 0..65535 and wrap
 T_MS_MOD = 1 << 32  # the MCU's millisecond clock wraps after 49.7 days

@@ -23,9 +23,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from app.core.vectors import Vec3
+
 log = logging.getLogger("sgm.mocap")
 
-Vec3 = tuple[float, float, float]
 Matrix = NDArray[np.float64]
 MAX_DATAGRAM = 2048
 

@@ -27,10 +27,10 @@ import random
 from dataclasses import dataclass
 from typing import Literal
 
-from app.devices.base import OperatorCommand, OperatorView
-from app.sim.scene import Scene
+from app.core.messages import OperatorCommand, OperatorView
+from app.core.scene import Scene
+from app.core.vectors import Vec3
 
-Vec3 = tuple[float, float, float]
 Stage = Literal["reach", "grip", "confirm", "carry", "release", "unconfirm", "done"]
 
 
@@ -111,7 +111,7 @@ class _Move:
 
 
 class SimulatedOperator:
-    """An expert or naive operator (a :class:`~app.devices.base.Teleoperator`);
+    """An expert or naive operator (a :class:`~app.core.interfaces.Teleoperator`);
     ``reset(seed=...)`` makes it deterministic."""
 
     def __init__(self, profile: OperatorProfile, *, scene: Scene | None = None) -> None:

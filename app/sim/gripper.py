@@ -13,7 +13,9 @@ import random
 from dataclasses import dataclass
 from typing import Literal
 
-Vec3 = tuple[float, float, float]
+from app.core.messages import GripperEvent
+from app.core.vectors import Vec3
+
 Status = Literal["table", "held", "falling"]
 GRAVITY = 9.81
 
@@ -35,13 +37,6 @@ class Item:
     t0: float = 0.0  # falling: when it left the gripper
     p0: Vec3 = (0.0, 0.0, 0.0)  # falling: where it left the gripper
     vel: Vec3 = (0.0, 0.0, 0.0)  # falling: velocity it left with
-
-
-@dataclass(frozen=True, slots=True)
-class GripperEvent:
-    kind: Literal["captured", "released", "landed"]
-    item: int
-    pos: Vec3
 
 
 def held_index(items: tuple[Item, ...]) -> int | None:

@@ -21,9 +21,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from app.control.kinematics import AXES, steering_inverse_scalar
-
-Vec3 = tuple[float, float, float]
+from app.core.kinematics import AXES, steering_inverse_scalar
+from app.core.messages import MotorCommand
+from app.core.vectors import Vec3
 
 _E = tuple((float(AXES[j, 0]), float(AXES[j, 1])) for j in range(3))
 
@@ -56,24 +56,6 @@ class RobotParams:
     length_max: float = 1.10
     # environment
     table_z: float = 0.70
-
-
-@dataclass(frozen=True, slots=True)
-class MotorCommand:
-    """What the low-level controller sends: three steering motor velocities (rad/s) and the
-    reel velocity (m/s, positive pays out tail so the robot grows)."""
-
-    s1: float = 0.0
-    s2: float = 0.0
-    s3: float = 0.0
-    reel: float = 0.0
-
-    @staticmethod
-    def hold() -> MotorCommand:
-        return _HOLD
-
-
-_HOLD = MotorCommand()
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,7 @@ import math
 import random
 from dataclasses import dataclass
 
-Vec3 = tuple[float, float, float]
+from app.core.vectors import Vec3
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -10,12 +10,12 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, field, replace
 
+from app.core.messages import GripperEvent, MotorCommand, Observation
+from app.core.scene import Scene
+from app.core.vectors import Vec3
 from app.sim import robot as rb
-from app.sim.gripper import GripperEvent, GripperParams, Item, held_index, step_items
-from app.sim.scene import Scene
+from app.sim.gripper import GripperParams, Item, held_index, step_items
 from app.sim.tracker import TrackerParams, sample
-
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -27,23 +27,8 @@ class SimParams:
     tracker: TrackerParams = field(default_factory=TrackerParams)
 
 
-@dataclass(frozen=True, slots=True)
-class Observation:
-    """What the controller and the recorder see after a step."""
-
-    t: float
-    tip: Vec3  # tracker measurement
-    tip_true: Vec3
-    pressure: float
-    holding: int | None  # ground truth (a grasp sensor the real system lacked)
-    items: tuple[Vec3, ...]
-    wrinkle: float
-    length: float
-    events: tuple[GripperEvent, ...] = ()
-
-
 class SimWorld:
-    """The simulator; it implements :class:`app.devices.base.RobotBackend`."""
+    """The simulator; it implements :class:`app.core.interfaces.RobotBackend`."""
 
     def __init__(self, *, scene: Scene | None = None, params: SimParams | None = None) -> None:
         self.scene = scene or Scene()
@@ -70,7 +55,7 @@ class SimWorld:
     def t(self) -> float:
         return self.robot.t
 
-    def step(self, cmd: rb.MotorCommand, *, gripper_on: bool, dt: float) -> Observation:
+    def step(self, cmd: MotorCommand, *, gripper_on: bool, dt: float) -> Observation:
         before = self.robot
         self.robot = rb.step(before, cmd, dt, params=self.params.robot)
         tip0, tip1 = before.tip, self.robot.tip

@@ -89,7 +89,7 @@ def _run_file(args: argparse.Namespace) -> int:
 
 
 def _execute(args: argparse.Namespace, make: Any) -> int:
-    from app.cli import CliError
+    from app.core.cliargs import CliError
     from app.study import engine, reports
 
     try:

@@ -16,10 +16,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
-from app.sim.scene import Scene
+from app.core.scene import Scene
+from app.core.vectors import Vec3
 from app.study.samples import Sample
-
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 from app.control.goals import PHASES
 from app.control.tick import ControllerState, TickOutput
-from app.sim.world import Observation
+from app.core.messages import Observation
+from app.core.vectors import Vec3
 
-Vec3 = tuple[float, float, float]
 NAN3: Vec3 = (math.nan, math.nan, math.nan)
 
 

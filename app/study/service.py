@@ -24,7 +24,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
 from app.control.paradigms import PRESETS, Paradigm
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.study.db import (
     ENDED,
     Participant,
@@ -63,7 +63,7 @@ class NotFound(StudyError):
 
 
 class RuntimeHooks(Protocol):
-    """What the study needs of :class:`app.api.runtime.Runtime`."""
+    """What the study needs of :class:`app.live.runtime.Runtime`."""
 
     sample_sinks: list[Callable[[Sample], None]]
     event_sinks: list[Callable[[str, dict[str, object]], None]]

@@ -7,10 +7,9 @@ from dataclasses import dataclass, field
 
 from app.control.paradigms import Paradigm
 from app.control.tick import ControlConfig, initial, tick, tick_input
-from app.devices.base import OperatorView
-from app.devices.sim_robot import SimulatedRobot
+from app.core.messages import OperatorView
 from app.operators.human import PROFILES, SimulatedOperator
-from app.sim.world import SimParams
+from app.sim.world import SimParams, SimWorld
 from app.study.metrics import Metrics, compute
 from app.study.samples import Sample, record
 
@@ -54,7 +53,7 @@ def run_trial(
         raise ValueError("rate_hz must be positive")
     cfg = config or ControlConfig()
     dt = 1.0 / rate_hz
-    world = SimulatedRobot(scene=cfg.scene, params=sim)
+    world = SimWorld(scene=cfg.scene, params=sim)
     obs = world.reset(seed=seed)
     human = SimulatedOperator(PROFILES[operator], scene=cfg.scene)
     human.reset(seed=seed + OPERATOR_SEED_OFFSET)

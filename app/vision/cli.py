@@ -153,7 +153,7 @@ def _cmd_locate(args: argparse.Namespace) -> int:
     except VisionError as exc:
         return _fail(str(exc))
     if args.write_scene is not None:
-        from app.sim.scene import Scene, load_scene, save_scene
+        from app.core.scene import Scene, load_scene, save_scene
         from app.vision.scan import apply_to_scene
 
         try:
@@ -195,8 +195,8 @@ def _print_table(data: dict[str, Any], out: TextIO) -> None:
 
 
 def _cmd_render_sim(args: argparse.Namespace) -> int:
-    from app.sim.cameras import write_sim_dataset
-    from app.sim.scene import Scene, load_scene
+    from app.core.scene import Scene, load_scene
+    from app.vision.synthetic import write_sim_dataset
 
     try:
         scene = load_scene(args.scene) if args.scene else Scene()

@@ -16,8 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.sim.cameras import RenderedView, render_rig
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.vision.annotate import annotate
 from app.vision.calibration import Calibration, calibrate
 from app.vision.camera_file import CameraFile, dumps_compact, parse_camera_file
@@ -26,6 +25,7 @@ from app.vision.errors import ImageReadError, VisionError
 from app.vision.fusion import FusedPosition, fuse
 from app.vision.images import decode_depth, decode_image
 from app.vision.positioning import CameraEstimate, estimate_position
+from app.vision.synthetic import RenderedView, render_rig
 
 F64 = NDArray[np.float64]
 

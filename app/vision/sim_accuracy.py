@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from app.sim.cameras import SimBoard, render_rig
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.vision.geometry import rotation_angle_deg
 from app.vision.scan import ScanResult, inputs_from, locate
+from app.vision.synthetic import SimBoard, render_rig
 
 
 @dataclass(frozen=True)

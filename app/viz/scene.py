@@ -21,8 +21,9 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.api.runtime import Runtime
-from app.sim.scene import Scene
+from app.core.scene import Scene
+from app.core.vectors import Vec3
+from app.live.runtime import Runtime
 from app.viz.replay import Replay
 
 log = logging.getLogger("sgm.viz")
@@ -30,7 +31,6 @@ log = logging.getLogger("sgm.viz")
 BASE_HEIGHT = 0.76  # m above the floor
 FORCE_SCALE = 0.03  # m of arrow per newton
 BLUE = (30, 110, 255)
-Vec3 = tuple[float, float, float]
 
 
 def to_world(p: Sequence[float | None]) -> Vec3:

@@ -15,8 +15,8 @@ import httpx
 import pytest
 
 from app.client import ConsoleClient, view_from_state
+from app.core.scene import Scene
 from app.operators.human import PROFILES, SimulatedOperator
-from app.sim.scene import Scene
 from app.study.samples import from_csv
 
 TOKEN_E, TOKEN_O = "crash-experimenter", "crash-operator"

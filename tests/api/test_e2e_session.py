@@ -17,7 +17,7 @@ import pytest
 
 from app.client import run_simulated_operator
 from app.control.paradigms import SLUGS
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.study.metrics import compute
 from app.study.samples import from_csv
 

@@ -10,7 +10,7 @@ import httpx
 from mcap.reader import make_reader
 
 from app.control.paradigms import SLUGS
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.study.metrics import compute
 from app.study.samples import from_csv
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import httpx
 
-from app.sim.scene import Scene
+from app.core.scene import Scene
 
 
 def test_simulated_scan_sets_the_scene(live_server) -> None:  # type: ignore[no-untyped-def]

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from app.control import batch as cb
-from app.control.kinematics import (
+from app.control.lowlevel import ControlGains, ControlState, control_step
+from app.core.kinematics import (
     motor_error,
     motor_error_scalar,
     steering_inverse,
     steering_inverse_scalar,
 )
-from app.control.lowlevel import ControlGains, ControlState, control_step
 
 
 def test_batch_gains_mirror_control_gains_field_by_field() -> None:

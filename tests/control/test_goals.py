@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from app.control.goals import GoalParams, GoalState, lift_goal, start, step_goal
-from app.sim.scene import Scene
+from app.core.scene import Scene
 
 S = Scene()
 P = GoalParams()

@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.control.kinematics import (
+from app.core.kinematics import (
     eversion_length,
     motor_error,
     motor_error_scalar,

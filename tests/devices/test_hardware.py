@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from app.control.lowlevel import ControlGains, ControlState, control_step
+from app.core.messages import MotorCommand, Observation
+from app.core.scene import Scene
+from app.core.vectors import Vec3
 from app.devices import link
 from app.devices.fake_mcu import FakeMcu
 from app.devices.hardware import HardwareError, HardwareRobot
 from app.devices.mocap import UdpTipSource
-from app.sim.robot import MotorCommand
-from app.sim.scene import Scene
-from app.sim.world import Observation
 
 # tracker frame z up, origin on the floor 0.76 m below the base, offset a little in x, y
 BASE_T_MOCAP = np.array(
@@ -28,7 +28,6 @@ BASE_T_MOCAP = np.array(
     ]
 )
 DT = 0.01
-Vec3 = tuple[float, float, float]
 
 
 class Rig:
@@ -267,8 +266,8 @@ def test_the_mcu_watchdog_stops_a_silent_pc(rig: Rig) -> None:
 
 def test_the_console_runtime_drives_the_hardware_backend(rig: Rig) -> None:
     """The live loop's tick (app/api/runtime.py) on the hardware backend: holding still works."""
-    from app.api.runtime import Runtime
     from app.config import Settings
+    from app.live.runtime import Runtime
     from app.study.samples import Sample
 
     runtime = Runtime(settings=Settings(viser_port=0), robot=rig.robot)  # resets the robot

@@ -7,10 +7,10 @@ import pytest
 from pydantic import ValidationError
 
 from app.config import Settings
+from app.core.scene import Scene
 from app.devices.factory import open_robot
 from app.devices.fake_mcu import FakeMcu
-from app.devices.sim_robot import SimulatedRobot
-from app.sim.scene import Scene
+from app.sim.world import SimWorld
 
 
 def test_settings_refuse_incomplete_hardware() -> None:
@@ -18,7 +18,7 @@ def test_settings_refuse_incomplete_hardware() -> None:
         Settings(robot="hardware")
     with pytest.raises(ValidationError, match="grasp sensor"):
         Settings(robot="hardware", serial_url="/dev/ttyUSB0", use_grasp_sensor=True)
-    assert isinstance(open_robot(Settings(), scene=Scene()), SimulatedRobot)
+    assert isinstance(open_robot(Settings(), scene=Scene()), SimWorld)
 
 
 def test_the_console_serves_the_hardware_backend(live_server_factory, free_port) -> None:  # type: ignore[no-untyped-def]

@@ -8,8 +8,9 @@ import random
 import pytest
 
 from app.control.lowlevel import ControlGains, ControlState, control_step
+from app.core.messages import MotorCommand
+from app.core.scene import Scene
 from app.sim import robot as rb
-from app.sim.scene import Scene
 from app.sim.world import SimWorld
 
 SCENE = Scene()
@@ -67,7 +68,7 @@ def test_growth_rate_follows_pressure_and_slows_with_length() -> None:
     p = rb.RobotParams()
     fast = rb.initial_state((0.0, 0.0, 0.3), params=p)
     slow = rb.initial_state((0.0, 0.0, 0.9), params=p)
-    cmd = rb.MotorCommand(reel=1.0)  # pay out as fast as the reel can
+    cmd = MotorCommand(reel=1.0)  # pay out as fast as the reel can
     for _ in range(100):
         fast = rb.step(fast, cmd, 0.01, params=p)
         slow = rb.step(slow, cmd, 0.01, params=p)
@@ -79,8 +80,8 @@ def test_release_moves_less_than_pull() -> None:
     s0 = rb.initial_state((0.1, 0.0, 0.5), params=p)
     pull = release = s0
     for _ in range(20):
-        pull = rb.step(pull, rb.MotorCommand(s3=0.2), 0.01, params=p)
-        release = rb.step(release, rb.MotorCommand(s3=-0.2), 0.01, params=p)
+        pull = rb.step(pull, MotorCommand(s3=0.2), 0.01, params=p)
+        release = rb.step(release, MotorCommand(s3=-0.2), 0.01, params=p)
     assert abs(release.tilt_x - s0.tilt_x) < abs(pull.tilt_x - s0.tilt_x) * 0.7
 
 

@@ -10,10 +10,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from app.sim.cameras import RenderedView, render_rig
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.vision.scan import CameraInput, ScanResult, inputs_from
 from app.vision.sim_accuracy import random_layout, truth
+from app.vision.synthetic import RenderedView, render_rig
 
 XY_TOL_M = 0.003
 Z_TOL_M = 0.005

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.sim.cameras import RenderedView, render_view
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.vision.calibration import calibrate
 from app.vision.errors import BoardNotFoundError
 from app.vision.geometry import rotation_angle_deg
+from app.vision.synthetic import RenderedView, render_view
 
 
 def test_calibration_recovers_each_camera_pose(default_views: list[RenderedView]) -> None:

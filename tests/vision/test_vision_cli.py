@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.sim.scene import load_scene
+from app.core.scene import load_scene
 from app.vision.cli import main
 
 

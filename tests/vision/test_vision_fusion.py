@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from app.vision.fusion import fuse
+from app.vision.fusion import GATE_M, fuse
 from app.vision.positioning import CameraEstimate
 
 
@@ -50,15 +52,32 @@ def test_rejected_views_and_depth_z() -> None:
     assert fuse([(0, bad)]) is None
 
 
+# The generator's geometry: good views within GOOD_M of the truth on each axis, the outlier
+# OFF_MIN_M or more away from it. Each good view, and so their mean (fuse() weighs the kept
+# views, all of weight 1 here), lies in that square: at most hypot(GOOD_M, GOOD_M) from the
+# truth, a bound reached when every good view is drawn at the same corner.
+GOOD_M = 4e-4
+OFF_MIN_M = 0.004
+GOOD_MEAN_MAX_M = math.hypot(GOOD_M, GOOD_M)
+FLOAT_TOL_M = 1e-12  # rounding of coordinates near 0.2 m (their ulp is 2.8e-17)
+# so fuse() can tell the outlier apart: it is beyond the gate of every good view (and of
+# their mean), while the good views are all within the gate of one another
+assert OFF_MIN_M - GOOD_MEAN_MAX_M > GATE_M and 2 * GOOD_MEAN_MAX_M < GATE_M
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     good=st.lists(
-        st.tuples(st.floats(-4e-4, 4e-4), st.floats(-4e-4, 4e-4)), min_size=3, max_size=6
+        st.tuples(st.floats(-GOOD_M, GOOD_M), st.floats(-GOOD_M, GOOD_M)), min_size=3, max_size=6
     ),
-    off=st.floats(0.004, 0.05),
+    off=st.floats(OFF_MIN_M, 0.05),
     angle=st.floats(0, 2 * np.pi),
     weight=st.floats(0.1, 20.0),
 )
+# the draw that broke a hand-picked 0.5 mm bound: three views at (0.4, 0.32) mm, mean 0.51 mm off
+@example(good=[(4e-4, 3.2e-4)] * 3, off=OFF_MIN_M, angle=0.0, weight=20.0)
+# the bound itself: every good view at one corner, the outlier nearest to them at the same bearing
+@example(good=[(GOOD_M, GOOD_M)] * 6, off=OFF_MIN_M, angle=np.pi / 4, weight=20.0)
 def test_a_single_outlier_never_moves_the_result(
     good: list[tuple[float, float]], off: float, angle: float, weight: float
 ) -> None:
@@ -66,5 +85,9 @@ def test_a_single_outlier_never_moves_the_result(
     outlier = _est(0.2 + off * np.cos(angle), -0.1 + off * np.sin(angle), w=weight)
     fused = fuse(list(enumerate([*views, outlier])))
     assert fused is not None
-    assert fused.dropped == (len(views),)
-    assert np.hypot(*(fused.position[:2] - (0.2, -0.1))) < 5e-4
+    assert fused.dropped == (len(views),) and fused.used == tuple(range(len(views)))
+    # exactly the good views' mean, so the outlier moved nothing ...
+    mean = np.mean([v.position[:2] for v in views], axis=0)
+    assert np.hypot(*(fused.position[:2] - mean)) <= FLOAT_TOL_M
+    # ... and within the good views' square of the truth
+    assert np.hypot(*(fused.position[:2] - (0.2, -0.1))) <= GOOD_MEAN_MAX_M + FLOAT_TOL_M

@@ -13,11 +13,11 @@ import cv2
 import numpy as np
 import pytest
 
-from app.sim.cameras import Lighting, RenderedView, default_rig, render_rig
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.vision.camera_file import Intrinsics
 from app.vision.errors import ImageReadError, VisionError
 from app.vision.scan import CameraInput, annotate, apply_to_scene, locate, scan_simulated
+from app.vision.synthetic import Lighting, RenderedView, default_rig, render_rig
 
 
 def test_default_layout_four_cameras(

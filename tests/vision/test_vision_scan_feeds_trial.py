@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from app.sim.scene import Scene, load_scene, save_scene
+from app.core.scene import Scene, load_scene, save_scene
 from app.study.samples import from_csv
 
 MOVED = Scene().with_positions(

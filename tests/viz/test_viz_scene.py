@@ -5,8 +5,8 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from app.api.runtime import Runtime
 from app.config import Settings
+from app.live.runtime import Runtime
 from app.viz.scene import BASE_HEIGHT, SceneView, force_to_world, frame_geometry, to_world
 
 

@@ -7,7 +7,7 @@ import math
 from fastapi import APIRouter
 
 from app.api.deps import RuntimeDep, SettingsDep
-from app.api.protocol import PROTOCOL_VERSION
+from app.live.protocol import PROTOCOL_VERSION
 
 router = APIRouter(prefix="/api", tags=["health"])
 

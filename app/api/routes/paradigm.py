@@ -6,8 +6,8 @@ from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict
 
 from app.api.deps import ExperimenterDep, RuntimeDep
-from app.api.protocol import paradigm_dict
 from app.control.paradigms import GUIDANCE_MODES, PRESETS, ParadigmError, blended, preset
+from app.live.protocol import paradigm_dict
 
 router = APIRouter(prefix="/api", tags=["paradigm"])
 

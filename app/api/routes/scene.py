@@ -7,7 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.api.deps import ExperimenterDep, RuntimeDep
 from app.control.paradigms import ParadigmError, blended, preset
-from app.sim.scene import Scene
+from app.core.scene import Scene
 
 router = APIRouter(prefix="/api", tags=["scene"])
 

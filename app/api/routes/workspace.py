@@ -11,7 +11,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, File, HTTPException, Request, Response, UploadFile
 
 from app.api.deps import ExperimenterDep, RuntimeDep
-from app.api.runtime import Runtime
+from app.live.runtime import Runtime
 from app.vision.errors import VisionError
 from app.vision.scan import (
     CameraInput,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import threading
 
-from app.api.broadcast import Hub, Subscriber
+from app.live.broadcast import Hub, Subscriber
 
 
 def _hub() -> Hub:

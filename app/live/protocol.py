@@ -15,10 +15,11 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, ValidationError
 
-from app.control.mapping import DEFAULT_MAPPINGS, Device, DeviceMapping, Mode
+from app.control.mapping import DEFAULT_MAPPINGS, DeviceMapping
 from app.control.paradigms import GUIDANCE_MODES, PRESETS, Guidance, Paradigm, ParadigmError
 from app.control.paradigms import blended as blended_paradigm
 from app.control.paradigms import preset as preset_paradigm
+from app.core.messages import Device, Mode
 
 PROTOCOL_VERSION = 1
 

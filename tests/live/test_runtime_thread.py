@@ -10,8 +10,8 @@ import time
 
 import pytest
 
-from app.api.runtime import Runtime
 from app.config import Settings
+from app.live.runtime import Runtime
 
 
 def _runtime(**kw: object) -> Runtime:

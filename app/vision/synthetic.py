@@ -8,7 +8,7 @@ measure, and gives an exact z-buffer for the depth image. Then the camera effect
 offset, a lighting gradient, a slight white-balance shift, optical blur and sensor noise,
 all drawn from ``seed`` so the same seed gives the same images.
 
-Frames as in :mod:`app.sim.scene` (base frame, z down, metres). Camera frames follow
+Frames as in :mod:`app.core.scene` (base frame, z down, metres). Camera frames follow
 OpenCV: x right, y down, z along the optical axis.
 """
 
@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.vision.camera_file import (
     CameraFile,
     Intrinsics,

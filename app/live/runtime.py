@@ -1,7 +1,7 @@
 """The live system: one robot, one controller, one operator slot, and the control loop.
 
 The loop is an asyncio task on an event loop of its own, in its own thread, and keeps absolute
-deadlines (:mod:`app.api.timing`): nothing the web server does can delay a tick. Each tick it
+deadlines (:mod:`app.live.timing`): nothing the web server does can delay a tick. Each tick it
 takes the operator's latest command (or holds still when the watchdog has fired), runs the pure
 :func:`app.control.tick.tick`, steps the robot, hands the tick's
 :class:`~app.study.samples.Sample` to every sample sink and publishes a snapshot. Nothing slow
@@ -27,16 +27,6 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 
-from app.api.broadcast import Hub
-from app.api.protocol import PROTOCOL_VERSION, Command, paradigm_dict
-from app.api.timing import (
-    Deadlines,
-    TimingStats,
-    WakeLatency,
-    poll_window,
-    use_realtime,
-    wait_until,
-)
 from app.config import Settings
 from app.control.mapping import DEFAULT_MAPPINGS, to_device_force
 from app.control.paradigms import PRESETS, Paradigm
@@ -49,11 +39,22 @@ from app.control.tick import (
     tick,
     tick_input,
 )
-from app.devices.base import OperatorCommand, RobotBackend
+from app.core.interfaces import RobotBackend
+from app.core.messages import MotorCommand, Observation, OperatorCommand
+from app.core.scene import Scene, load_scene
+from app.core.vectors import Vec3
 from app.devices.factory import open_robot
-from app.sim.robot import MotorCommand
-from app.sim.scene import Scene, load_scene
-from app.sim.world import Observation, SimParams
+from app.live.broadcast import Hub
+from app.live.protocol import PROTOCOL_VERSION, Command, paradigm_dict
+from app.live.timing import (
+    Deadlines,
+    TimingStats,
+    WakeLatency,
+    poll_window,
+    use_realtime,
+    wait_until,
+)
+from app.sim.world import SimParams
 from app.study.samples import Sample, record
 from app.study.spec import apply
 
@@ -61,7 +62,6 @@ log = logging.getLogger("sgm.loop")
 
 SampleSink = Callable[[Sample], None]
 EventSink = Callable[[str, dict[str, object]], None]
-Vec3 = tuple[float, float, float]
 
 
 def _v(p: Vec3) -> list[float | None]:
@@ -528,12 +528,10 @@ class Runtime:
         )
 
     def _status(self) -> tuple[str, ...]:
-        fn = getattr(self._world, "item_status", None)
-        return tuple(fn()) if callable(fn) else ("unknown",) * len(self._config.scene.items)
+        return self._world.item_status()
 
     def _settled(self) -> bool:
-        fn = getattr(self._world, "all_settled", None)
-        return bool(fn()) if callable(fn) else True
+        return self._world.all_settled()
 
     def _emit(self, kind: str, data: dict[str, object]) -> None:
         for sink in self.event_sinks:

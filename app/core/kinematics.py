@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from app.core.vectors import Vec3
+
 SQRT3 = math.sqrt(3.0)
 INV_SQRT3 = 1.0 / SQRT3
 # Motor axes in the plane: s1 at -60 deg, s2 at +60 deg, s3 at 180 deg.
@@ -29,7 +31,6 @@ AXES = np.array(
 )
 
 Array = NDArray[np.float64]
-Vec3 = tuple[float, float, float]
 
 
 def steering_forward(s: ArrayLike) -> Array:

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from app.api.timing import (
+from app.live.timing import (
     CPU_DMA_LATENCY,
     Deadlines,
     WakeLatency,
@@ -113,7 +113,7 @@ def test_realtime_says_what_the_thread_got() -> None:
 
 
 def test_the_event_loop_helper_is_usable() -> None:
-    from app.api.runtime import _event_loop
+    from app.live.runtime import _event_loop
 
     loop = _event_loop()
     try:

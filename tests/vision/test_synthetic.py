@@ -1,15 +1,17 @@
-"""Synthetic RGB-D cameras: output format, determinism, speed, geometry of the depth."""
+"""Synthetic RGB-D cameras: output format, determinism, geometry of the depth.
+
+The rendering time is a figure of ``python -m bench --only vision``, never asserted here.
+"""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
-from app.sim.cameras import SimBoard, default_rig, render_rig, render_view, write_sim_dataset
-from app.sim.scene import Scene
+from app.core.scene import Scene
 from app.vision.camera_file import load_camera_file
+from app.vision.synthetic import SimBoard, default_rig, render_rig, render_view, write_sim_dataset
 
 
 def test_four_views_of_the_right_format() -> None:
@@ -28,17 +30,6 @@ def test_same_seed_same_images_other_seed_differs() -> None:
     for va, vb, vc in zip(a, b, c, strict=True):
         assert np.array_equal(va.image, vb.image) and np.array_equal(va.depth_mm, vb.depth_mm)
         assert not np.array_equal(va.image, vc.image)
-
-
-def test_rendering_four_cameras_is_fast() -> None:
-    # CPU time, best of three: wall time is at the mercy of whatever else runs on the box.
-    render_rig(Scene(), seed=0)  # warm up
-    times = []
-    for _ in range(3):
-        t0 = time.process_time()
-        render_rig(Scene(), seed=0)
-        times.append(time.process_time() - t0)
-    assert min(times) < 1.5, f"rendering four cameras took {min(times):.2f} s of CPU"
 
 
 def test_depth_is_z_depth_of_table_and_cube_top() -> None:

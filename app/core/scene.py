@@ -13,8 +13,9 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.core.vectors import Vec3
+
 Vec2 = tuple[float, float]
-Vec3 = tuple[float, float, float]
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 

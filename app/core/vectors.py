@@ -1,0 +1,9 @@
+"""Plain 3-vectors: tuples, because the scalar tick is faster on them than on numpy arrays."""
+
+from __future__ import annotations
+
+import math
+
+Vec3 = tuple[float, float, float]
+ZERO: Vec3 = (0.0, 0.0, 0.0)
+NAN3: Vec3 = (math.nan, math.nan, math.nan)
