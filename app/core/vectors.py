@@ -2,8 +2,5 @@
 
 from __future__ import annotations
 
-import math
-
 Vec3 = tuple[float, float, float]
 ZERO: Vec3 = (0.0, 0.0, 0.0)
-NAN3: Vec3 = (math.nan, math.nan, math.nan)

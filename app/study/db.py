@@ -4,13 +4,12 @@ SQLite is the default (one file, WAL mode so the recorder's writes never block t
 any other SQLAlchemy URL works, PostgreSQL through ``postgresql+psycopg://``. Samples are stored
 one row per control tick with plain float columns, so a trial is one indexed range scan; the
 per-item positions go to a small JSON text column because the number of items depends on the
-scene.
+scene. The sample columns are not written here: they are derived from the fields of ``Sample``
+(:data:`app.study.samples.SCHEMA`), like the CSV columns and the MCAP schema.
 """
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -19,11 +18,14 @@ from typing import Any
 
 from sqlalchemy import (
     Boolean,
+    Column,
     Engine,
     Float,
     ForeignKey,
     Integer,
+    Select,
     String,
+    Table,
     Text,
     create_engine,
     delete,
@@ -41,8 +43,10 @@ from sqlalchemy.orm import (
     sessionmaker,
 )
 from sqlalchemy.pool import StaticPool
+from sqlalchemy.types import TypeEngine
 
-from app.study.samples import Sample
+from app.study.sample_schema import DbColumn
+from app.study.samples import SCHEMA, Sample
 
 TRIAL_STATUSES = ("pending", "running", "completed", "stopped", "aborted", "interrupted")
 ENDED = ("completed", "stopped", "aborted", "interrupted")
@@ -105,48 +109,35 @@ class Trial(Base):
     session: Mapped[StudySession] = relationship(back_populates="trials")
 
 
-_V3 = ("tip", "tip_true", "desired", "command", "device", "force", "goal", "alpha")
+_SQL_TYPES: dict[str, type[TypeEngine[Any]]] = {
+    "float": Float,
+    "int": Integer,
+    "bool": Boolean,
+    "text": Text,
+}
+
+
+def _column(c: DbColumn) -> Column[Any]:
+    kind = String(c.length) if c.sql == "str" else _SQL_TYPES[c.sql]()
+    return Column(c.name, kind, nullable=c.nullable)
+
+
+SAMPLES = Table(
+    "samples",
+    Base.metadata,
+    Column("trial_id", ForeignKey("trials.id"), primary_key=True),
+    Column("seq", Integer, primary_key=True),
+    *(_column(c) for c in SCHEMA.db_columns()),
+)
 
 
 class SampleRow(Base):
-    __tablename__ = "samples"
+    """One control tick of a trial: the columns of :data:`SAMPLES`."""
 
-    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id"), primary_key=True)
-    seq: Mapped[int] = mapped_column(Integer, primary_key=True)
-    t: Mapped[float] = mapped_column(Float)
-    tip_x: Mapped[float | None] = mapped_column(Float)
-    tip_y: Mapped[float | None] = mapped_column(Float)
-    tip_z: Mapped[float | None] = mapped_column(Float)
-    tip_true_x: Mapped[float | None] = mapped_column(Float)
-    tip_true_y: Mapped[float | None] = mapped_column(Float)
-    tip_true_z: Mapped[float | None] = mapped_column(Float)
-    desired_x: Mapped[float | None] = mapped_column(Float)
-    desired_y: Mapped[float | None] = mapped_column(Float)
-    desired_z: Mapped[float | None] = mapped_column(Float)
-    command_x: Mapped[float | None] = mapped_column(Float)
-    command_y: Mapped[float | None] = mapped_column(Float)
-    command_z: Mapped[float | None] = mapped_column(Float)
-    device_x: Mapped[float | None] = mapped_column(Float)
-    device_y: Mapped[float | None] = mapped_column(Float)
-    device_z: Mapped[float | None] = mapped_column(Float)
-    force_x: Mapped[float | None] = mapped_column(Float)
-    force_y: Mapped[float | None] = mapped_column(Float)
-    force_z: Mapped[float | None] = mapped_column(Float)
-    goal_x: Mapped[float | None] = mapped_column(Float)
-    goal_y: Mapped[float | None] = mapped_column(Float)
-    goal_z: Mapped[float | None] = mapped_column(Float)
-    phase: Mapped[str] = mapped_column(String(32))
-    item: Mapped[int] = mapped_column(Integer)
-    gripper: Mapped[bool] = mapped_column(Boolean)
-    grasped: Mapped[bool] = mapped_column(Boolean)
-    holding: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    items: Mapped[str] = mapped_column(Text)  # JSON [[x, y, z, status], ...]
-    paradigm: Mapped[str] = mapped_column(String(64))
-    alpha_x: Mapped[float | None] = mapped_column(Float)
-    alpha_y: Mapped[float | None] = mapped_column(Float)
-    alpha_z: Mapped[float | None] = mapped_column(Float)
-    stiffness: Mapped[float | None] = mapped_column(Float)
-    lateness_ms: Mapped[float | None] = mapped_column(Float)
+    __table__ = SAMPLES
+
+    trial_id: Mapped[int]
+    seq: Mapped[int]
 
 
 class EventRow(Base):
@@ -221,37 +212,9 @@ def transaction(factory: sessionmaker[Session]) -> Iterator[Session]:
 # Samples --------------------------------------------------------------------------------------
 
 
-def _num(x: float) -> float | None:
-    return None if math.isnan(x) else x  # SQLite stores NaN as NULL anyway; be explicit
-
-
-def _back(x: float | None) -> float:
-    return math.nan if x is None else float(x)
-
-
 def sample_values(trial_id: int, seq: int, s: Sample) -> dict[str, object]:
     """The row for one sample, as a dict for a bulk ``insert().values([...])``."""
-    v: dict[str, object] = {"trial_id": trial_id, "seq": seq, "t": s.t}
-    for name in _V3:
-        vec = getattr(s, name)
-        v[f"{name}_x"], v[f"{name}_y"], v[f"{name}_z"] = (_num(c) for c in vec)
-    v.update(
-        phase=s.phase,
-        item=s.item,
-        gripper=s.gripper,
-        grasped=s.grasped,
-        holding=s.holding,
-        items=json.dumps(
-            [
-                [_num(p[0]), _num(p[1]), _num(p[2]), st]
-                for p, st in zip(s.items, s.item_status, strict=True)
-            ]
-        ),
-        paradigm=s.paradigm,
-        stiffness=_num(s.stiffness),
-        lateness_ms=_num(s.lateness_ms),
-    )
-    return v
+    return {"trial_id": trial_id, "seq": seq, **SCHEMA.db_values(s)}
 
 
 def insert_samples(
@@ -260,63 +223,25 @@ def insert_samples(
     """Bulk-insert ``(trial_id, seq, sample)`` rows (executemany in batches)."""
     for i in range(0, len(rows), batch):
         chunk = [sample_values(t, q, s) for t, q, s in rows[i : i + batch]]
-        session.execute(insert(SampleRow), chunk)
+        session.execute(insert(SAMPLES), chunk)
 
 
-def _v3(r: SampleRow, name: str) -> tuple[float, float, float]:
-    return (
-        _back(getattr(r, f"{name}_x")),
-        _back(getattr(r, f"{name}_y")),
-        _back(getattr(r, f"{name}_z")),
-    )
-
-
-def to_sample(r: SampleRow) -> Sample:
-    items = json.loads(r.items)
-    return Sample(
-        t=r.t,
-        tip=_v3(r, "tip"),
-        tip_true=_v3(r, "tip_true"),
-        desired=_v3(r, "desired"),
-        command=_v3(r, "command"),
-        device=_v3(r, "device"),
-        force=_v3(r, "force"),
-        goal=_v3(r, "goal"),
-        phase=r.phase,
-        item=r.item,
-        gripper=bool(r.gripper),
-        grasped=bool(r.grasped),
-        holding=r.holding,
-        items=tuple((_back(x), _back(y), _back(z)) for x, y, z, _ in items),
-        item_status=tuple(str(st) for *_, st in items),
-        paradigm=r.paradigm,
-        alpha=_v3(r, "alpha"),
-        stiffness=_back(r.stiffness),
-        lateness_ms=_back(r.lateness_ms),
-    )
+def _of_trial(trial_id: int) -> Select[Any]:
+    return select(SAMPLES).where(SAMPLES.c.trial_id == trial_id).order_by(SAMPLES.c.seq)
 
 
 def load_samples(session: Session, trial_id: int) -> list[Sample]:
-    rows = session.scalars(
-        select(SampleRow).where(SampleRow.trial_id == trial_id).order_by(SampleRow.seq)
-    )
-    return [to_sample(r) for r in rows]
+    return [SCHEMA.from_db(r._mapping) for r in session.execute(_of_trial(trial_id))]
 
 
 def iter_samples(session: Session, trial_id: int, *, chunk: int = 2000) -> Iterable[Sample]:
     """Samples of a trial streamed in chunks, for exports of long trials."""
-    stmt = (
-        select(SampleRow)
-        .where(SampleRow.trial_id == trial_id)
-        .order_by(SampleRow.seq)
-        .execution_options(yield_per=chunk)
-    )
-    for r in session.scalars(stmt):
-        yield to_sample(r)
+    for r in session.execute(_of_trial(trial_id).execution_options(yield_per=chunk)):
+        yield SCHEMA.from_db(r._mapping)
 
 
 def delete_recording(session: Session, trial_id: int) -> None:
-    session.execute(delete(SampleRow).where(SampleRow.trial_id == trial_id))
+    session.execute(delete(SAMPLES).where(SAMPLES.c.trial_id == trial_id))
     session.execute(delete(EventRow).where(EventRow.trial_id == trial_id))
 
 

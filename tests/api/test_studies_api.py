@@ -148,7 +148,7 @@ def test_trial_lifecycle_recording_and_exports(live_server: LiveServer) -> None:
 
         mcap = c.get(f"/api/trials/{first}/recording.mcap").content
         n_tip = sum(
-            1 for _, ch, _ in make_reader(io.BytesIO(mcap)).iter_messages() if ch.topic == "/tip"
+            1 for _, ch, _ in make_reader(io.BytesIO(mcap)).iter_messages() if ch.topic == "/sample"
         )
         assert n_tip == len(samples)
 

@@ -4,6 +4,7 @@ import csv
 import io
 import json
 import zipfile
+from typing import Any
 
 from mcap.reader import make_reader
 
@@ -61,16 +62,17 @@ def test_mcap_has_every_channel_and_one_message_per_sample() -> None:
     )
     reader = make_reader(io.BytesIO(data))
     counts: dict[str, int] = {}
-    last_tip: dict[str, object] = {}
+    last: dict[str, Any] = {}
     for schema, channel, message in reader.iter_messages():
         assert schema is not None and schema.encoding == "jsonschema"
         assert channel.message_encoding == "json"
+        # every message carries the properties its schema declares, and no others
+        assert set(json.loads(message.data)) == set(json.loads(schema.data)["properties"])
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
-        if channel.topic == "/tip":
-            last_tip = json.loads(message.data)
-            last_ns = message.log_time
+        last = json.loads(message.data)
+        last_ns = message.log_time
     assert set(counts) == set(TOPICS)
     assert set(counts.values()) == {len(run.samples)}
     end = run.samples[-1]
-    assert last_tip == {"x": end.tip[0], "y": end.tip[1], "z": end.tip[2]}
+    assert last["tip"] == {"x": end.tip[0], "y": end.tip[1], "z": end.tip[2]}
     assert last_ns == 1_000_000_000 + round(end.t * 1e9)
