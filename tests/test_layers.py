@@ -160,3 +160,32 @@ def test_no_cycle_between_packages(top_level_only: bool) -> None:
     assert cycle is None, "packages in a cycle: " + "; ".join(
         where[(a, b)] for a, b in itertools.pairwise(cycle)
     )
+
+
+WEB_FRAMEWORK = ("fastapi", "starlette")
+
+
+def _third_party(tree: ast.AST) -> Iterator[tuple[int, str]]:
+    """(line, top-level package) of every absolute import, lazy ones too, not TYPE_CHECKING's."""
+    for child in ast.iter_child_nodes(tree):
+        if isinstance(child, ast.If) and _is_type_checking(child.test):
+            for sub in child.orelse:
+                yield from _third_party(sub)
+            continue
+        if isinstance(child, ast.Import):
+            yield from ((child.lineno, a.name.split(".")[0]) for a in child.names)
+        elif isinstance(child, ast.ImportFrom) and child.level == 0 and child.module:
+            yield child.lineno, child.module.split(".")[0]
+        yield from _third_party(child)
+
+
+def test_only_the_web_layer_imports_the_web_framework() -> None:
+    """Below app/api nothing knows of FastAPI: the study and the runtime work without a server."""
+    found = [
+        f"{_module_name(path)} (line {line}) imports {pkg}"
+        for path in sorted(APP.rglob("*.py"))
+        if _module_name(path) != "app" and LEVEL[_unit(_module_name(path))] < LEVEL["api"]
+        for line, pkg in _third_party(ast.parse(path.read_text(encoding="utf-8")))
+        if pkg in WEB_FRAMEWORK
+    ]
+    assert not found, "\n".join(found)

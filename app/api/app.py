@@ -19,10 +19,12 @@ from fastapi.staticfiles import StaticFiles
 
 from app.api import ws
 from app.api.auth import with_tokens
+from app.api.errors import study_error
 from app.api.routes import ROUTERS
 from app.config import Settings
 from app.live.runtime import Runtime
-from app.study.service import install as install_study
+from app.study.errors import StudyError
+from app.study.service import open_study
 
 log = logging.getLogger("sgm.app")
 
@@ -123,7 +125,8 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
     )
     app.state.settings = settings
     app.state.runtime = rt
-    install_study(app, rt, settings)  # study storage, recorder and trial lifecycle
+    app.state.study = open_study(rt, settings)  # study storage, recorder and trial lifecycle
+    app.add_exception_handler(StudyError, study_error)  # its kinds -> 404, 409, 422
     for router in ROUTERS:
         app.include_router(router)
     app.include_router(ws.router)

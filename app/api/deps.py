@@ -1,7 +1,12 @@
-"""Request dependencies: the settings, the runtime and the two bearer-token roles."""
+"""Request dependencies: settings, runtime, study service, studies folder, the two token roles.
+
+Routes take them as ``Annotated`` parameters (``study: StudyDep``), so a test can swap one with
+``app.dependency_overrides``.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
@@ -10,6 +15,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from app.api.auth import Role, role_for
 from app.config import Settings
 from app.live.runtime import Runtime
+from app.study.service import StudyService
 
 _bearer = HTTPBearer(auto_error=False, description="the token printed at start-up")
 
@@ -24,8 +30,23 @@ def get_runtime(request: Request) -> Runtime:
     return runtime
 
 
+def get_study(request: Request) -> StudyService:
+    """The service create_app opened (``app.state.study``)."""
+    study: StudyService = request.app.state.study
+    return study
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+StudyDep = Annotated[StudyService, Depends(get_study)]
+
+
+def get_studies_dir(settings: SettingsDep) -> Path:
+    """Finished studies: ``Settings.studies_dir`` (``SGM_STUDIES_DIR``, default var/studies)."""
+    return Path(settings.studies_dir)
+
+
+StudiesDir = Annotated[Path, Depends(get_studies_dir)]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 
 

@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from app.control.paradigms import blended
 from app.control.tick import ControlConfig
+from app.core.vectors import Vec3
 from app.sim.world import SimParams
 from app.study.design import plan
 from app.study.spec import StudySpec, Value, apply
@@ -39,7 +40,7 @@ class RunSpec:
     cell: int
     rep: int
     paradigm: str
-    alpha: tuple[float, float, float]
+    alpha: Vec3
     guidance: str
     operator: str
     seed: int

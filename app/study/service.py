@@ -16,9 +16,8 @@ import logging
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Protocol
+from typing import Any, Protocol
 
-from fastapi import Depends, FastAPI, Request
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -39,27 +38,23 @@ from app.study.db import (
     session_factory,
     transaction,
 )
+from app.study.errors import Conflict, Invalid, NotFound
 from app.study.export import TrialExport, session_zip
 from app.study.metrics import compute
-from app.study.questionnaires import Instrument, load_all, validate_answers
+from app.study.questionnaires import AnswerError, Instrument, load_all, validate_answers
 from app.study.recorder import Recorder
 from app.study.samples import Sample
 from app.study.schedule import Order, schedule
+from app.study.schemas import (
+    ParticipantOut,
+    ResponseOut,
+    SessionOut,
+    TrialBrief,
+    TrialOut,
+    TrialRecording,
+)
 
 log = logging.getLogger("sgm.study")
-
-
-class StudyError(Exception):
-    """A request that cannot be done now; ``status`` is the HTTP status to answer with."""
-
-    def __init__(self, message: str, *, status: int = 409) -> None:
-        super().__init__(message)
-        self.status = status
-
-
-class NotFound(StudyError):
-    def __init__(self, what: str, ident: int) -> None:
-        super().__init__(f"no {what} with id {ident}", status=404)
 
 
 class RuntimeHooks(Protocol):
@@ -81,42 +76,40 @@ def trial_seed(session_seed: int | None, index: int) -> int:
     return (session_seed or 0) * 1000 + index
 
 
-def _trial_dict(t: Trial) -> dict[str, Any]:
-    return {
-        "id": t.id,
-        "session_id": t.session_id,
-        "index": t.index,
-        "paradigm": t.paradigm,
-        "repetition": t.repetition,
-        "status": t.status,
-        "seed": t.seed,
-        "started_at": t.started_at,
-        "ended_at": t.ended_at,
-    }
+def _trial_brief(t: Trial) -> TrialBrief:
+    return TrialBrief.model_validate(t, from_attributes=True)
 
 
-def _participant_dict(p: Participant) -> dict[str, Any]:
-    return {
-        "id": p.id,
-        "code": p.code,
-        "expertise": p.expertise,
-        "notes": p.notes,
-        "created_at": p.created_at,
-    }
+def _participant_out(p: Participant) -> ParticipantOut:
+    return ParticipantOut.model_validate(p, from_attributes=True)
 
 
-def _response_dict(r: Response) -> dict[str, Any]:
+def _response_out(r: Response) -> ResponseOut:
+    return ResponseOut(
+        id=r.id,
+        session_id=r.session_id,
+        paradigm=r.paradigm,
+        questionnaire=r.questionnaire,
+        answers=json.loads(r.answers),
+        created_at=r.created_at,
+    )
+
+
+def _export_record(r: ResponseOut) -> dict[str, object]:
+    """A response in the export's ``responses.json``, which lists ``id`` first (the API last)."""
     return {
         "id": r.id,
         "session_id": r.session_id,
         "paradigm": r.paradigm,
         "questionnaire": r.questionnaire,
-        "answers": json.loads(r.answers),
+        "answers": r.answers,
         "created_at": r.created_at,
     }
 
 
 class StudyService:
+    """Participants, sessions, trials and responses; errors are the kinds of app.study.errors."""
+
     def __init__(
         self,
         factory: sessionmaker[Session],
@@ -138,6 +131,11 @@ class StudyService:
         runtime.sample_sinks.append(self.recorder.sample)
         runtime.event_sinks.append(self._on_event)
         self.recorder.start()
+
+    @property
+    def running_trial_id(self) -> int | None:
+        """The trial being recorded now, if any."""
+        return self.recorder.trial_id
 
     def close(self) -> None:
         """On shutdown: a running trial ends as ``interrupted``; everything queued is written."""
@@ -161,20 +159,19 @@ class StudyService:
                 ).start()
 
     # participants -----------------------------------------------------------------------------
-    def create_participant(self, *, code: str, expertise: str, notes: str = "") -> dict[str, Any]:
+    def create_participant(self, *, code: str, expertise: str, notes: str = "") -> ParticipantOut:
         with transaction(self.factory) as s:
             if s.scalar(select(Participant.id).where(Participant.code == code)) is not None:
-                raise StudyError(f"participant code {code!r} is taken; choose another code")
+                raise Conflict(f"participant code {code!r} is taken; choose another code")
             p = Participant(code=code, expertise=expertise, notes=notes)
             s.add(p)
             s.flush()
-            return _participant_dict(p)
+            return _participant_out(p)
 
-    def list_participants(self) -> list[dict[str, Any]]:
+    def list_participants(self) -> list[ParticipantOut]:
         with self.factory() as s:
             return [
-                _participant_dict(p)
-                for p in s.scalars(select(Participant).order_by(Participant.id))
+                _participant_out(p) for p in s.scalars(select(Participant).order_by(Participant.id))
             ]
 
     # sessions ---------------------------------------------------------------------------------
@@ -186,16 +183,15 @@ class StudyService:
         trials_per_paradigm: int,
         order: Order,
         seed: int | None,
-    ) -> dict[str, Any]:
+    ) -> SessionOut:
         unknown = [p for p in paradigms if p not in PRESETS]
         if unknown:
-            raise StudyError(
-                f"paradigms: unknown {', '.join(unknown)}; choose from {', '.join(PRESETS)}",
-                status=422,
+            raise Invalid(
+                f"paradigms: unknown {', '.join(unknown)}; choose from {', '.join(PRESETS)}"
             )
         with transaction(self.factory) as s:
             if s.get(Participant, participant_id) is None:
-                raise NotFound("participant", participant_id)
+                raise NotFound.for_id("participant", participant_id)
             # Latin-square row: the participant's 0-based position in the study
             ordinal = int(
                 s.scalar(select(func.count()).where(Participant.id < participant_id)) or 0
@@ -209,7 +205,7 @@ class StudyService:
                     ordinal=ordinal,
                 )
             except ValueError as exc:
-                raise StudyError(str(exc), status=422) from None
+                raise Invalid(str(exc)) from None
             ss = StudySession(
                 participant_id=participant_id,
                 paradigms=json.dumps(list(paradigms)),
@@ -234,47 +230,46 @@ class StudyService:
             session_id = ss.id
         return self.get_session(session_id)
 
-    def get_session(self, session_id: int) -> dict[str, Any]:
+    def get_session(self, session_id: int) -> SessionOut:
         with self.factory() as s:
             ss = s.get(StudySession, session_id)
             if ss is None:
-                raise NotFound("session", session_id)
-            trials = [_trial_dict(t) for t in ss.trials]
-            nxt = next((t["id"] for t in trials if t["status"] == "pending"), None)
-            return {
-                "id": ss.id,
-                "participant_id": ss.participant_id,
-                "participant": ss.participant.code,
-                "expertise": ss.participant.expertise,
-                "paradigms": json.loads(ss.paradigms),
-                "trials_per_paradigm": ss.trials_per_paradigm,
-                "order": ss.order,
-                "seed": ss.seed,
-                "ordinal": ss.ordinal,
-                "created_at": ss.created_at,
-                "schedule": trials,
-                "next_trial_id": nxt,
-                "running_trial_id": self.recorder.trial_id,
-            }
+                raise NotFound.for_id("session", session_id)
+            trials = [_trial_brief(t) for t in ss.trials]
+            return SessionOut(
+                id=ss.id,
+                participant_id=ss.participant_id,
+                participant=ss.participant.code,
+                expertise=ss.participant.expertise,
+                paradigms=json.loads(ss.paradigms),
+                trials_per_paradigm=ss.trials_per_paradigm,
+                order=ss.order,
+                seed=ss.seed,
+                ordinal=ss.ordinal,
+                created_at=ss.created_at,
+                schedule=trials,
+                next_trial_id=next((t.id for t in trials if t.status == "pending"), None),
+                running_trial_id=self.running_trial_id,
+            )
 
-    def list_sessions(self) -> list[dict[str, Any]]:
+    def list_sessions(self) -> list[SessionOut]:
         with self.factory() as s:
             ids = list(s.scalars(select(StudySession.id).order_by(StudySession.id)))
         return [self.get_session(i) for i in ids]
 
     # trials -----------------------------------------------------------------------------------
-    def start_trial(self, trial_id: int) -> dict[str, Any]:
+    def start_trial(self, trial_id: int) -> TrialOut:
         """Reset the robot and scene, set the trial's paradigm, record from its first tick."""
         with self._lock:
             running = self.recorder.trial_id or self.recorder.paused_trial
             if running is not None:
-                raise StudyError(f"trial {running} is running; stop or abort it first")
+                raise Conflict(f"trial {running} is running; stop or abort it first")
             with transaction(self.factory) as s:
                 t = s.get(Trial, trial_id)
                 if t is None:
-                    raise NotFound("trial", trial_id)
+                    raise NotFound.for_id("trial", trial_id)
                 if t.status != "pending":
-                    raise StudyError(
+                    raise Conflict(
                         f"trial {trial_id} is {t.status}; discard it first to run it again"
                     )
                 paradigm, seed = PRESETS[t.paradigm], t.seed
@@ -302,25 +297,25 @@ class StudyService:
                 t.ended_at = now()
                 t.metrics = json.dumps(self._metrics(s, t))
 
-    def end_trial(self, trial_id: int, status: str) -> dict[str, Any]:
+    def end_trial(self, trial_id: int, status: str) -> TrialOut:
         """``stop`` or ``abort`` the running trial."""
         with self._lock:
             with self.factory() as s:
                 t = s.get(Trial, trial_id)
                 if t is None:
-                    raise NotFound("trial", trial_id)
+                    raise NotFound.for_id("trial", trial_id)
                 if t.status != "running":
-                    raise StudyError(f"trial {trial_id} is {t.status}, not running")
+                    raise Conflict(f"trial {trial_id} is {t.status}, not running")
             self._finish(trial_id, status)
         return self.get_trial(trial_id)
 
-    def discard_trial(self, trial_id: int) -> dict[str, Any]:
+    def discard_trial(self, trial_id: int) -> TrialOut:
         with self._lock, transaction(self.factory) as s:
             t = s.get(Trial, trial_id)
             if t is None:
-                raise NotFound("trial", trial_id)
+                raise NotFound.for_id("trial", trial_id)
             if t.status == "running":
-                raise StudyError(f"trial {trial_id} is running; stop or abort it first")
+                raise Conflict(f"trial {trial_id} is running; stop or abort it first")
             delete_recording(s, trial_id)
             t.status = "pending"
             t.started_at = t.ended_at = None
@@ -333,54 +328,62 @@ class StudyService:
         completed = True if t.status == "completed" else None
         return compute(samples, scene, completed=completed).to_dict()
 
-    def get_trial(self, trial_id: int) -> dict[str, Any]:
+    def get_trial(self, trial_id: int) -> TrialOut:
         """The trial with its metrics (cached once it ended, computed live while it runs)."""
         if self.recorder.trial_id == trial_id:
             self.recorder.flush()
         with self.factory() as s:
             t = s.get(Trial, trial_id)
             if t is None:
-                raise NotFound("trial", trial_id)
-            out = _trial_dict(t)
+                raise NotFound.for_id("trial", trial_id)
+            metrics: dict[str, Any] | None
             if t.metrics is not None:
-                out["metrics"] = json.loads(t.metrics)
+                metrics = json.loads(t.metrics)
             elif t.status == "pending":
-                out["metrics"] = None
+                metrics = None
             else:
-                out["metrics"] = self._metrics(s, t)
-            out["scene"] = json.loads(t.scene) if t.scene else None
-            return out
+                metrics = self._metrics(s, t)
+            scene = json.loads(t.scene) if t.scene else None
+            return TrialOut(**dict(_trial_brief(t)), metrics=metrics, scene=scene)
 
-    def trial_samples(self, trial_id: int) -> tuple[list[Sample], int, Trial]:
+    def trial_samples(self, trial_id: int) -> TrialRecording:
         if self.recorder.trial_id == trial_id:
             self.recorder.flush()
         with self.factory() as s:
             t = s.get(Trial, trial_id)
             if t is None:
-                raise NotFound("trial", trial_id)
-            return load_samples(s, trial_id), t.n_items, t
+                raise NotFound.for_id("trial", trial_id)
+            return TrialRecording(
+                trial_id=t.id,
+                paradigm=t.paradigm,
+                status=t.status,
+                started_at=t.started_at,
+                n_items=t.n_items,
+                samples=load_samples(s, trial_id),
+            )
 
     # responses --------------------------------------------------------------------------------
     def add_response(
         self, session_id: int, *, paradigm: str, questionnaire: str, answers: dict[str, object]
-    ) -> dict[str, Any]:
-        """Validate against the instrument (raises AnswerError naming fields) and store."""
+    ) -> ResponseOut:
+        """Validate against the instrument (Invalid naming each bad answer) and store."""
         inst = self.instruments.get(questionnaire)
         if inst is None:
-            raise StudyError(
+            raise Invalid(
                 f"questionnaire: unknown {questionnaire!r}; "
-                f"choose from {', '.join(self.instruments)}",
-                status=422,
+                f"choose from {', '.join(self.instruments)}"
             )
-        clean = validate_answers(inst, answers)
+        try:
+            clean = validate_answers(inst, answers)
+        except AnswerError as exc:
+            fields = [(("answers", f), m) for f, m in exc.errors]
+            raise Invalid(str(exc), fields=fields) from None
         with transaction(self.factory) as s:
             ss = s.get(StudySession, session_id)
             if ss is None:
-                raise NotFound("session", session_id)
+                raise NotFound.for_id("session", session_id)
             if paradigm not in json.loads(ss.paradigms):
-                raise StudyError(
-                    f"paradigm: {paradigm!r} is not part of session {session_id}", status=422
-                )
+                raise Invalid(f"paradigm: {paradigm!r} is not part of session {session_id}")
             r = Response(
                 session_id=session_id,
                 paradigm=paradigm,
@@ -389,16 +392,16 @@ class StudyService:
             )
             s.add(r)
             s.flush()
-            return _response_dict(r)
+            return _response_out(r)
 
-    def list_responses(self, session_id: int | None = None) -> list[dict[str, Any]]:
+    def list_responses(self, session_id: int | None = None) -> list[ResponseOut]:
         with self.factory() as s:
             q = select(Response).order_by(Response.id)
             if session_id is not None:
                 if s.get(StudySession, session_id) is None:
-                    raise NotFound("session", session_id)
+                    raise NotFound.for_id("session", session_id)
                 q = q.where(Response.session_id == session_id)
-            return [_response_dict(r) for r in s.scalars(q)]
+            return [_response_out(r) for r in s.scalars(q)]
 
     # results ----------------------------------------------------------------------------------
     def summaries(self, session_id: int | None = None) -> list[dict[str, Any]]:
@@ -408,23 +411,23 @@ class StudyService:
         )
         out: list[dict[str, Any]] = []
         for ss in sessions:
-            for t in ss["schedule"]:
-                if t["status"] not in ENDED or t["status"] == "aborted":
+            for t in ss.schedule:
+                if t.status not in ENDED or t.status == "aborted":
                     continue
-                trial = self.get_trial(t["id"])
-                p = PRESETS[t["paradigm"]]
+                trial = self.get_trial(t.id)
+                p = PRESETS[t.paradigm]
                 out.append(
                     {
                         "paradigm": p.name,
                         "alpha": list(p.alpha),
                         "guidance": p.guidance,
-                        "operator": ss["expertise"],
-                        "participant": ss["participant"],
-                        "session_id": ss["id"],
-                        "trial_id": t["id"],
-                        "status": t["status"],
-                        "seed": t["seed"],
-                        **trial["metrics"],
+                        "operator": ss.expertise,
+                        "participant": ss.participant,
+                        "session_id": ss.id,
+                        "trial_id": t.id,
+                        "status": t.status,
+                        "seed": t.seed,
+                        **(trial.metrics or {}),
                     }
                 )
         return out
@@ -432,38 +435,28 @@ class StudyService:
     def export_session(self, session_id: int) -> bytes:
         ss = self.get_session(session_id)
         trials = []
-        for t in ss["schedule"]:
-            samples, n_items, _ = self.trial_samples(t["id"])
-            trial = self.get_trial(t["id"])
+        for t in ss.schedule:
+            rec = self.trial_samples(t.id)
+            trial = self.get_trial(t.id)
             trials.append(
                 TrialExport(
-                    t["id"], t["index"], t["paradigm"], t["repetition"], t["status"],
-                    n_items, trial["metrics"], samples,
+                    t.id, t.index, t.paradigm, t.repetition, t.status,
+                    rec.n_items, trial.metrics, rec.samples,
                 )
             )  # fmt: skip
-        return session_zip(ss, trials, self.list_responses(session_id))
+        responses = [_export_record(r) for r in self.list_responses(session_id)]
+        return session_zip(ss.model_dump(), trials, responses)
 
 
-def install(app: FastAPI, runtime: RuntimeHooks, settings: Settings) -> StudyService:
-    """Attach the study service to the app (``app.state.study``); create_app calls this.
+def open_study(runtime: RuntimeHooks, settings: Settings) -> StudyService:
+    """The study service of a console (create_app keeps it as ``app.state.study``).
 
     The database is ``settings.database_url``; extra questionnaire instruments come from
     ``settings.questionnaire_dir`` (``SGM_QUESTIONNAIRE_DIR``).
     """
-    url = settings.database_url
     extra = settings.questionnaire_dir
-    service = StudyService(
-        session_factory(make_engine(url)),
+    return StudyService(
+        session_factory(make_engine(settings.database_url)),
         runtime,
         questionnaire_dirs=[extra] if extra else [],
     )
-    app.state.study = service
-    return service
-
-
-def get_study(request: Request) -> StudyService:
-    service: StudyService = request.app.state.study
-    return service
-
-
-StudyDep = Annotated[StudyService, Depends(get_study)]

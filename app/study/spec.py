@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, Paradigm, ParadigmError, blended, preset
 from app.control.tick import ControlConfig
+from app.core.vectors import Vec3
 from app.sim.world import SimParams
 
 Value = float | int | bool | str
@@ -112,12 +113,12 @@ class ParadigmSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    alpha: tuple[float, float, float]
+    alpha: Vec3
     guidance: str = "none"
 
     @field_validator("alpha")
     @classmethod
-    def _alpha(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+    def _alpha(cls, v: Vec3) -> Vec3:
         if not all(0.0 <= a <= 1.0 for a in v):
             raise ValueError(f"alpha values must lie in [0, 1], got {list(v)}")
         return v

@@ -13,7 +13,8 @@ import pytest
 import uvicorn
 from fastapi import FastAPI
 
-from app.api.routes.studies import get_studies_dir, router
+from app.api.deps import get_studies_dir
+from app.api.routes.studies import router
 from app.cli import main
 
 STUDY = """

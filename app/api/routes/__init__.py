@@ -4,14 +4,29 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from app.api.routes import health, paradigm, scene
+from app.api.routes import (
+    health,
+    paradigm,
+    participants,
+    questionnaires,
+    replay,
+    scene,
+    sessions,
+    studies,
+    trials,
+    workspace,
+)
 
-ROUTERS: list[APIRouter] = [health.router, scene.router, paradigm.router]
-
-from app.api.routes import participants, questionnaires, sessions, trials  # noqa: E402
-
-ROUTERS += [participants.router, sessions.router, trials.router, questionnaires.router]
-
-from app.api.routes import replay, studies, workspace  # noqa: E402
-
-ROUTERS += [studies.router, workspace.router, replay.router]
+# the order routes are matched in
+ROUTERS: list[APIRouter] = [
+    health.router,
+    scene.router,
+    paradigm.router,
+    participants.router,
+    sessions.router,
+    trials.router,
+    questionnaires.router,
+    studies.router,
+    workspace.router,
+    replay.router,
+]

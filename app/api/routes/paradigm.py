@@ -7,6 +7,7 @@ from pydantic import BaseModel, ConfigDict
 
 from app.api.deps import ExperimenterDep, RuntimeDep
 from app.control.paradigms import GUIDANCE_MODES, PRESETS, ParadigmError, blended, preset
+from app.core.vectors import Vec3
 from app.live.protocol import paradigm_dict
 
 router = APIRouter(prefix="/api", tags=["paradigm"])
@@ -18,7 +19,7 @@ class ParadigmRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     paradigm: str | None = None
-    alpha: tuple[float, float, float] | None = None
+    alpha: Vec3 | None = None
     guidance: str | None = None
 
 

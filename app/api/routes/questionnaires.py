@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
+from app.api.deps import StudyDep
 from app.study.questionnaires import Instrument
-from app.study.service import StudyDep
 
 router = APIRouter(prefix="/api/questionnaires", tags=["study"])
 

@@ -8,9 +8,7 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from app.api.deps import ExperimenterDep
-from app.api.routes.participants import http_error
-from app.study.service import StudyDep, StudyError
+from app.api.deps import ExperimenterDep, StudyDep
 from app.viz.replay import Replay
 
 if TYPE_CHECKING:  # viser is imported only when the 3D view runs
@@ -49,11 +47,9 @@ async def start_replay(
 ) -> dict[str, Any]:
     """Show this trial's recording in the 3D view, from its start."""
     view = _view(request)
+    rec = await run_in_threadpool(study.trial_samples, trial_id)
     try:
-        samples, _n, _t = await run_in_threadpool(study.trial_samples, trial_id)
-        replay = Replay(trial_id, samples)
-    except StudyError as exc:
-        raise http_error(exc) from None
+        replay = Replay(trial_id, rec.samples)
     except ValueError as exc:
         raise HTTPException(409, str(exc)) from None
     view.start_replay(replay)

@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from app.api.deps import ExperimenterDep, RuntimeDep
 from app.control.paradigms import ParadigmError, blended, preset
 from app.core.scene import Scene
+from app.core.vectors import Vec3
 
 router = APIRouter(prefix="/api", tags=["scene"])
 
@@ -16,7 +17,7 @@ class ResetRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     paradigm: str | None = Field(default=None, description="a slug; default: the current one")
-    alpha: tuple[float, float, float] | None = None
+    alpha: Vec3 | None = None
     guidance: str = "none"
     seed: int | None = None
 

@@ -2,24 +2,15 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Depends, HTTPException
+from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse, PlainTextResponse
 
-from app.api.deps import SettingsDep
+from app.api.deps import StudiesDir
 from app.study import reports
 
 router = APIRouter(prefix="/api/studies", tags=["studies"])
-
-
-def get_studies_dir(settings: SettingsDep) -> Path:
-    """``Settings.studies_dir`` (``SGM_STUDIES_DIR``, default var/studies)."""
-    return Path(settings.studies_dir)
-
-
-StudiesDir = Annotated[Path, Depends(get_studies_dir)]
 
 
 @router.get("")

@@ -10,8 +10,9 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, File, HTTPException, Request, Response, UploadFile
 
-from app.api.deps import ExperimenterDep, RuntimeDep
+from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep
 from app.live.runtime import Runtime
+from app.study.service import StudyService
 from app.vision.errors import VisionError
 from app.vision.scan import (
     CameraInput,
@@ -25,9 +26,8 @@ from app.vision.scan import (
 router = APIRouter(prefix="/api/workspace", tags=["workspace"])
 
 
-def _refuse_during_trial(request: Request) -> None:
-    study = getattr(request.app.state, "study", None)
-    running = getattr(getattr(study, "recorder", None), "trial_id", None)
+def _refuse_during_trial(study: StudyService) -> None:
+    running = study.running_trial_id
     if running is not None:
         raise HTTPException(409, f"trial {running} is running; stop or abort it before scanning")
 
@@ -51,13 +51,14 @@ def _apply(
 async def scan(
     request: Request,
     runtime: RuntimeDep,
+    study: StudyDep,
     _: ExperimenterDep,
     cameras: Annotated[list[UploadFile], File(description="one camera file (JSON) per camera")],
     images: Annotated[list[UploadFile], File(description="the colour image of each camera")],
     depths: Annotated[list[UploadFile] | None, File(description="aligned depth PNGs")] = None,
 ) -> dict[str, Any]:
     """Locate the objects in real images and move the scene's items and targets there."""
-    _refuse_during_trial(request)
+    _refuse_during_trial(study)
     if len(cameras) != len(images) or (depths and len(depths) != len(cameras)):
         raise HTTPException(422, "send one image (and, if any, one depth) per camera file")
     raw = [await f.read() for f in images]
@@ -79,10 +80,10 @@ async def scan(
 
 @router.post("/scan/simulated")
 def scan_sim(
-    request: Request, runtime: RuntimeDep, _: ExperimenterDep, seed: int = 0
+    request: Request, runtime: RuntimeDep, study: StudyDep, _: ExperimenterDep, seed: int = 0
 ) -> dict[str, Any]:
     """Render the simulator's four cameras of the current scene and scan them."""
-    _refuse_during_trial(request)
+    _refuse_during_trial(study)
     try:
         result, views = scan_simulated(runtime.scene, seed=seed)
     except VisionError as exc:

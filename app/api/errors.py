@@ -1,0 +1,37 @@
+"""Domain errors to HTTP, in one place: the routes let the study's errors propagate.
+
+A status per kind (not found 404, conflict 409, invalid 422) and FastAPI's body shapes: a
+message as ``{"detail": "..."}``, per-field problems as a validation error list whose ``loc``
+starts at ``body``, as the request validation's own do.
+"""
+
+from __future__ import annotations
+
+from fastapi import Request, status
+from fastapi.responses import JSONResponse
+
+from app.study.errors import Conflict, Invalid, NotFound, StudyError
+
+STATUS: dict[type[StudyError], int] = {
+    NotFound: status.HTTP_404_NOT_FOUND,
+    Conflict: status.HTTP_409_CONFLICT,
+    Invalid: status.HTTP_422_UNPROCESSABLE_CONTENT,
+}
+
+
+def status_of(exc: StudyError) -> int:
+    """The status of the error's kind; a bare StudyError is a conflict (not now)."""
+    codes = (code for kind, code in STATUS.items() if isinstance(exc, kind))
+    return next(codes, status.HTTP_409_CONFLICT)
+
+
+async def study_error(request: Request, exc: Exception) -> JSONResponse:
+    """The handler create_app registers for StudyError (and so for each of its kinds)."""
+    assert isinstance(exc, StudyError)
+    if isinstance(exc, Invalid) and exc.fields:
+        detail: object = [
+            {"loc": ["body", *loc], "msg": msg, "type": "value_error"} for loc, msg in exc.fields
+        ]
+    else:
+        detail = str(exc)
+    return JSONResponse({"detail": detail}, status_code=status_of(exc))

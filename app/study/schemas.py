@@ -1,0 +1,99 @@
+"""The study's request and response shapes, shared by the service and the REST routes.
+
+The service returns these models and the routes declare them as their response models, so a
+field is defined once and an answer is validated once. Field order is the JSON key order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.control.paradigms import SLUGS
+from app.study.samples import Sample
+from app.study.schedule import Order
+
+
+class ParticipantIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    code: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$", examples=["P01"])
+    expertise: Literal["expert", "naive"]
+    notes: str = Field(default="", max_length=4000)
+
+
+class ParticipantOut(ParticipantIn):
+    id: int
+    created_at: datetime
+
+
+class SessionIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    participant_id: int
+    paradigms: list[str] = Field(default_factory=lambda: list(SLUGS), min_length=1)
+    trials_per_paradigm: int = Field(default=5, ge=1, le=100)
+    order: Order = "random"
+    seed: int | None = Field(default=None, description="random order and simulator seeds")
+
+
+class TrialBrief(BaseModel):
+    id: int
+    session_id: int
+    index: int
+    paradigm: str
+    repetition: int
+    status: str
+    seed: int | None
+    started_at: datetime | None
+    ended_at: datetime | None
+
+
+class TrialOut(TrialBrief):
+    metrics: dict[str, Any] | None
+    scene: dict[str, Any] | None
+
+
+class SessionOut(BaseModel):
+    id: int
+    participant_id: int
+    participant: str
+    expertise: str
+    paradigms: list[str]
+    trials_per_paradigm: int
+    order: str
+    seed: int | None
+    ordinal: int = Field(description="the participant's position in the study (Latin-square row)")
+    created_at: datetime
+    schedule: list[TrialBrief]
+    next_trial_id: int | None
+    running_trial_id: int | None
+
+
+class ResponseIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    paradigm: str
+    questionnaire: str = Field(examples=["post-paradigm", "nasa-tlx"])
+    answers: dict[str, Any]
+
+
+class ResponseOut(ResponseIn):
+    id: int
+    session_id: int
+    created_at: datetime
+
+
+@dataclass(frozen=True, slots=True)
+class TrialRecording:
+    """A trial's recorded samples and what the file exports need of the trial (not an API body)."""
+
+    trial_id: int
+    paradigm: str
+    status: str
+    started_at: datetime | None
+    n_items: int
+    samples: list[Sample] = field(repr=False)
