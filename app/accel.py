@@ -43,6 +43,7 @@ MODULES = (
     "app.operators.human",
     "app.study.samples",
     "app.study.metrics",
+    "app.study.episode",
     "app.study.trial",
 )
 APP_DIR = Path(__file__).resolve().parent

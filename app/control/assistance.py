@@ -18,10 +18,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from app.core.vectors import Vec3
+from app.core.vectors import ZERO, Vec3
 
 AanMode = Literal["start", "reached", "steady", "away", "closer"]
-ZERO: Vec3 = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -25,12 +25,11 @@ from app.control.mapping import (
 from app.control.paradigms import PRESETS, Paradigm, autonomy_step, blend, ramp
 from app.core.messages import Device, Mode, MotorCommand
 from app.core.scene import Scene
-from app.core.vectors import Vec3
+from app.core.vectors import ZERO, Vec3
 
 if TYPE_CHECKING:
     from app.core.messages import Observation, OperatorCommand
 
-ZERO: Vec3 = (0.0, 0.0, 0.0)
 _NO_AAN = assist.AanState()
 _NO_FIXED = assist.FixedState()
 

@@ -2,7 +2,8 @@
 
 :func:`parse` turns one text frame into a message model or a :class:`ProtocolError` whose
 ``code`` and ``message`` go back to the client in an ``error`` frame; nothing a client sends can
-raise anything else. The server's frames are built by the ``*_frame`` helpers. The full
+raise anything else. The server's frames (``welcome``, ``state``, ``pong``, ``error``) are built
+by the ``*_frame`` helpers. The full
 description, with examples, is docs/protocol.md.
 """
 
@@ -19,7 +20,9 @@ from app.control.mapping import DEFAULT_MAPPINGS, DeviceMapping
 from app.control.paradigms import GUIDANCE_MODES, PRESETS, Guidance, Paradigm, ParadigmError
 from app.control.paradigms import blended as blended_paradigm
 from app.control.paradigms import preset as preset_paradigm
-from app.core.messages import Device, Mode
+from app.control.tick import ControllerState, TickOutput
+from app.core.messages import Device, Mode, Observation
+from app.core.vectors import Vec3
 
 PROTOCOL_VERSION = 1
 
@@ -181,6 +184,11 @@ def pong_frame(t: float, *, server_t: float) -> str:
     return json.dumps({"type": "pong", "t": t, "server_t": server_t})
 
 
+def reset_frame(*, scene_version: int) -> str:
+    """Between trials: the operator's client turns its toggles back off."""
+    return json.dumps({"type": "reset", "scene_version": scene_version})
+
+
 def paradigm_dict(p: Paradigm) -> dict[str, object]:
     return {"name": p.name, "alpha": list(p.alpha), "guidance": p.guidance}
 
@@ -231,6 +239,74 @@ def welcome_frame(
             "limits": {"max_frame_bytes": max_frame_bytes, "max_msgs_per_s": max_msgs_per_s},
         }
     )
+
+
+def state_frame(
+    *,
+    state: ControllerState,
+    out: TickOutput,
+    obs: Observation,
+    item_status: tuple[str, ...],
+    device: str,
+    server_t: float,
+    buttons: tuple[bool, bool],
+    seq_ack: int | None,
+    watchdog: bool,
+    operator: bool,
+    done: bool,
+    scene_version: int,
+    rate_hz: float,
+    lateness_ms: float,
+    tick_ms: float,
+    missed: int,
+) -> dict[str, object]:
+    """The ``state`` frame after a tick (``obs`` is what the tick saw). A dict, not text: the
+    hub serialises it once per tick for every client; its key order is the wire order."""
+    par = state.paradigm
+    return {
+        "type": "state",
+        "protocol": PROTOCOL_VERSION,
+        "tick": state.tick,
+        "t": state.t,
+        "server_t": server_t,
+        "paradigm": par.name,
+        "alpha": list(state.alpha),
+        "alpha_target": list(par.alpha),
+        "guidance": par.guidance,
+        "phase": out.phase,
+        "item": out.item,
+        "tip": _finite3(obs.tip),
+        "tip_true": _finite3(obs.tip_true),
+        "desired": list(out.desired),
+        "command": list(state.cmd),
+        "goal": list(out.goal),
+        "distance": out.distance,
+        "force": list(out.force),
+        "force_device": list(out.force_device),
+        "device": device,
+        "stiffness": out.stiffness,
+        "holding": None if obs.holding is None else obs.holding + 1,
+        "items": [_finite3(p) for p in obs.items],
+        "item_status": list(item_status),
+        "gripper": buttons[0],
+        "grasped": buttons[1],
+        "seq_ack": seq_ack,
+        "watchdog": watchdog,
+        "operator": operator,
+        "done": done,
+        "scene_version": scene_version,
+        "loop": {
+            "rate_hz": rate_hz,
+            "lateness_ms": lateness_ms,
+            "tick_ms": tick_ms,
+            "missed": missed,
+        },
+    }
+
+
+def _finite3(p: Vec3) -> list[float | None]:
+    """JSON has no NaN: an unmeasured coordinate (hardware has no truth) goes out as null."""
+    return [x if math.isfinite(x) else None for x in p]
 
 
 def finite_or_none(x: float) -> float | None:

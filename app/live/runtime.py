@@ -2,15 +2,17 @@
 
 The loop is an asyncio task on an event loop of its own, in its own thread, and keeps absolute
 deadlines (:mod:`app.live.timing`): nothing the web server does can delay a tick. Each tick it
-takes the operator's latest command (or holds still when the watchdog has fired), runs the pure
-:func:`app.control.tick.tick`, steps the robot, hands the tick's
-:class:`~app.study.samples.Sample` to every sample sink and publishes a snapshot. Nothing slow
+takes the operator's latest command (or holds still when the watchdog has fired), runs
+:func:`app.study.episode.step` (the pure tick, the sample, the robot's step: the same step
+headless trials run), hands the tick's :class:`~app.study.samples.Sample` to every sample sink
+and publishes it with its ``state`` frame (:func:`app.live.protocol.state_frame`). Nothing slow
 happens inside: serialisation for the clients, the 3D view and recording run in other tasks.
 
 Hooks for the rest of the server (storage, trials): :meth:`Runtime.reset`,
 :meth:`Runtime.set_paradigm`, :attr:`Runtime.sample_sinks`, :attr:`Runtime.event_sinks`,
-:meth:`Runtime.snapshot`, :attr:`Runtime.scene`, :attr:`Runtime.world`. They are safe to call
-from async handlers and from worker threads (a lock guards the controller state).
+:meth:`Runtime.snapshot`, :meth:`Runtime.latest`, :attr:`Runtime.scene`, :attr:`Runtime.world`.
+They are safe to call from async handlers and from worker threads (a lock guards the
+controller state).
 """
 
 from __future__ import annotations
@@ -25,27 +27,18 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from app.config import Settings
 from app.control.mapping import DEFAULT_MAPPINGS, to_device_force
 from app.control.paradigms import PRESETS, Paradigm
-from app.control.tick import (
-    ControlConfig,
-    ControllerState,
-    TickOutput,
-    initial,
-    switch,
-    tick,
-    tick_input,
-)
+from app.control.tick import ControlConfig, ControllerState, TickOutput, initial, switch
 from app.core.interfaces import RobotBackend
 from app.core.messages import MotorCommand, Observation, OperatorCommand
 from app.core.scene import Scene, load_scene
-from app.core.vectors import Vec3
 from app.devices.factory import open_robot
 from app.live.broadcast import Hub
-from app.live.protocol import PROTOCOL_VERSION, Command, paradigm_dict
+from app.live.protocol import Command, paradigm_dict, reset_frame, state_frame
 from app.live.timing import (
     Deadlines,
     TimingStats,
@@ -55,6 +48,7 @@ from app.live.timing import (
     wait_until,
 )
 from app.sim.world import SimParams
+from app.study import episode
 from app.study.samples import Sample, record
 from app.study.spec import apply
 
@@ -64,8 +58,14 @@ SampleSink = Callable[[Sample], None]
 EventSink = Callable[[str, dict[str, object]], None]
 
 
-def _v(p: Vec3) -> list[float | None]:
-    return [x if math.isfinite(x) else None for x in p]
+@dataclass(frozen=True, slots=True)
+class Published:
+    """The latest tick as the rest of the server sees it, replaced as one reference so that a
+    reader on another thread never mixes two ticks."""
+
+    tick: int  # the controller's tick count: readers redraw or re-serialise when it changes
+    sample: Sample  # what the 3D view draws: the type a replay shows, so both draw alike
+    frame: dict[str, object]  # the ``state`` frame (docs/protocol.md)
 
 
 def _wake(waiters: list[asyncio.Future[None]]) -> None:
@@ -140,7 +140,7 @@ class Runtime:
         self._obs: Observation
         self._state: ControllerState
         self._done = False
-        self._snapshot: dict[str, object] = {}
+        self._last: Published
         self._reset_locked(paradigm=PRESETS["full-teleoperation"], scene=None, seed=settings.seed)
 
     # -- read side ------------------------------------------------------------------------
@@ -166,16 +166,19 @@ class Runtime:
 
     def snapshot(self) -> dict[str, object]:
         """The latest state: exactly what the ``state`` frame carries (see docs/protocol.md)."""
-        return self._snapshot
+        return self._last.frame
+
+    def latest(self) -> Published:
+        """The latest tick: its number, its recorded sample and its ``state`` frame."""
+        return self._last
 
     def timing(self) -> TimingStats:
         return self.deadlines.stats()
 
     def _frame(self) -> tuple[int, str]:
-        snap = self._snapshot
-        tick_no = int(snap["tick"])  # type: ignore[call-overload]
-        if self._cache[0] != tick_no:
-            self._cache = (tick_no, json.dumps(snap))
+        pub = self._last
+        if self._cache[0] != pub.tick:
+            self._cache = (pub.tick, json.dumps(pub.frame))
         return self._cache
 
     # -- hooks ----------------------------------------------------------------------------
@@ -188,9 +191,7 @@ class Runtime:
         """
         with self._lock:
             self._reset_locked(paradigm=paradigm, scene=scene, seed=seed)
-        self.hub.broadcast_control(
-            json.dumps({"type": "reset", "scene_version": self.scene_version})
-        )
+        self.hub.broadcast_control(reset_frame(scene_version=self.scene_version))
 
     def set_paradigm(self, p: Paradigm) -> None:
         """Switch live; the weights ramp (bumpless), the goal and the trial go on."""
@@ -377,12 +378,12 @@ class Runtime:
             )
 
     def step(self, *, now: float, lateness_s: float = 0.0) -> None:
-        """One tick: the same wiring as app/study/trial.py, with the WebSocket operator."""
+        """One tick: the episode step of app/study/episode.py, with the WebSocket operator."""
         with self._lock:
             self._step_locked(now, lateness_s)
 
     def _step_locked(self, now: float, lateness_s: float) -> None:
-        obs, state, cfg = self._obs, self._state, self._config
+        obs, state = self._obs, self._state
         cmd, seq, at = self._latest
         hold = (not self.operator_connected) or (now - at > self.watchdog_s)
         if hold != self._watchdog:
@@ -395,99 +396,73 @@ class Runtime:
                 self._buttons = buttons
                 self._emit("button", {"gripper": buttons[0], "grasped": buttons[1], "t": state.t})
         gripper, grasped = self._buttons
-        inp = tick_input(cmd, obs, gripper=gripper, grasped=grasped, hold=hold)
-        t = state.t
-        state, out = tick(state, inp, self.period, config=cfg)
-        self._state = state
-        status = self._status()
-        sample = record(
-            t=t,
-            obs=obs,
-            out=out,
-            state=state,
-            device=cmd.vector,
+        lateness_ms = lateness_s * 1e3
+        r = episode.step(
+            self._world,
+            state,
+            obs,
+            cmd,
+            config=self._config,
+            dt=self.period,
+            t=state.t,
             gripper=gripper,
             grasped=grasped,
-            item_status=status,
-            lateness_ms=lateness_s * 1e3,
+            hold=hold,
+            lateness_ms=lateness_ms,
         )
+        self._state, self._obs = r.state, r.obs
         for sink in self.sample_sinks:
             try:
-                sink(sample)
+                sink(r.sample)
             except Exception:
                 self._sink_failed(sink, "sample")
-        done = out.phase == "done" and self._settled()
-        if done and not self._done:
+        if r.done and not self._done:
             self._done = True
-            self._emit("task_done", {"t": t, "tick": state.tick})
-        self._snapshot = self._make_snapshot(
+            self._emit("task_done", {"t": state.t, "tick": r.state.tick})
+        self._publish(
             obs,
-            out,
-            state,
-            status,
-            hold,
-            now,
-            cmd.device,
-            lateness_ms=lateness_s * 1e3,
+            r.out,
+            r.sample,
+            hold=hold,
+            now=now,
+            device=cmd.device,
+            lateness_ms=lateness_ms,
             tick_ms=self.deadlines.tick_s * 1e3,
         )
-        self._obs = self._world.step(out.motor, gripper_on=gripper, dt=self.period)
 
-    def _make_snapshot(
+    def _publish(
         self,
         obs: Observation,
         out: TickOutput,
-        state: ControllerState,
-        status: tuple[str, ...],
+        sample: Sample,
+        *,
         hold: bool,
         now: float,
         device: str,
-        *,
         lateness_ms: float,
         tick_ms: float,
-    ) -> dict[str, object]:
-        """The ``state`` frame (docs/protocol.md), after a tick or, idle, after a reset."""
+    ) -> None:
+        """After a tick or, idle, after a reset: ``obs`` is what the tick saw."""
         dl = self.deadlines
-        par = state.paradigm
-        return {
-            "type": "state",
-            "protocol": PROTOCOL_VERSION,
-            "tick": state.tick,
-            "t": state.t,
-            "server_t": now,
-            "paradigm": par.name,
-            "alpha": list(state.alpha),
-            "alpha_target": list(par.alpha),
-            "guidance": par.guidance,
-            "phase": out.phase,
-            "item": out.item,
-            "tip": _v(obs.tip),
-            "tip_true": _v(obs.tip_true),
-            "desired": list(out.desired),
-            "command": list(state.cmd),
-            "goal": list(out.goal),
-            "distance": out.distance,
-            "force": list(out.force),
-            "force_device": list(out.force_device),
-            "device": device,
-            "stiffness": out.stiffness,
-            "holding": None if obs.holding is None else obs.holding + 1,
-            "items": [_v(p) for p in obs.items],
-            "item_status": list(status),
-            "gripper": self._buttons[0],
-            "grasped": self._buttons[1],
-            "seq_ack": self._seq_ack,
-            "watchdog": hold,
-            "operator": self.operator_connected,
-            "done": self._done,
-            "scene_version": self.scene_version,
-            "loop": {
-                "rate_hz": dl.rate_hz,
-                "lateness_ms": lateness_ms,
-                "tick_ms": tick_ms,
-                "missed": dl.missed,
-            },
-        }
+        frame = state_frame(
+            state=self._state,
+            out=out,
+            obs=obs,
+            item_status=sample.item_status,
+            device=device,
+            server_t=now,
+            buttons=self._buttons,
+            seq_ack=self._seq_ack,
+            watchdog=hold,
+            operator=self.operator_connected,
+            done=self._done,
+            scene_version=self.scene_version,
+            rate_hz=dl.rate_hz,
+            lateness_ms=lateness_ms,
+            tick_ms=tick_ms,
+            missed=dl.missed,
+        )
+        self._last = Published(self._state.tick, sample, frame)
 
     # -- internals ------------------------------------------------------------------------
     def _reset_locked(self, *, paradigm: Paradigm, scene: Scene | None, seed: int | None) -> None:
@@ -515,23 +490,27 @@ class Runtime:
             motor=MotorCommand.hold(),
             psi=(0.0, 0.0, 0.0, 0.0),
         )
-        self._snapshot = self._make_snapshot(
+        gripper, grasped = self._buttons
+        sample = record(
+            t=self._state.t,
+            obs=self._obs,
+            out=idle,
+            state=self._state,
+            device=cmd.vector,
+            gripper=gripper,
+            grasped=grasped,
+            item_status=self._world.item_status(),
+        )
+        self._publish(
             self._obs,
             idle,
-            self._state,
-            self._status(),
-            not self.operator_connected,
-            self.clock(),
-            cmd.device,
+            sample,
+            hold=not self.operator_connected,
+            now=self.clock(),
+            device=cmd.device,
             lateness_ms=0.0,
             tick_ms=0.0,
         )
-
-    def _status(self) -> tuple[str, ...]:
-        return self._world.item_status()
-
-    def _settled(self) -> bool:
-        return self._world.all_settled()
 
     def _emit(self, kind: str, data: dict[str, object]) -> None:
         for sink in self.event_sinks:

@@ -1,4 +1,7 @@
-"""Headless trials: a simulated operator, the tick and the simulator, faster than real time."""
+"""Headless trials: a simulated operator, the tick and the simulator, faster than real time.
+
+Each period is :func:`app.study.episode.step`, the same step the live loop runs.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +9,13 @@ import gc
 from dataclasses import dataclass, field
 
 from app.control.paradigms import Paradigm
-from app.control.tick import ControlConfig, initial, tick, tick_input
+from app.control.tick import ControlConfig, initial
 from app.core.messages import OperatorView
 from app.operators.human import PROFILES, SimulatedOperator
 from app.sim.world import SimParams, SimWorld
+from app.study.episode import step as episode_step
 from app.study.metrics import Metrics, compute
-from app.study.samples import Sample, record
+from app.study.samples import Sample
 
 OPERATOR_SEED_OFFSET = 1_000_003  # the operator's stream differs from the world's
 
@@ -71,25 +75,22 @@ def run_trial(
             t = k * dt
             view = OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force_device)
             cmd = human.act(view, dt)
-            inp = tick_input(cmd, obs, gripper=cmd.gripper, grasped=cmd.grasped)
-            state, out = tick(state, inp, dt, config=cfg)
-            force_device = out.force_device
-            samples.append(
-                record(
-                    t=t,
-                    obs=obs,
-                    out=out,
-                    state=state,
-                    device=cmd.vector,
-                    gripper=cmd.gripper,
-                    grasped=cmd.grasped,
-                    item_status=world.item_status(),
-                )
+            r = episode_step(
+                world,
+                state,
+                obs,
+                cmd,
+                config=cfg,
+                dt=dt,
+                t=t,
+                gripper=cmd.gripper,
+                grasped=cmd.grasped,
             )
-            if out.phase == "done" and world.all_settled():
+            state, obs, force_device = r.state, r.obs, r.out.force_device
+            samples.append(r.sample)
+            if r.done:
                 completed = True
                 break
-            obs = world.step(out.motor, gripper_on=cmd.gripper, dt=dt)
     finally:
         if collecting:
             gc.enable()

@@ -1,4 +1,4 @@
-"""Replay of a recorded trial in the 3D view: the recorded samples stand in for the live state.
+"""Replay of a recorded trial in the 3D view: the recorded samples stand in for the live ones.
 
 Only the view changes: the control loop keeps running (the robot holds still without an
 operator) and the scene returns to live when the replay ends.
@@ -7,33 +7,9 @@ operator) and the scene returns to live when the replay ends.
 from __future__ import annotations
 
 import bisect
-import math
 from dataclasses import dataclass, field
-from typing import Any
 
 from app.study.samples import Sample
-
-
-def _v(p: tuple[float, float, float]) -> list[float | None]:
-    return [x if math.isfinite(x) else None for x in p]
-
-
-def snapshot_of(s: Sample, *, tick: int) -> dict[str, Any]:
-    """The fields of a live ``state`` snapshot that the 3D view draws, from one sample."""
-    return {
-        "tick": tick,
-        "t": s.t,
-        "paradigm": s.paradigm,
-        "phase": s.phase,
-        "item": s.item,
-        "tip": _v(s.tip),
-        "tip_true": _v(s.tip_true),
-        "desired": list(s.desired),
-        "goal": list(s.goal),
-        "force": list(s.force),
-        "items": [_v(p) for p in s.items],
-        "gripper": s.gripper,
-    }
 
 
 @dataclass
@@ -60,6 +36,13 @@ class Replay:
         self.index = max(0, bisect.bisect_right(self._times, t0 + t) - 1)
         return self._times[self.index] - t0
 
-    def snapshot(self) -> dict[str, Any]:
-        # negative ticks never equal a live tick, so the view redraws on every seek
-        return snapshot_of(self.samples[self.index], tick=-1 - self.index)
+    @property
+    def sample(self) -> Sample:
+        """The sample on show: the view draws it as it draws the live loop's latest."""
+        return self.samples[self.index]
+
+    @property
+    def tick(self) -> int:
+        """Stands in for the live tick number: negative, so never equal to a live tick, and
+        different for every sample, so the view redraws on every seek."""
+        return -1 - self.index

@@ -1,5 +1,8 @@
 """The 3D view in viser: robot body, gripper, cubes, targets, goal, table and the blue
-assistance vector, redrawn from the runtime's snapshot at up to 60 Hz in their own task.
+assistance vector, redrawn from the runtime's latest sample at up to 60 Hz in their own task.
+
+Live and replay draw the same thing, a recorded :class:`~app.study.samples.Sample`: the
+runtime's latest, or the replay's at the seek time.
 
 viser runs its own web server on its own port and has no authentication: it is bound to the
 console's host and shows the scene read-only; every control stays in the console's panel.
@@ -24,6 +27,7 @@ import viser
 from app.core.scene import Scene
 from app.core.vectors import Vec3
 from app.live.runtime import Runtime
+from app.study.samples import Sample
 from app.viz.replay import Replay
 
 log = logging.getLogger("sgm.viz")
@@ -66,19 +70,22 @@ def presets(scene: Scene) -> dict[str, CameraPreset]:
     }
 
 
-def frame_geometry(snap: dict[str, Any]) -> dict[str, Any]:
-    """World-frame positions of everything that moves, from one snapshot (pure)."""
-    tip = to_world(snap["tip_true"] if snap["tip_true"][0] is not None else snap["tip"])
-    force = force_to_world(snap["force"])
+def frame_geometry(s: Sample) -> dict[str, Any]:
+    """World-frame positions of everything that moves, from one sample (pure).
+
+    The simulator's true tip where there is one; the measured tip on hardware (NaN truth).
+    """
+    tip = to_world(s.tip_true if math.isfinite(s.tip_true[0]) else s.tip)
+    force = force_to_world(s.force)
     head = tuple(tip[i] + FORCE_SCALE * force[i] for i in range(3))
     return {
         "body": np.array([(0.0, 0.0, BASE_HEIGHT), tip], dtype=np.float32),
         "tip": tip,
-        "goal": to_world(snap["goal"]),
-        "desired": to_world(snap["desired"]),
-        "items": [to_world(p) for p in snap["items"]],
+        "goal": to_world(s.goal),
+        "desired": to_world(s.desired),
+        "items": [to_world(p) for p in s.items],
         "arrow": np.array([[tip, head]], dtype=np.float32),
-        "force_n": math.sqrt(sum(x * x for x in snap["force"])),
+        "force_n": math.sqrt(sum(x * x for x in s.force)),
     }
 
 
@@ -164,8 +171,7 @@ class SceneView:
             position=(0.0, 0.0, BASE_HEIGHT + 0.02),
         )
         self._build_layout()
-        snap = self.runtime.snapshot()
-        g = frame_geometry(snap)
+        g = frame_geometry(self.runtime.latest().sample)
         self._h["body"] = sc.add_spline_catmull_rom(
             "/robot/body", g["body"], thickness=0.022, color=(235, 235, 225), segments=2
         )
@@ -267,22 +273,25 @@ class SceneView:
         self._tick = -1  # redraw the live state
 
     def update(self) -> None:
-        """Redraw from the latest snapshot (skipped when no tick happened since)."""
+        """Redraw from the latest sample (skipped when no tick happened since)."""
         assert self.server is not None
         replay = self.replay
-        snap: dict[str, Any] = replay.snapshot() if replay else self.runtime.snapshot()
-        tick = int(snap["tick"])
+        if replay is not None:
+            tick, s = replay.tick, replay.sample
+        else:
+            latest = self.runtime.latest()
+            tick, s = latest.tick, latest.sample
         if tick == self._tick:
             return
         self._tick = tick
-        g = frame_geometry(snap)
+        g = frame_geometry(s)
         h = self._h
         with self.server.atomic():
             if self.runtime.scene_version != self._scene_version:
                 self._build_layout()
             h["body"].points = g["body"]
             h["tip"].position = g["tip"]
-            h["tip"].color = (40, 200, 120) if snap["gripper"] else (90, 90, 100)
+            h["tip"].color = (40, 200, 120) if s.gripper else (90, 90, 100)
             h["goal"].position = g["goal"]
             h["desired"].position = g["desired"]
             for i, p in enumerate(g["items"]):
@@ -293,7 +302,7 @@ class SceneView:
             if self.frames % 10 == 0:
                 what = f"**replay of trial {replay.trial_id}**  \n" if replay else ""
                 h["readout"].content = (
-                    f"{what}**{snap['paradigm']}** · {snap['phase']} · item {snap['item']}  \n"
-                    f"force {g['force_n']:.2f} N · t {snap['t']:.1f} s"
+                    f"{what}**{s.paradigm}** · {s.phase} · item {s.item}  \n"
+                    f"force {g['force_n']:.2f} N · t {s.t:.1f} s"
                 )
         self.frames += 1

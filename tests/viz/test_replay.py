@@ -7,7 +7,7 @@ import time
 import httpx
 import pytest
 
-from app.viz.replay import Replay, snapshot_of
+from app.viz.replay import Replay
 from app.viz.scene import frame_geometry, to_world
 
 
@@ -44,7 +44,7 @@ def test_replay_shows_the_recorded_tip_and_returns_to_live(live_server_factory, 
         for t in (0.0, 1.0):
             shown = c.put("/api/replay", json={"t": t}).json()["t"]
             assert shown == pytest.approx(t, abs=0.011)
-            expected = frame_geometry(snapshot_of(samples[view.replay.index], tick=0))["tip"]
+            expected = frame_geometry(samples[view.replay.index])["tip"]
             assert _shown_tip(view) == pytest.approx(expected)
         assert to_world(samples[0].tip_true) != to_world(samples[-1].tip_true)  # it moved
         assert c.put("/api/replay", json={"t": -1}).status_code == 422
