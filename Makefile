@@ -5,6 +5,9 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 HOST    ?= 127.0.0.1
 PORT    ?= 8000
+# test workers: most of the suite waits on real-time servers and browsers, so more workers than
+# cores pays; one worker per test file keeps module fixtures (a compiled build, 120 trials) single
+JOBS    ?= 3
 
 .PHONY: run test lint typecheck pytest bench accel system-deps clean help
 
@@ -40,7 +43,7 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 pytest: $(STAMP) system-deps
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(JOBS) --dist loadfile
 
 test: lint typecheck pytest
 

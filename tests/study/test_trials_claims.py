@@ -4,6 +4,7 @@ qualitative results hold in simulation, measured from those runs."""
 from __future__ import annotations
 
 import math
+import multiprocessing
 import statistics
 from concurrent.futures import ProcessPoolExecutor
 
@@ -24,7 +25,10 @@ def _one(job: tuple[str, str, int]) -> dict[str, object]:
 @pytest.fixture(scope="module")
 def runs() -> dict[tuple[str, str], list[dict[str, object]]]:
     jobs = [(slug, op, seed) for slug in SLUGS for op in OPERATORS for seed in SEEDS]
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    # forkserver, as app.study.engine does: a fork of a process with other threads running (the
+    # live servers of other tests in this worker) can inherit a held lock and hang
+    ctx = multiprocessing.get_context("forkserver")
+    with ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
         results = list(pool.map(_one, jobs, chunksize=4))
     out: dict[tuple[str, str], list[dict[str, object]]] = {}
     for (slug, op, _), r in zip(jobs, results, strict=True):
