@@ -114,6 +114,12 @@ async def _serve(
                             "read_only", "observers cannot command; connect to /ws/operator"
                         )
                     runtime.submit(msg)
+                elif isinstance(msg, proto.EStopMsg):
+                    if kind != "operator":
+                        raise proto.ProtocolError(
+                            "read_only", "observers cannot stop the robot; use POST /api/estop"
+                        )
+                    runtime.raise_estop(by=role, reason=msg.reason)
                 else:
                     if not can_switch:
                         raise proto.ProtocolError(

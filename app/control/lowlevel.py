@@ -73,3 +73,18 @@ def control_step(
         gains.kp_eversion * psi[3] - gains.ff_passive_per_pa * over,
     )
     return ControlState(psi, dpsi, True), cmd, psi
+
+
+def hold_brake(cmd: MotorCommand, *, tip: Vec3, velocity: Vec3, damping: float) -> MotorCommand:
+    """In a hold, also damp the measured growth rate (m/s of reel per m/s of growth).
+
+    The P term alone brakes the reel only once a length error has built up, and at full speed
+    the reel runs ahead of what the body can evert, so it must first slow down by itself: the
+    tip went on ~5 mm. Damping the growth the tracker measures reverses the reel from the first
+    tick of the hold (DESIGN.md, "Safety"). Tracking leaves it out: it would lag the operator.
+    """
+    length = math.sqrt(tip[0] * tip[0] + tip[1] * tip[1] + tip[2] * tip[2])
+    if length <= 0.0:
+        return cmd
+    rate = (velocity[0] * tip[0] + velocity[1] * tip[1] + velocity[2] * tip[2]) / length
+    return MotorCommand(cmd.s1, cmd.s2, cmd.s3, cmd.reel - damping * rate)

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 from app.control import assistance as assist
 from app.control import goals
-from app.control.lowlevel import ControlGains, ControlState, control_step
+from app.control.lowlevel import ControlGains, ControlState, control_step, hold_brake
 from app.control.mapping import (
     DEFAULT_MAPPINGS,
     DeviceMapping,
@@ -59,6 +59,7 @@ class ControlConfig:
     alpha_rate: float = 2.0  # 1/s: a full paradigm switch blends over 0.5 s
     use_grasp_sensor: bool = False  # let the simulator's truth stand in for the grasp button
     velocity_tau_s: float = 0.05  # low-pass of the tip velocity (fixed assistance damping)
+    hold_damping: float = 1.0  # in a hold only: reel m/s per m/s of measured growth (brakes)
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,6 +130,7 @@ class ControllerState:
     mode: Mode
     t: float = 0.0
     tick: int = 0
+    held: bool = False  # the last tick held: the point held is ``desired``
 
 
 def initial(
@@ -210,6 +212,11 @@ def tick(
     dev = to_robot(inp.vector, mapping)
     alpha = ramp(state.alpha, par.alpha, cfg.alpha_rate * dt)
     prev_d = state.desired
+    if inp.hold:
+        # stop where it is (DESIGN.md, "Safety"): the robot is slower than a rate command, so
+        # the desired point runs ahead of the tip; the first tick of a hold moves it back to the
+        # measured tip (steering error and eversion error zero) and later ticks keep it there
+        prev_d = prev_d if state.held else _clamp(tip, cfg.workspace)
     if inp.mode == "position":
         base = (
             cfg.scene.start_tip[0] + mapping.position_scale * dev[0],
@@ -270,6 +277,8 @@ def tick(
     control, motor, psi = control_step(
         state.control, desired, tip, inp.pressure, dt, gains=cfg.gains
     )
+    if inp.hold:
+        motor = hold_brake(motor, tip=tip, velocity=velocity, damping=cfg.hold_damping)
 
     new = ControllerState(
         paradigm=par,
@@ -287,6 +296,7 @@ def tick(
         mode=inp.mode,
         t=state.t + dt,
         tick=state.tick + 1,
+        held=inp.hold,
     )
     out = TickOutput(
         desired=desired,

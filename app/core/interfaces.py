@@ -40,6 +40,11 @@ class RobotBackend(Protocol):
         """No item in flight: a finished task is over only once the last cube has landed."""
         ...
 
+    def emergency_stop(self, on: bool) -> None:
+        """Latch (``True``) or release the backend's own stop, at once and apart from ``step``:
+        the hardware sends its stop line to the microcontroller (docs/hardware.md)."""
+        ...
+
     def close(self) -> None:
         """Release ports and threads."""
         ...

@@ -2,8 +2,9 @@
 
 ``sgm hardware fake-mcu`` prints the pty path on its first line (then runs until Ctrl-C), so
 ``sgm serve --robot hardware --serial /dev/pts/N --mocap-udp 127.0.0.1:9870`` can be tried end
-to end. ``sgm hardware check`` opens a real (or fake) robot, holds it still for a few seconds
-and prints what arrived: the first thing to run when a lab connects its own firmware.
+to end. ``sgm hardware check`` opens a real (or fake) robot, holds it still for a few seconds,
+raises the emergency stop, sends motion that the firmware must ignore, releases it and prints
+what arrived: the first thing to run when a lab connects its own firmware.
 """
 
 from __future__ import annotations
@@ -13,9 +14,12 @@ import json
 import math
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.core.messages import MotorCommand
+
+if TYPE_CHECKING:
+    from app.devices.hardware import HardwareRobot
 
 
 def _error(message: str) -> Exception:
@@ -116,6 +120,7 @@ def _check(args: argparse.Namespace) -> int:
             faults += not robot.healthy
             time.sleep(max(0.0, start + (k + 1) * 0.01 - time.monotonic()))
         elapsed = time.monotonic() - start
+        estop = _check_estop(robot)
         s = robot.stats
         tips = robot.tip_source
         mocap = tips.received if isinstance(tips, UdpTipSource) else 0
@@ -136,10 +141,54 @@ def _check(args: argparse.Namespace) -> int:
             "tip": list(obs.tip),
             "length_m": obs.length,
             "pressure_pa": obs.pressure,
+            "estop": estop,
         }
     if args.json:
         print(json.dumps(result))
     else:
         for key, value in result.items():
             print(f"{key:>17}: {value}")
-    return 0 if faults == 0 else 1
+    return 0 if faults == 0 and estop["ok"] else 1
+
+
+# what the e-stop may still move once it has settled, while motion is commanded
+ESTOP_MAX_RAD = 0.005
+ESTOP_MAX_M = 0.002
+
+
+def _steps(robot: HardwareRobot, seconds: float, *, push: MotorCommand | None = None) -> None:
+    """Step at 100 Hz holding still; ``push`` also writes a motion line before each step."""
+    from app.devices import link
+
+    start = time.monotonic()
+    for k in range(max(1, round(seconds * 100))):
+        if push is not None:
+            robot.write_line(link.Command.of(robot.next_seq, push, gripper=False))
+        robot.step(MotorCommand.hold(), gripper_on=False, dt=0.01)
+        time.sleep(max(0.0, start + (k + 1) * 0.01 - time.monotonic()))
+
+
+def _check_estop(robot: HardwareRobot) -> dict[str, object]:
+    """Raise the stop, let it settle, command motion for 0.5 s (the firmware must ignore it:
+    the telemetry shows no motion), release it; each step acknowledged by the firmware."""
+    robot.emergency_stop(True)
+    _steps(robot, 0.3)
+    latched = robot.mcu_estop is True
+    before = robot.telemetry
+    _steps(robot, 0.5, push=MotorCommand(0.3, -0.3, 0.3, 0.05))
+    after = robot.telemetry
+    robot.emergency_stop(False)
+    _steps(robot, 0.2)
+    released = robot.mcu_estop is False
+    moved_rad = moved_m = math.inf
+    if before is not None and after is not None:
+        moved_rad = max(abs(a - b) for a, b in zip(after.q, before.q, strict=True))
+        moved_m = abs(after.reel_m - before.reel_m)
+    still = moved_rad <= ESTOP_MAX_RAD and moved_m <= ESTOP_MAX_M
+    return {
+        "acknowledged": latched,
+        "released": released,
+        "motion_rad": round(moved_rad, 6) if math.isfinite(moved_rad) else None,
+        "motion_m": round(moved_m, 6) if math.isfinite(moved_m) else None,
+        "ok": latched and released and still,
+    }

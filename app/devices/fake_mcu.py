@@ -3,7 +3,9 @@
 It speaks the firmware's side of :mod:`app.devices.link` on a pty (``os.openpty``): it applies
 each ``C`` line's motor velocities to :func:`app.sim.robot.step` in real time, answers with
 ``T`` telemetry at its own rate, stops the motors when commands stop coming (the watchdog a
-real firmware needs, armed by the first line it receives), and optionally streams the simulated
+real firmware needs, armed by the first line it receives), latches the emergency stop (``X``:
+motors stopped, the reel held at its length, ``C`` lines ignored until ``R``), and optionally
+streams the simulated
 tip as motion-capture datagrams, so that :class:`~app.devices.hardware.HardwareRobot` and the
 whole console can be exercised without a robot. ``sgm hardware fake-mcu`` runs one and prints
 the pty path.
@@ -59,6 +61,7 @@ class FakeMcu:
         base_T_mocap: ArrayLike | None = None,
         scale: float = 1.0,
         watchdog_s: float = 0.25,
+        brake_gain: float = 10.0,
         seed: int = 0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -73,6 +76,7 @@ class FakeMcu:
         self._m = (t[:3, :3] / scale).tolist()
         self._mo = (t[:3, 3] / scale).tolist()
         self.watchdog_s = watchdog_s
+        self.brake_gain = brake_gain  # 1/s of the reel's position hold while e-stopped
         self._rng = random.Random(seed)
         self._clock = clock
         self.telemetry_enabled = True
@@ -87,6 +91,10 @@ class FakeMcu:
         self.bad_lines = 0
         self.missed = 0  # command sequence gaps
         self.watchdog_trips = 0
+        self.estop = False  # latched by X, released by R
+        self.estops = 0
+        self.ignored = 0  # C lines that came while latched
+        self._brake_length = 0.0
         self.telemetry_sent = 0
         self._master = -1
         self._slave = -1
@@ -163,20 +171,46 @@ class FakeMcu:
             self._send(link.encode(link.McuError(code, str(exc)[: link.ERROR_TEXT_MAX])))
             return
         with self._lock:
+            ack: int | None = None
             if isinstance(msg, link.Command):
                 if self.commands:
                     self.missed += link.seq_gap(self.commands[-1].seq, msg.seq)
                 self.commands.append(msg)
-                self._cmd = msg.motor()
-                self.gripper = msg.gripper
+                if self.estop:  # latched: motion and the gripper stay as they are
+                    self.ignored += 1
+                else:
+                    self._cmd = msg.motor()
+                    self.gripper = msg.gripper
             elif isinstance(msg, link.Stop):
                 self._cmd = MotorCommand.hold()
                 self.stops += 1
+            elif isinstance(msg, link.EStop):
+                if not self.estop:
+                    self.estop, self.estops = True, self.estops + 1
+                    self._brake_length = self._state.length
+                self._cmd = MotorCommand.hold()
+                ack = link.ACK_ESTOP
+            elif isinstance(msg, link.Release):
+                self.estop = False
+                self._cmd = MotorCommand.hold()  # still until the next C
+                ack = link.ACK_RELEASED
             else:
                 self.bad_lines += 1
                 return
             self.received += 1
         self._last_cmd_at = now
+        if ack is not None:
+            text = "estop: latched" if ack == link.ACK_ESTOP else "estop: released"
+            self._send(link.encode(link.McuError(ack, text)))
+
+    def _brake(self, state: rb.RobotState) -> MotorCommand:
+        """Latched: steering motors stopped, and the reel held at its latched length (the
+        model's brake alone lets the body creep under pressure), as docs/hardware.md asks."""
+        p = self.params
+        creep = p.passive_per_pa * max(state.pressure - p.pressure_yield_pa, 0.0)
+        return MotorCommand(
+            0.0, 0.0, 0.0, self.brake_gain * (self._brake_length - state.length) - creep
+        )
 
     def _run(self) -> None:
         lines = link.LineBuffer()
@@ -216,8 +250,10 @@ class FakeMcu:
             # the model in fixed steps up to now (bounded catch-up after a stall)
             steps = 0
             with self._lock:
-                state, cmd = self._state, self._cmd
+                state, cmd, braked = self._state, self._cmd, self.estop
             while sim_t + self.dt <= now - t0 and steps < 500:
+                if braked:
+                    cmd = self._brake(state)
                 state = rb.step(state, cmd, self.dt, params=self.params)
                 sim_t += self.dt
                 steps += 1

@@ -6,7 +6,8 @@ comes from motion capture (:mod:`app.devices.mocap`). ``step`` never waits: it d
 serial port already holds, writes one command and returns the newest observation. When the
 tip or the telemetry goes stale the backend commands zero velocities and says why in
 :attr:`HardwareRobot.fault`; the controller keeps running and the robot resumes by itself
-once fresh data arrives.
+once fresh data arrives. :meth:`HardwareRobot.emergency_stop` sends the stop line at once and
+then in place of every command line until it is released.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from app.devices.mocap import TipSource, UdpTipSource, load_transform, parse_add
 log = logging.getLogger("sgm.hardware")
 
 _READ_MAX = 4096  # bytes drained per step at most (~35 lines)
+_RELEASE_TRIES = 50  # R lines (one per step) until the firmware acknowledges the release
 
 
 class HardwareError(RuntimeError):
@@ -49,6 +51,7 @@ class LinkStats:
     mcu_errors: int = 0
     held_steps: int = 0  # steps that sent zero velocities because of a fault
     clamped: int = 0  # commands beyond the protocol's limits, saturated
+    estop_lines: int = 0  # X lines sent (one when raised, then one per step while raised)
 
 
 def _clamp(v: float, limit: float) -> float:
@@ -107,6 +110,9 @@ class HardwareRobot(RobotBackend):
         self._tip: Vec3 = self.scene.start_tip
         self._items: tuple[Vec3, ...] = ()
         self.fault: str | None = "not reset yet"
+        self.estop = False  # raised: every step sends X instead of C
+        self.mcu_estop: bool | None = None  # what the firmware last acknowledged (None: never)
+        self._release_tries = 0
 
     # -- health ----------------------------------------------------------------------------
     @property
@@ -175,6 +181,10 @@ class HardwareRobot(RobotBackend):
                 self._telemetry = msg
                 self._telemetry_at = now
                 self.stats.telemetry += 1
+            elif isinstance(msg, link.McuError) and msg.code in (link.ACK_ESTOP, link.ACK_RELEASED):
+                self.mcu_estop = msg.code == link.ACK_ESTOP
+                if not self.mcu_estop:
+                    self._release_tries = 0
             elif isinstance(msg, link.McuError):
                 self.stats.mcu_errors += 1
                 self.errors.append(msg)
@@ -252,9 +262,34 @@ class HardwareRobot(RobotBackend):
             )
             if max(abs(cmd.s1), abs(cmd.s2), abs(cmd.s3)) > m or abs(cmd.reel) > r:
                 self.stats.clamped += 1
+        if self.estop:  # repeated, so that one line lost on the cable cannot lose the stop
+            self._write(link.EStop(self._seq))
+            self.stats.estop_lines += 1
+            return self._observe(now)
+        if self._release_tries > 0:  # until the firmware says it let go
+            self._release_tries -= 1
+            self._write(link.Release(self._seq))
         self._write(out)
         self.stats.commands_sent += 1
         return self._observe(now)
+
+    def emergency_stop(self, on: bool) -> None:
+        """Raise: send ``X`` now, and in place of every ``C`` until released (the firmware
+        brakes the motors, holds the pressure and keeps the gripper). Release: send ``R`` now,
+        and before each ``C`` until the firmware acknowledges it (at most 50 steps)."""
+        self.estop = on
+        if on:
+            self._release_tries = 0
+            self._write(link.EStop(self._seq))
+            self.stats.estop_lines += 1
+        else:
+            self._write(link.Release(self._seq))
+            self._release_tries = _RELEASE_TRIES
+
+    def write_line(self, msg: link.Message) -> None:
+        """Put one protocol line on the port as it is, e-stop or not: ``sgm hardware check``
+        sends motion this way while the stop is raised, to see the firmware ignore it."""
+        self._write(msg)
 
     def _observe(self, now: float) -> Observation:
         tel = self._telemetry
@@ -287,6 +322,7 @@ class HardwareRobot(RobotBackend):
             "fault": self.fault,
             "stats": dataclasses.asdict(self.stats),
             "mcu_errors": [f"E{e.code} {e.text}" for e in self.errors],
+            "estop": {"raised": self.estop, "mcu_latched": self.mcu_estop},
         }
 
     def item_status(self) -> tuple[str, ...]:

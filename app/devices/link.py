@@ -7,7 +7,8 @@ sequence numbers let each side count the lines it missed. Text, not binary, so t
 watch the link with any serial terminal and write the firmware side with ``snprintf``.
 
 PC -> MCU: ``C <seq> <s1> <s2> <s3> <reel> <gripper>`` (steering motor velocities rad/s, reel
-velocity m/s of body growth, gripper 1 attract / 0 inflate to release) and ``S <seq>`` (stop).
+velocity m/s of body growth, gripper 1 attract / 0 inflate to release), ``S <seq>`` (stop),
+``X <seq>`` (emergency stop: latched, motion lines ignored) and ``R <seq>`` (release it).
 MCU -> PC: ``T <seq> <t_ms> <q1> <q2> <q3> <reel_m> <pressure_pa>`` and ``E <code> <text>``.
 """
 
@@ -36,6 +37,9 @@ ERR_CHECKSUM = 1
 ERR_FORMAT = 2
 ERR_RANGE = 3
 ERR_WATCHDOG = 4
+# acknowledgements of the emergency stop (not errors): the firmware sends one per X / R
+ACK_ESTOP = 5
+ACK_RELEASED = 6
 
 
 class LinkError(ValueError):
@@ -69,6 +73,22 @@ class Stop:
 
 
 @dataclass(frozen=True, slots=True)
+class EStop:
+    """PC -> MCU: emergency stop. Motors stopped and braked, pressure held, gripper unchanged,
+    every ``C`` ignored until :class:`Release` (the firmware answers ``E 5``)."""
+
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class Release:
+    """PC -> MCU: release the emergency stop; motors stay stopped until the next ``C``
+    (the firmware answers ``E 6``)."""
+
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
 class Telemetry:
     """MCU -> PC: motor angles, everted length and pressure at the MCU's clock ``t_ms``."""
 
@@ -87,7 +107,7 @@ class McuError:
     text: str
 
 
-Message = Command | Stop | Telemetry | McuError
+Message = Command | Stop | EStop | Release | Telemetry | McuError
 
 
 def crc16(data: bytes) -> int:
@@ -138,6 +158,10 @@ def encode(msg: Message) -> bytes:
         )
     if isinstance(msg, Stop):
         return _seal(f"S {_seq('seq', msg.seq)}")
+    if isinstance(msg, EStop):
+        return _seal(f"X {_seq('seq', msg.seq)}")
+    if isinstance(msg, Release):
+        return _seal(f"R {_seq('seq', msg.seq)}")
     if isinstance(msg, Telemetry):
         if isinstance(msg.t_ms, bool) or not isinstance(msg.t_ms, int):
             raise ValueError(f"t_ms must be an integer, got {msg.t_ms!r}")
@@ -198,6 +222,9 @@ def _fields(parts: list[str], n: int, kind: str) -> None:
         raise LinkError(f"{kind} line: expected {n - 1} fields, got {len(parts) - 1}")
 
 
+_SEQ_ONLY: dict[str, type[Stop | EStop | Release]] = {"S": Stop, "X": EStop, "R": Release}
+
+
 def decode(line: bytes) -> Message:
     """Parse one line (without or with its ``\\n`` or ``\\r\\n``); LinkError says why not."""
     if line.endswith(b"\n"):
@@ -231,9 +258,9 @@ def decode(line: bytes) -> Message:
             _float("reel", parts[5], REEL_MAX_M_S),
             parts[6] == "1",
         )
-    if parts[0] == "S":
-        _fields(parts, 2, "S")
-        return Stop(_int("seq", parts[1], SEQ_MOD))
+    if parts[0] in _SEQ_ONLY:
+        _fields(parts, 2, parts[0])
+        return _SEQ_ONLY[parts[0]](_int("seq", parts[1], SEQ_MOD))
     if parts[0] == "T":
         _fields(parts, 8, "T")
         a = ANGLE_MAX_RAD
@@ -244,7 +271,7 @@ def decode(line: bytes) -> Message:
             _float("reel_m", parts[6], REEL_LENGTH_MAX_M),
             _float("pressure_pa", parts[7], PRESSURE_MAX_PA),
         )
-    raise LinkError(f"unknown line kind {parts[0]!r} (expected C, S, T or E)")
+    raise LinkError(f"unknown line kind {parts[0]!r} (expected C, S, X, R, T or E)")
 
 
 def seq_gap(previous: int, current: int) -> int:

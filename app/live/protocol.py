@@ -3,7 +3,7 @@
 :func:`parse` turns one text frame into a message model or a :class:`ProtocolError` whose
 ``code`` and ``message`` go back to the client in an ``error`` frame; nothing a client sends can
 raise anything else. The server's frames (``welcome``, ``state``, ``pong``, ``error``) are built
-by the ``*_frame`` helpers. The full
+by the ``*_frame`` helpers (``state`` carries ``estop``, the latched stop). The full
 description, with examples, is docs/protocol.md.
 """
 
@@ -23,6 +23,7 @@ from app.control.paradigms import preset as preset_paradigm
 from app.control.tick import ControllerState, TickOutput
 from app.core.messages import Device, Mode, Observation
 from app.core.vectors import Vec3
+from app.live.estop import REASON_MAX
 
 PROTOCOL_VERSION = 1
 
@@ -78,8 +79,20 @@ class Ping(_Msg):
     t: Finite
 
 
-ClientMessage = Command | SetParadigm | Ping
-_MODELS: dict[str, type[_Msg]] = {"command": Command, "set_paradigm": SetParadigm, "ping": Ping}
+class EStopMsg(_Msg):
+    """Raise the emergency stop (the operator socket only; only the experimenter clears it)."""
+
+    type: Literal["estop"]
+    reason: str | None = Field(default=None, max_length=REASON_MAX)
+
+
+ClientMessage = Command | SetParadigm | Ping | EStopMsg
+_MODELS: dict[str, type[_Msg]] = {
+    "command": Command,
+    "set_paradigm": SetParadigm,
+    "ping": Ping,
+    "estop": EStopMsg,
+}
 
 
 def _describe(exc: ValidationError) -> str:
@@ -252,6 +265,7 @@ def state_frame(
     buttons: tuple[bool, bool],
     seq_ack: int | None,
     watchdog: bool,
+    estop: bool,
     operator: bool,
     done: bool,
     scene_version: int,
@@ -292,6 +306,7 @@ def state_frame(
         "grasped": buttons[1],
         "seq_ack": seq_ack,
         "watchdog": watchdog,
+        "estop": estop,
         "operator": operator,
         "done": done,
         "scene_version": scene_version,

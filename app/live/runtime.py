@@ -9,8 +9,9 @@ and publishes it with its ``state`` frame (:func:`app.live.protocol.state_frame`
 happens inside: serialisation for the clients, the 3D view and recording run in other tasks.
 
 Hooks for the rest of the server (storage, trials): :meth:`Runtime.reset`,
-:meth:`Runtime.set_paradigm`, :attr:`Runtime.sample_sinks`, :attr:`Runtime.event_sinks`,
-:meth:`Runtime.snapshot`, :meth:`Runtime.latest`, :attr:`Runtime.scene`, :attr:`Runtime.world`.
+:meth:`Runtime.set_paradigm`, :meth:`Runtime.raise_estop`, :meth:`Runtime.clear_estop`,
+:attr:`Runtime.sample_sinks`, :attr:`Runtime.event_sinks`, :meth:`Runtime.snapshot`,
+:meth:`Runtime.latest`, :attr:`Runtime.scene`, :attr:`Runtime.world`.
 They are safe to call from async handlers and from worker threads (a lock guards the
 controller state).
 """
@@ -38,6 +39,7 @@ from app.core.messages import MotorCommand, Observation, OperatorCommand
 from app.core.scene import Scene, load_scene
 from app.devices.factory import open_robot
 from app.live.broadcast import Hub
+from app.live.estop import EStop, EStopLatch
 from app.live.protocol import Command, paradigm_dict, reset_frame, state_frame
 from app.live.timing import (
     Deadlines,
@@ -135,6 +137,8 @@ class Runtime:
         )
         self._seq_ack: int | None = None
         self._watchdog = True
+        self._estop = EStopLatch()  # read by the loop at each tick, outside the command latch
+        self._released_at = -math.inf  # a command older than the last clear is never applied
         self._buttons = (False, False)
         self.scene_version = 0
         self._obs: Observation
@@ -172,6 +176,10 @@ class Runtime:
         """The latest tick: its number, its recorded sample and its ``state`` frame."""
         return self._last
 
+    @property
+    def estop(self) -> EStop:
+        return self._estop.state
+
     def timing(self) -> TimingStats:
         return self.deadlines.stats()
 
@@ -198,6 +206,40 @@ class Runtime:
         with self._lock:
             self._state = switch(self._state, p)
         self._emit("paradigm", {**paradigm_dict(p), "t": self._state.t})
+
+    def raise_estop(self, *, by: str, reason: str | None = None) -> EStop:
+        """Latch the emergency stop: the next tick holds and ignores the operator.
+
+        It does not go through the command latch (a flag the loop reads at its next tick), and
+        the backend hears it at once (the hardware's own stop line). Idempotent: raising it
+        again keeps the first raise's reason.
+        """
+        state, raised = self._estop.raise_(by=by, reason=reason, t=self._state.t)
+        if raised:
+            self._tell_backend(on=True)
+            self._emit("estop", {"on": True, "reason": reason, "by": by, "t": state.since_t})
+        return state
+
+    def clear_estop(self, *, by: str) -> EStop:
+        """Lift the stop (the routes let only the experimenter). Commands that arrived before
+        it stay unapplied: the robot moves again on the operator's next command."""
+        before, cleared = self._estop.clear()
+        if cleared:
+            self._released_at = self.clock()
+            self._tell_backend(on=False)
+            self._emit(
+                "estop", {"on": False, "reason": before.reason, "by": by, "t": self._state.t}
+            )
+        return self._estop.state
+
+    def _tell_backend(self, *, on: bool) -> None:
+        # under the tick's lock: a hardware backend writes its stop line between two ticks'
+        # lines, never into one; the lock is held for a tick's work, not its sleep
+        try:
+            with self._lock:
+                self._world.emergency_stop(on)
+        except Exception:
+            log.exception("the robot backend failed to take the emergency stop (on=%s)", on)
 
     # -- operator slot (called by the WebSocket handlers) ---------------------------------
     def submit(self, msg: Command) -> None:
@@ -385,12 +427,17 @@ class Runtime:
     def _step_locked(self, now: float, lateness_s: float) -> None:
         obs, state = self._obs, self._state
         cmd, seq, at = self._latest
-        hold = (not self.operator_connected) or (now - at > self.watchdog_s)
-        if hold != self._watchdog:
-            self._watchdog = hold
-            self._emit("watchdog", {"on": hold, "t": state.t})
-        if not hold:
+        estop = self._estop.state.on
+        silent = (not self.operator_connected) or (now - at > self.watchdog_s)
+        if silent != self._watchdog:
+            self._watchdog = silent
+            self._emit("watchdog", {"on": silent, "t": state.t})
+        # an e-stop holds like the watchdog and ignores the operator; so does a command that
+        # came before the last clear. Heard commands are still acknowledged (docs/protocol.md)
+        hold = silent or estop or at <= self._released_at
+        if not silent:
             self._seq_ack = seq
+        if not hold:
             buttons = (cmd.gripper, cmd.grasped)
             if buttons != self._buttons:
                 self._buttons = buttons
@@ -423,7 +470,8 @@ class Runtime:
             obs,
             r.out,
             r.sample,
-            hold=hold,
+            watchdog=silent,
+            estop=estop,
             now=now,
             device=cmd.device,
             lateness_ms=lateness_ms,
@@ -436,7 +484,8 @@ class Runtime:
         out: TickOutput,
         sample: Sample,
         *,
-        hold: bool,
+        watchdog: bool,
+        estop: bool,
         now: float,
         device: str,
         lateness_ms: float,
@@ -453,7 +502,8 @@ class Runtime:
             server_t=now,
             buttons=self._buttons,
             seq_ack=self._seq_ack,
-            watchdog=hold,
+            watchdog=watchdog,
+            estop=estop,
             operator=self.operator_connected,
             done=self._done,
             scene_version=self.scene_version,
@@ -505,7 +555,8 @@ class Runtime:
             self._obs,
             idle,
             sample,
-            hold=not self.operator_connected,
+            watchdog=not self.operator_connected,
+            estop=self._estop.state.on,
             now=self.clock(),
             device=cmd.device,
             lateness_ms=0.0,

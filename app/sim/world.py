@@ -34,6 +34,7 @@ class SimWorld:
         self.scene = scene or Scene()
         self.params = params or SimParams()
         self._rng = random.Random(0)
+        self.estop = False  # latched until released; survives reset() as the hardware's does
         self.reset(seed=0)
 
     def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> Observation:
@@ -102,11 +103,20 @@ class SimWorld:
             events=events,
         )
 
+    def emergency_stop(self, on: bool) -> None:
+        """Only recorded: the controller's hold stops the simulated robot where it is.
+
+        Cutting the motors instead would let it grow under pressure (the model's reel brake
+        does not hold the passive creep, 16 mm/s at the operating pressure), which the hold's
+        closed loop cancels.
+        """
+        self.estop = on
+
     def close(self) -> None:
         """Nothing to release: part of the robot-backend protocol."""
 
     def status(self) -> dict[str, object]:
-        return {"backend": "simulator", "healthy": True, "fault": None}
+        return {"backend": "simulator", "healthy": True, "fault": None, "estop": self.estop}
 
     def item_status(self) -> tuple[str, ...]:
         return self._status

@@ -26,6 +26,7 @@ from app.control.paradigms import PRESETS, Paradigm
 from app.core.scene import Scene
 from app.study.db import (
     ENDED,
+    EventRow,
     Participant,
     Response,
     StudySession,
@@ -74,6 +75,14 @@ class RuntimeHooks(Protocol):
 def trial_seed(session_seed: int | None, index: int) -> int:
     """The simulator seed of a session's trial: reproducible, different for every trial."""
     return (session_seed or 0) * 1000 + index
+
+
+def _estops(s: Session, trial_id: int) -> int:
+    """How many times the emergency stop was raised during the trial (its recorded events)."""
+    rows = s.scalars(
+        select(EventRow.data).where(EventRow.trial_id == trial_id, EventRow.kind == "estop")
+    )
+    return sum(1 for data in rows if json.loads(data).get("on") is True)
 
 
 def _trial_brief(t: Trial) -> TrialBrief:
@@ -326,7 +335,9 @@ class StudyService:
         scene = Scene.model_validate_json(t.scene) if t.scene else self.runtime.scene
         samples = load_samples(s, t.id)
         completed = True if t.status == "completed" else None
-        return compute(samples, scene, completed=completed).to_dict()
+        metrics = compute(samples, scene, completed=completed).to_dict()
+        metrics["estops"] = _estops(s, t.id)  # live trials only: sgm simulate has no e-stop
+        return metrics
 
     def get_trial(self, trial_id: int) -> TrialOut:
         """The trial with its metrics (cached once it ended, computed live while it runs)."""

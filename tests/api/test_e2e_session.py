@@ -79,7 +79,7 @@ async def test_a_session_of_all_six_paradigms(
             assert {s.paradigm for s in samples} == {slot["paradigm"]}
             # the trial's metrics are those of its recorded samples, to the last digit
             again = compute(samples, Scene.model_validate(COMPACT), completed=True).to_dict()
-            assert again == metrics
+            assert {**again, "estops": 0} == metrics  # no emergency stop in these trials
             assert metrics["placement_error_mm"][0] is not None
 
             answers = {

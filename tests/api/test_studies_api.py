@@ -141,9 +141,9 @@ def test_trial_lifecycle_recording_and_exports(live_server: LiveServer) -> None:
         csv_text = c.get(f"/api/trials/{first}/samples.csv").text
         samples = from_csv(csv_text)
         assert samples[0].t == 0.0 and samples[0].paradigm == "asme"
-        # metrics are those of the recorded samples
+        # metrics are those of the recorded samples, and the e-stops of its recorded events
         scene = Scene.model_validate(stopped["scene"])
-        assert compute(samples, scene).to_dict() == stopped["metrics"]
+        assert {**compute(samples, scene).to_dict(), "estops": 0} == stopped["metrics"]
         assert stopped["metrics"]["execution_time_s"] == samples[-1].t
 
         mcap = c.get(f"/api/trials/{first}/recording.mcap").content

@@ -98,13 +98,23 @@ def test_guidance_force_only_for_the_assistive_paradigms() -> None:
         assert (f > 0.5) == (slug in ("assist-as-needed", "fixed-assistance")), (slug, f)
 
 
-def test_watchdog_hold_freezes_the_desired_position() -> None:
+def test_watchdog_hold_stops_at_the_measured_tip() -> None:
+    """Hold: d becomes the tip measured at its first tick (clamped to the workspace) and stays
+    there while the tip moves on; no force; the eversion target is the length then."""
     s = initial(CFG, tip=TIP, paradigm=PRESETS["mostly-autonomous"])
     s, _ = _run(s, 50)
-    d0 = s.desired
-    for _ in range(50):
-        s, out = tick(s, TickInput(hold=True, tip=TIP), 0.01, config=CFG)
-        assert out.desired == d0 and out.force == (0.0, 0.0, 0.0)
+    assert math.dist(s.desired, TIP) > 0.001  # d had run ahead of the (unmoving) tip
+    at = (TIP[0] + 0.002, TIP[1], TIP[2])
+    s, out = tick(s, TickInput(hold=True, tip=at), 0.01, config=CFG)
+    assert out.desired == at and out.psi[3] == 0.0
+    for k in range(50):
+        tip = (at[0] + 0.0001 * k, at[1], at[2] + 0.0001 * k)  # the robot's lag carries it on
+        s, out = tick(s, TickInput(hold=True, tip=tip), 0.01, config=CFG)
+        assert out.desired == at and out.force == (0.0, 0.0, 0.0)
+    outside = (0.0, 0.0, CFG.workspace.z_max + 0.05)
+    s = initial(CFG, tip=TIP)
+    _, out = tick(s, TickInput(hold=True, tip=outside), 0.01, config=CFG)
+    assert out.desired == (0.0, 0.0, CFG.workspace.z_max)
 
 
 def test_position_mode_maps_and_reclutches() -> None:

@@ -265,7 +265,7 @@ def test_the_mcu_watchdog_stops_a_silent_pc(rig: Rig) -> None:
 
 
 def test_the_console_runtime_drives_the_hardware_backend(rig: Rig) -> None:
-    """The live loop's tick (app/api/runtime.py) on the hardware backend: holding still works."""
+    """The live loop's tick (app/live/runtime.py) on the hardware backend: holding still works."""
     from app.config import Settings
     from app.live.runtime import Runtime
     from app.study.samples import Sample
@@ -287,3 +287,33 @@ def test_the_console_runtime_drives_the_hardware_backend(rig: Rig) -> None:
     assert isinstance(tip, list) and math.dist(tip, end) < 0.005
     assert snap["holding"] is None
     assert rig.robot.stats.commands_sent == 100 and rig.robot.stats.bad_lines == 0
+
+
+def test_the_emergency_stop_latches_the_mcu_until_released(rig: Rig) -> None:
+    """X is acknowledged and repeated in place of every C; the fake MCU ignores motion lines
+    (the steering motors and the reel stay put) until R; the gripper keeps its level."""
+    rig.robot.reset()
+    _until(rig, lambda: rig.mcu.gripper, MotorCommand.hold(), gripper_on=True, limit_s=1.0)
+    rig.robot.emergency_stop(True)
+    _until(rig, lambda: rig.robot.mcu_estop is True, MotorCommand.hold(), gripper_on=True)
+    assert rig.mcu.estop and rig.mcu.estops == 1
+    for _ in range(30):  # settle: the motors' lag and the reel's brake
+        rig.step(MotorCommand.hold())
+    before = rig.mcu.state()
+    push = MotorCommand(0.3, -0.3, 0.3, 0.05)
+    sent = rig.robot.stats.commands_sent
+    for _ in range(50):  # motion through the backend (sends X) and as raw C lines (ignored)
+        rig.robot.write_line(link.Command.of(rig.robot.next_seq, push, gripper=False))
+        rig.step(push, gripper_on=False)
+    after = rig.mcu.state()
+    assert rig.robot.stats.commands_sent == sent  # no C from step() while raised
+    assert rig.robot.stats.estop_lines >= 50
+    assert rig.mcu.ignored >= 45 and rig.mcu.gripper  # C ignored, gripper unchanged
+    assert max(abs(a - b) for a, b in zip(after.q, before.q, strict=True)) < 1e-3
+    assert abs(after.length - before.length) < 1e-3
+    assert rig.robot.status()["estop"] == {"raised": True, "mcu_latched": True}
+    rig.robot.emergency_stop(False)
+    _until(rig, lambda: rig.robot.mcu_estop is False, MotorCommand.hold())
+    assert not rig.mcu.estop
+    _until(rig, lambda: rig.mcu.state().q[0] > after.q[0] + 0.01, push, limit_s=2.0)
+    assert rig.robot.stats.mcu_errors == 0  # acknowledgements are not errors

@@ -55,6 +55,8 @@ def test_check_against_the_fake_mcu_process(
     assert out["telemetry_hz"] > 0 and out["mocap_hz"] > 0
     assert 0.3 < out["tip"][2] < 0.7  # the start pose, in the base frame (z down)
     assert out["pressure_pa"] > 0
+    estop = out["estop"]  # raised, motion ignored, released
+    assert estop["ok"] and estop["acknowledged"] and estop["released"], estop
 
 
 def test_check_without_a_port_is_a_one_line_user_error(capsys: pytest.CaptureFixture[str]) -> None:

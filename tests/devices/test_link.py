@@ -9,7 +9,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.devices import link
-from app.devices.link import Command, LineBuffer, LinkError, McuError, Stop, Telemetry
+from app.devices.link import (
+    Command,
+    EStop,
+    LineBuffer,
+    LinkError,
+    McuError,
+    Release,
+    Stop,
+    Telemetry,
+)
 
 seqs = st.integers(min_value=0, max_value=link.SEQ_MOD - 1)
 
@@ -43,7 +52,8 @@ errors = st.builds(
         max_size=link.ERROR_TEXT_MAX,
     ),
 )
-messages = st.one_of(commands, telemetry, st.builds(Stop, seqs), errors)
+seq_only = st.one_of(st.builds(Stop, seqs), st.builds(EStop, seqs), st.builds(Release, seqs))
+messages = st.one_of(commands, telemetry, seq_only, errors)
 
 
 def _close(a: float, b: float, tol: float) -> bool:
@@ -85,9 +95,18 @@ def test_telemetry_round_trip(msg: Telemetry) -> None:
     assert _close(back.pressure_pa, msg.pressure_pa, 0.5 + 1e-9)
 
 
-@given(st.one_of(st.builds(Stop, seqs), errors))
-def test_stop_and_error_round_trip_exactly(msg: Stop | McuError) -> None:
+@given(st.one_of(seq_only, errors))
+def test_stop_estop_release_and_error_round_trip_exactly(
+    msg: Stop | EStop | Release | McuError,
+) -> None:
     assert link.decode(link.encode(msg)) == msg
+
+
+def test_the_emergency_stop_lines() -> None:
+    """docs/hardware.md's examples: X raises, R releases, sealed like every other line."""
+    assert link.encode(EStop(7)) == b"X 7 *%04X\n" % link.crc16(b"X 7 ")
+    assert link.encode(Release(8)).startswith(b"R 8 *")
+    assert link.decode(link.encode(EStop(65535))) == EStop(65535)
 
 
 def test_carriage_return_is_accepted() -> None:
@@ -141,6 +160,7 @@ def test_truncated_or_doubled_lines_are_detected(msg: link.Message, data: st.Dat
         (Command(0, 0.0, 0.0, 0.0, 2.0, False), "reel"),
         (Command(70000, 0.0, 0.0, 0.0, 0.0, False), "seq"),
         (Stop(-1), "seq"),
+        (EStop(70000), "seq"),
         (Telemetry(0, 0, (0.0, math.nan, 0.0), 0.4, 1e4), "q2"),
         (Telemetry(0, 0, (0.0, 0.0, 0.0), 11.0, 1e4), "reel_m"),
         (Telemetry(0, 0, (0.0, 0.0, 0.0), 0.4, math.inf), "pressure_pa"),
@@ -162,7 +182,9 @@ def test_encode_rejects_bad_values_naming_the_field(msg: link.Message, field: st
         (b"C 1 nan 0.2 0.3 0.0 1", "s1"),
         (b"C 1 99.0 0.2 0.3 0.0 1", "outside"),
         (b"T 1 2 0.1 0.2 0.3 0.4 1e4", "pressure_pa"),
-        (b"X 1", "unknown line kind"),
+        (b"Q 1", "unknown line kind"),
+        (b"X 1 2", "fields"),
+        (b"R", "fields"),
         (b"S 01", "seq"),
     ],
 )

@@ -92,7 +92,9 @@ async def test_a_failing_tick_does_not_stop_the_loop() -> None:
     rt.step = flaky  # type: ignore[method-assign]
     rt.start()
     try:
-        await asyncio.sleep(0.2)
+        # however slow the machine, ten ticks come (half of them failing); no bound on time
+        for _ in range(10):
+            await rt.next_tick()
         assert rt.running and calls[0] >= 10 and rt._tick_errors >= 5
     finally:
         await rt.stop()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.api.routes import (
+    estop,
     health,
     paradigm,
     participants,
@@ -20,6 +21,7 @@ from app.api.routes import (
 # the order routes are matched in
 ROUTERS: list[APIRouter] = [
     health.router,
+    estop.router,
     scene.router,
     paradigm.router,
     participants.router,

@@ -14,7 +14,7 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 @router.get("/health")
 def health(runtime: RuntimeDep, settings: SettingsDep) -> dict[str, object]:
-    """Public (no token): loop timing, the operator slot and the watchdog."""
+    """Public (no token): loop timing, the operator slot, the watchdog and the e-stop."""
     timing: dict[str, float | int | None] = {
         k: (None if isinstance(v, float) and not math.isfinite(v) else v)
         for k, v in runtime.timing().to_dict().items()
@@ -31,6 +31,7 @@ def health(runtime: RuntimeDep, settings: SettingsDep) -> dict[str, object]:
         },
         "operator_connected": runtime.operator_connected,
         "watchdog": snap["watchdog"],
+        "estop": runtime.estop.to_dict(),
         "observers": max(0, len(runtime.hub.subscribers) - int(runtime.operator_connected)),
         "sink_errors": runtime.sink_errors,
         "viser_port": settings.viser_port or None,
