@@ -52,6 +52,13 @@ _ci = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
 hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if _ci else "dev"))
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Tests marked ``slow`` or ``browser`` first: with one worker per test file (``make test``)
+    the long files start at once instead of trailing at the end (longest first)."""
+    long = ("slow", "browser")
+    items.sort(key=lambda item: not any(item.get_closest_marker(m) for m in long))
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -10,6 +10,10 @@ from pathlib import Path
 
 import pytest
 
+# the build compiles the core with mypyc: minutes on a busy 2-core machine beside other test
+# workers; a guard against a hang, not a bound on time
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
 
 def sgm(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(

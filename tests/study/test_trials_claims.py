@@ -13,6 +13,8 @@ import pytest
 from app.control.paradigms import PRESETS, SLUGS
 from app.study.trial import run_trial
 
+pytestmark = pytest.mark.slow  # 120 whole trials in its fixture
+
 SEEDS = range(10)
 OPERATORS = ("expert", "naive")
 
