@@ -1,9 +1,7 @@
-// The operator's console: keyboard and gamepad in, state out, over /ws/operator (protocol v1,
-// docs/protocol.md). Commands stream at a steady 50 Hz while connected so the server's
-// watchdog stays quiet; a dropped link reconnects with exponential backoff.
+// The operator's console: keyboard and gamepad in, state out (protocol v1, docs/protocol.md).
+// The WebSocket and the 50 Hz send clock live in a Worker (link.worker.js), so the 3D view or a
+// busy page never delays a command: this page only posts input changes and draws what comes back.
 
-const SEND_HZ = 50;
-const PING_MS = 1000;
 const $ = (id) => document.getElementById(id);
 
 // -- token: from ?token= (kept for this tab, removed from the address bar, as Jupyter does) --
@@ -17,62 +15,42 @@ if (params.get("token")) {
 const token = sessionStorage.getItem("sgm-token") || "";
 
 const ui = {
-  ws: null, welcome: null, state: null, connected: false, role: null, seq: 0, backoff: 500,
-  takeover: false, gripper: false, grasped: false, rtt: null, held: new Set(), device: "keyboard",
-  padButtons: [], lastError: "",
+  welcome: null, state: null, link: null, connected: false, role: null, gripper: false,
+  grasped: false, held: new Set(), shift: false, device: "keyboard", pad: null, padButtons: [],
+  lastError: "", rumble: localStorage.getItem("sgm-rumble") !== "off", rumbling: false,
 };
 window.sgm = ui; // for the browser tests and for curious experimenters
 
-// -- connection ------------------------------------------------------------------------------
-function wsUrl(role) {
-  const proto = location.protocol === "https:" ? "wss:" : "ws:";
-  const q = new URLSearchParams({ token });
-  if (role === "operator" && ui.takeover) q.set("takeover", "1");
-  return `${proto}//${location.host}/ws/${role}?${q}`;
-}
+// -- the link worker -------------------------------------------------------------------------
+const worker = new Worker(new URL("link.worker.js", import.meta.url), { type: "module" });
+ui.worker = worker;
+const post = (msg) => worker.postMessage(msg);
+worker.onmessage = (ev) => {
+  const m = ev.data;
+  if (m.type === "conn") { ui.connected = m.state === "ok" && ui.connected; setConn(m.state, m.text); }
+  else if (m.type === "frame") onFrame(m.msg);
+  else if (m.type === "state") { ui.link = m.link; onState(m.msg, m.link); post({ type: "ready" }); }
+  else if (m.type === "estop" && !m.ok) message(`emergency stop refused: ${m.detail}`, true);
+};
+setInterval(() => post({ type: "alive" }), 250);
 
-function connect(role = "operator") {
-  setConn("warn", "connecting…");
-  const ws = new WebSocket(wsUrl(role));
-  ui.ws = ws;
-  ws.onmessage = (ev) => onFrame(JSON.parse(ev.data), role);
-  ws.onclose = (ev) => {
-    if (ui.ws !== ws) return;
-    ui.connected = false;
-    if (ev.code === 4401) { setConn("bad", "wrong or missing token"); message(
-      "Open the console with the URL that sgm serve printed (…/?token=…).", true); return; }
-    if (ev.code === 4409 && role === "operator") {
-      // the slot is taken (or was taken from us): watch as an observer, offer to take over
-      $("takeover").hidden = false;
-      ui.takeover = false;
-      setTimeout(() => connect("observer"), 100);
-      return;
-    }
-    setConn("bad", "offline — reconnecting");
-    setTimeout(() => connect(ui.role || role), ui.backoff);
-    ui.backoff = Math.min(ui.backoff * 2, 8000);
-  };
-}
-
-function onFrame(msg, role) {
+function onFrame(msg) {
   switch (msg.type) {
     case "welcome":
-      ui.welcome = msg; ui.role = msg.role; ui.connected = true; ui.backoff = 500;
-      ui.takeover = false;
+      ui.welcome = msg; ui.role = msg.role; ui.connected = true;
       $("takeover").hidden = msg.role === "operator";
-      setConn("ok", msg.role === "operator" ? "driving" : "observing");
       $("role").textContent = `${msg.access} · ${msg.rate_hz} Hz`;
       setupParadigms(msg);
       setupView(msg);
       message("");
+      sendInput(true);
       break;
-    case "state": onState(msg); break;
-    case "pong": ui.rtt = performance.now() - msg.t; $("rtt").textContent = ui.rtt.toFixed(1); break;
     case "reset": setButtons(false, false); message("trial reset"); break;
     case "error":
       ui.lastError = msg.code;
-      if (msg.code === "operator_busy") message("Another operator is driving: you are watching. Take over to drive.");
-      else if (msg.code === "taken_over") message("Another console took over; you are watching now.", true);
+      if (msg.code === "unauthorized") { ui.connected = false; message("Open the console with the URL that sgm serve printed (…/?token=…).", true); }
+      else if (msg.code === "operator_busy") { $("takeover").hidden = false; message("Another operator is driving: you are watching. Take over to drive."); }
+      else if (msg.code === "taken_over") { $("takeover").hidden = false; message("Another console took over; you are watching now.", true); }
       else message(`${msg.code}: ${msg.message}`, true);
       break;
   }
@@ -84,7 +62,7 @@ function message(text, bad = false) { const el = $("message"); el.textContent = 
 // -- state readouts --------------------------------------------------------------------------
 const fmt = (x, d = 1) => (x === null || x === undefined ? "—" : Number(x).toFixed(d));
 
-function onState(s) {
+function onState(s, link) {
   ui.state = s;
   $("phase").textContent = s.phase;
   $("item").textContent = `${s.item} of ${ui.welcome ? ui.welcome.scene.items.length : 2}`;
@@ -99,17 +77,38 @@ function onState(s) {
   $("rate").textContent = fmt(s.loop.rate_hz, 0);
   $("late").textContent = fmt(s.loop.lateness_ms, 2);
   $("missed").textContent = s.loop.missed;
+  $("rtt").textContent = link.rtt_ms === null ? "—" : `${fmt(link.rtt_ms)} / ${fmt(link.rtt_max_ms)}`;
+  $("recv").textContent = fmt(link.recv_hz, 0);
   const wd = $("wd");
   wd.dataset.state = s.watchdog ? "warn" : "ok";
   wd.textContent = s.watchdog ? "holding still" : "live";
+  showEstop(Boolean(s.estop));
   if (ui.role === "observer") setButtons(s.gripper, s.grasped, false);
   if (document.activeElement !== $("preset")) $("preset").value = s.paradigm in (ui.welcome?.paradigms || {}) ? s.paradigm : "";
+  rumble(s);
+}
+
+// -- emergency stop: the button, the key (Space), the latched banner ----------------------------
+function raiseEstop(how) { post({ type: "estop", reason: `operator console (${how})` }); }
+$("estop").addEventListener("click", () => raiseEstop("button"));
+
+function showEstop(on) {
+  $("estop-banner").hidden = !on;
+  $("estop").classList.toggle("latched", on);
+  $("estop").textContent = on ? "STOPPED" : "STOP";
+  document.body.classList.toggle("estopped", on);
 }
 
 // -- 3D view and paradigms -------------------------------------------------------------------
+// The view is loaded from the other name of this machine's loopback where there is one: another
+// site, so the browser renders it in a process of its own and its drawing never delays this
+// page's keys. (From the same site, only a port apart, it would share this page's main thread.)
+const OTHER_LOOPBACK = { "127.0.0.1": "localhost", localhost: "127.0.0.1" };
+
 function setupView(w) {
   if (!w.viser_port) { $("viser").hidden = true; $("noview").hidden = false; return; }
-  const src = `${location.protocol}//${location.hostname}:${w.viser_port}/`;
+  const host = OTHER_LOOPBACK[location.hostname] || location.hostname;
+  const src = `${location.protocol}//${host}:${w.viser_port}/`;
   if ($("viser").src !== src) $("viser").src = src;
   $("viser").hidden = false; $("noview").hidden = true;
 }
@@ -132,7 +131,7 @@ function showParadigm(p) {
   $("preset").value = p.name in (ui.welcome?.paradigms || {}) ? p.name : "";
 }
 
-function send(obj) { if (ui.ws && ui.ws.readyState === WebSocket.OPEN) ui.ws.send(JSON.stringify(obj)); }
+const send = (frame) => post({ type: "send", frame });
 
 function setPreset(slug) {
   if (!ui.welcome?.can_set_paradigm || !(slug in ui.welcome.paradigms)) return;
@@ -149,32 +148,39 @@ $("reset").addEventListener("click", async () => {
     Authorization: `Bearer ${token}` }, body: JSON.stringify({}) });
   if (!r.ok) message(`reset refused: ${(await r.json()).detail}`, true);
 });
-$("takeover").addEventListener("click", () => { ui.takeover = true; const old = ui.ws; ui.ws = null; old?.close(); connect("operator"); });
+$("takeover").addEventListener("click", () => post({ type: "takeover" }));
 
 // -- buttons (levels) and keys ---------------------------------------------------------------
 function setButtons(gripper, grasped, local = true) {
   ui.gripper = gripper; ui.grasped = grasped;
   $("gripper").setAttribute("aria-pressed", String(gripper));
   $("grasped").setAttribute("aria-pressed", String(grasped));
-  if (local) sendCommand();
+  if (local) sendInput(true);
 }
 $("gripper").addEventListener("click", () => setButtons(!ui.gripper, ui.grasped));
 $("grasped").addEventListener("click", () => setButtons(ui.gripper, !ui.grasped));
 
 const STEER = { KeyW: [1, -1], KeyS: [1, 1], KeyA: [0, -1], KeyD: [0, 1], KeyF: [2, 1], KeyR: [2, -1] };
+const ESTOP_KEY = "Space"; // never a driving key: one press raises the emergency stop
 
 window.addEventListener("keydown", (e) => {
+  ui.shift = e.shiftKey;
+  if (e.code === ESTOP_KEY) { e.preventDefault(); if (!e.repeat) raiseEstop("Space key"); return; }
   if (e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement) return;
   if (e.key === "?") { toggleHelp(); return; }
   if (e.key === "Escape") { toggleHelp(false); return; }
   if (e.repeat) return;
-  if (e.code in STEER) { ui.held.add(e.code); ui.device = "keyboard"; showKeys(); sendCommand(); e.preventDefault(); }
+  if (e.code in STEER) { ui.held.add(e.code); showKeys(); e.preventDefault(); }
   else if (e.code === "KeyG") setButtons(!ui.gripper, ui.grasped);
   else if (e.code === "KeyH") setButtons(ui.gripper, !ui.grasped);
   else if (/^Digit[1-6]$/.test(e.code) && ui.welcome) setPreset(Object.keys(ui.welcome.paradigms)[Number(e.code.slice(5)) - 1]);
+  sendInput(true);
 });
-window.addEventListener("keyup", (e) => { if (ui.held.delete(e.code)) { showKeys(); sendCommand(); } });
-window.addEventListener("blur", () => { ui.held.clear(); showKeys(); });
+window.addEventListener("keyup", (e) => {
+  ui.shift = e.shiftKey;
+  if (e.code === ESTOP_KEY) e.preventDefault(); // no button click on its release either
+  ui.held.delete(e.code); showKeys(); sendInput(true);
+});
 
 function showKeys() {
   $("keys").replaceChildren(...[...ui.held].map((c) => { const k = document.createElement("kbd"); k.textContent = c.slice(3); return k; }));
@@ -186,14 +192,33 @@ function keyboardVector() {
   const fine = ui.shift ? 1 / 3 : 1;
   return v.map((x) => Math.max(-1, Math.min(1, x)) * fine);
 }
-window.addEventListener("keydown", (e) => { ui.shift = e.shiftKey; });
-window.addEventListener("keyup", (e) => { ui.shift = e.shiftKey; });
+
+// -- the keyboard stays with the operator ------------------------------------------------------
+// A click or drag in the 3D view (another origin) gives it the keyboard, and W/A/S/D would move
+// its camera instead of the robot. The page says so at once and takes the keyboard back.
+window.addEventListener("blur", () => {
+  ui.held.clear(); showKeys(); sendInput(true);
+  if (document.activeElement !== $("viser")) return;
+  $("focus-banner").hidden = false;
+  setTimeout(reclaimKeyboard, 0); // the view keeps the mouse (orbit, buttons), not the keys
+});
+window.addEventListener("focus", () => { $("focus-banner").hidden = true; });
+function reclaimKeyboard() {
+  if (document.activeElement === $("viser")) { $("viser").blur(); $("keyboard-home").focus({ preventScroll: true }); window.focus(); }
+  $("focus-banner").hidden = document.hasFocus();
+}
+$("focus-banner").addEventListener("pointerdown", (e) => { e.preventDefault(); reclaimKeyboard(); });
 
 // -- gamepad ---------------------------------------------------------------------------------
-function gamepadVector() {
+function gamepad() {
   const pads = navigator.getGamepads ? [...navigator.getGamepads()].filter(Boolean) : [];
-  if (!pads.length) return null;
-  const p = pads[0];
+  return pads[0] || null;
+}
+
+function gamepadVector() {
+  const p = gamepad();
+  ui.pad = p;
+  if (!p) return null;
   const dz = ui.welcome?.mappings.gamepad.deadzone ?? 0.12;
   const ax = (i) => { const v = p.axes[i] || 0; return Math.abs(v) < dz ? 0 : v; };
   const trig = (i) => (p.buttons[i] ? p.buttons[i].value : 0);
@@ -206,18 +231,42 @@ function gamepadVector() {
   return active ? v.map((x) => Math.max(-1, Math.min(1, x))) : null;
 }
 
-// -- the steady command stream ---------------------------------------------------------------
-function sendCommand() {
-  if (!ui.connected || ui.role !== "operator") return;
+// what the worker sends at 50 Hz until the next change; posted on every key and pad change
+let lastInput = "";
+function sendInput(now = false) {
   const pad = gamepadVector();
-  const vector = pad ?? keyboardVector();
-  ui.device = pad ? "gamepad" : "keyboard";
+  const input = { type: "input", device: pad ? "gamepad" : "keyboard", mode: "rate",
+    vector: pad ?? keyboardVector(), buttons: { gripper: ui.gripper, grasped: ui.grasped } };
+  const key = JSON.stringify(input);
+  if (key === lastInput && !now) return;
+  lastInput = key;
+  ui.device = input.device;
   $("device").textContent = ui.device;
-  send({ type: "command", seq: ++ui.seq, t: performance.now(), device: ui.device, mode: "rate",
-    vector, buttons: { gripper: ui.gripper, grasped: ui.grasped } });
+  post({ ...input, now });
 }
-setInterval(sendCommand, 1000 / SEND_HZ);
-setInterval(() => send({ type: "ping", t: performance.now() }), PING_MS);
+setInterval(() => sendInput(false), 20); // the pad is polled here (no Gamepad API in workers)
+
+// -- rumble: the guidance force's magnitude on the pad's vibration actuator ---------------------
+function rumble(s) {
+  const act = ui.pad?.vibrationActuator;
+  if (!act) return;
+  const fmax = ui.welcome?.mappings.gamepad.f_max || 1;
+  const m = Math.min(1, Math.hypot(...(s.force_device || [0, 0, 0])) / fmax);
+  if (ui.rumble && m > 0.005 && !s.watchdog && !s.estop) {
+    act.playEffect("dual-rumble", { duration: 200, strongMagnitude: m, weakMagnitude: m }).catch(() => {});
+    ui.rumbling = true;
+  } else if (ui.rumbling) {
+    ui.rumbling = false;
+    (act.reset ? act.reset() : act.playEffect("dual-rumble", { duration: 0, strongMagnitude: 0, weakMagnitude: 0 }))?.catch?.(() => {});
+  }
+}
+function showRumble() { $("rumble").setAttribute("aria-pressed", String(ui.rumble)); }
+$("rumble").addEventListener("click", () => {
+  ui.rumble = !ui.rumble;
+  localStorage.setItem("sgm-rumble", ui.rumble ? "on" : "off");
+  showRumble();
+});
+showRumble();
 
 // -- help and theme --------------------------------------------------------------------------
 function toggleHelp(show) { const h = $("help"); h.hidden = show === undefined ? !h.hidden : !show; }
@@ -232,4 +281,5 @@ $("theme").addEventListener("click", () => {
   localStorage.setItem("sgm-theme", document.documentElement.dataset.theme);
 });
 
-connect("operator");
+const proto = location.protocol === "https:" ? "wss:" : "ws:";
+post({ type: "open", url: `${proto}//${location.host}`, origin: location.origin, token });

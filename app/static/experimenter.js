@@ -36,7 +36,7 @@ function trialRow(t) {
   }, label);
   return el("tr", { class: running ? "running" : t.id === session.next_trial_id ? "next" : "", "data-trial": t.id },
     el("td", {}, t.index + 1), el("td", {}, t.paradigm), el("td", {}, t.repetition + 1),
-    el("td", {}, el("span", { class: "status", "data-s": t.status }, t.status)),
+    el("td", {}, el("span", { class: "status", "data-s": t.status }, t.status), estopBadge(m)),
     el("td", {}, fmt(m.execution_time_s)), el("td", {}, fmt(m.placement_error_mean_mm)),
     el("td", {}, fmt(m.assistance_mean_n, 2)),
     el("td", {}, btn("Start", "start", t.status === "pending" && !session.running_trial_id, "primary"),
@@ -66,7 +66,7 @@ async function refresh() {
 }
 
 async function live(trialId) {
-  if (!trialId) { for (const k of ["trial", "paradigm", "time", "error", "path", "assist"]) $(`live-${k}`).textContent = "—"; return; }
+  if (!trialId) { for (const k of ["trial", "paradigm", "time", "error", "path", "assist", "estops"]) $(`live-${k}`).textContent = "—"; return; }
   const t = await api(`/api/trials/${trialId}`);
   const m = t.metrics || {};
   $("live-trial").textContent = `${t.id} (${t.status})`;
@@ -75,6 +75,7 @@ async function live(trialId) {
   $("live-error").textContent = `${fmt(m.placement_error_mean_mm)} mm`;
   $("live-path").textContent = `${fmt(m.trajectory_length_m, 3)} m`;
   $("live-assist").textContent = `${fmt(m.assistance_mean_n, 2)} N`;
+  $("live-estops").textContent = m.estops === undefined ? "—" : String(m.estops);
   if (t.status !== "running") { clearInterval(liveTimer); await refresh(); }
 }
 
@@ -90,6 +91,36 @@ async function drawPlots() {
   }));
   $("plots").replaceChildren(...imgs);
 }
+
+// -- the emergency stop: raise, clear (the experimenter's token only), and its latched state --
+function estopBadge(m) {
+  return m.estops ? el("span", { class: "estop-badge", title: "emergency stops during this trial" }, ` e-stop ×${m.estops}`) : "";
+}
+
+function showEstop(e) {
+  const pill = $("estop-state");
+  pill.dataset.state = e.estop ? "bad" : "ok";
+  pill.textContent = e.estop ? "EMERGENCY STOP" : "e-stop clear";
+  $("estop-clear").hidden = !e.estop;
+  $("estop-banner").hidden = !e.estop;
+  if (e.estop) {
+    $("estop-banner").textContent = `Emergency stop raised${e.by ? ` by the ${e.by}` : ""}${e.reason ? `: ${e.reason}` : ""}` +
+      `${e.since_t !== null && e.since_t !== undefined ? ` (trial time ${fmt(e.since_t)} s)` : ""}. The robot holds; ` +
+      "clear it when it is safe to move again.";
+  }
+}
+
+async function pollEstop() { showEstop(await api("/api/estop")); }
+$("estop-raise").addEventListener("click", () => guard(async () => {
+  await api("/api/estop", { method: "POST", body: { reason: "experimenter page" } });
+  say("emergency stop raised"); await pollEstop();
+}));
+$("estop-clear").addEventListener("click", () => guard(async () => {
+  await api("/api/estop", { method: "DELETE" });
+  say("emergency stop cleared"); await pollEstop();
+}));
+setInterval(() => pollEstop().catch(() => {}), 500);
+guard(pollEstop);
 
 $("participant-form").addEventListener("submit", (ev) => guard(async () => {
   ev.preventDefault();

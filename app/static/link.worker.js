@@ -1,0 +1,176 @@
+// The operator's link, off the page's main thread: the WebSocket, the 50 Hz send clock, the
+// round trip and the command rate the server receives. The page (console.js) posts input
+// changes here; the 3D view, layout or a busy page can delay the page, never this clock.
+//
+// page -> worker: open {url, origin, token} · input {device, mode, vector, buttons, now?}
+//   · send {frame} (e.g. set_paradigm) · estop {reason} · takeover · ready (next state, please)
+//   · alive (heartbeat)
+// worker -> page: conn {state, text} · frame {msg} (welcome, reset, error) · state {msg, link}
+//   · estop {via, ok, detail}
+
+const SEND_HZ = 50;
+const PERIOD_MS = 1000 / SEND_HZ;
+const STATE_MS = 33; // the page needs ~30 state frames/s for its readouts and the rumble
+const STALE_PAGE_MS = 5000; // a page silent this long (hung): send a zero vector, keep the link
+const ESTOP_CONFIRM_MS = 500; // no state with estop after a WS stop this long: POST it too
+
+const link = {
+  ws: null, url: "", origin: "", token: "", role: null, takeover: false, connected: false,
+  backoff: 500, seq: 0, input: null, pageAt: performance.now(),
+  sent: new Map(), acked: -1, rtts: [], arrivals: [], pageReady: true, latest: null, postedAt: 0,
+  estopWanted: null, sends: [],
+};
+
+function post(msg) { self.postMessage(msg); }
+function conn(state, text) { post({ type: "conn", state, text }); }
+
+function wsUrl(role) {
+  const q = new URLSearchParams({ token: link.token });
+  if (role === "operator" && link.takeover) q.set("takeover", "1");
+  return `${link.url}/ws/${role}?${q}`;
+}
+
+function connect(role = "operator") {
+  conn("warn", "connecting…");
+  const ws = new WebSocket(wsUrl(role));
+  link.ws = ws;
+  ws.onmessage = (ev) => onFrame(JSON.parse(ev.data));
+  ws.onclose = (ev) => {
+    if (link.ws !== ws) return;
+    link.connected = false;
+    link.sent.clear();
+    if (ev.code === 4401) { conn("bad", "wrong or missing token"); post({ type: "frame", msg: { type: "error", code: "unauthorized" } }); return; }
+    if (ev.code === 4409 && role === "operator") { // the slot is taken: watch, offer to take over
+      link.takeover = false;
+      setTimeout(() => connect("observer"), 100);
+      return;
+    }
+    conn("bad", "offline — reconnecting");
+    setTimeout(() => connect(link.role || role), link.backoff);
+    link.backoff = Math.min(link.backoff * 2, 8000);
+  };
+}
+
+function onFrame(msg) {
+  if (msg.type === "welcome") {
+    link.role = msg.role; link.connected = true; link.backoff = 500; link.takeover = false;
+    link.acked = -1; link.arrivals = [];
+    conn("ok", msg.role === "operator" ? "driving" : "observing");
+  }
+  if (msg.type !== "state") { post({ type: "frame", msg }); return; }
+  const now = performance.now();
+  if (msg.seq_ack !== null && msg.seq_ack > link.acked) {
+    // round trip: a command's send until the first state that acknowledges it
+    for (const [seq, t] of link.sent) {
+      if (seq > msg.seq_ack) break;
+      link.rtts.push([now, now - t]);
+      link.sent.delete(seq);
+    }
+    link.acked = msg.seq_ack;
+  }
+  // the rate the server receives: seq_ack's advance per second of the server's clock
+  if (msg.seq_ack !== null) link.arrivals.push([msg.server_t, msg.seq_ack]);
+  while (link.arrivals.length > 2 && msg.server_t - link.arrivals[0][0] > 1.0) link.arrivals.shift();
+  while (link.rtts.length && now - link.rtts[0][0] > 1000) link.rtts.shift();
+  if (msg.estop) link.estopWanted = null;
+  link.latest = msg;
+  flushState(now);
+}
+
+function linkStats() {
+  const r = link.rtts.map((x) => x[1]).sort((a, b) => a - b);
+  const a = link.arrivals;
+  const span = a.length > 1 ? a.at(-1)[0] - a[0][0] : 0;
+  return {
+    rtt_ms: r.length ? r[Math.floor(r.length / 2)] : null,
+    rtt_max_ms: r.length ? r.at(-1) : null,
+    recv_hz: span > 0.2 ? (a.at(-1)[1] - a[0][1]) / span : link.role === "operator" ? 0 : null,
+    sent_hz: link.sends.length, // in the last second
+    send_gap_ms: link.sends.length > 1 ? Math.max(...link.sends.slice(1).map((t, i) => t - link.sends[i])) : null,
+  };
+}
+
+function flushState(now) {
+  if (!link.latest || !link.pageReady || now - link.postedAt < STATE_MS) return;
+  post({ type: "state", msg: link.latest, link: linkStats() });
+  link.latest = null; link.pageReady = false; link.postedAt = now;
+}
+
+function send(obj) {
+  if (link.ws && link.ws.readyState === WebSocket.OPEN) { link.ws.send(JSON.stringify(obj)); return true; }
+  return false;
+}
+
+function sendCommand() {
+  if (!link.connected || link.role !== "operator" || !link.input) return;
+  const now = performance.now();
+  const { device, mode, vector, buttons } = link.input;
+  const v = now - link.pageAt > STALE_PAGE_MS ? [0, 0, 0] : vector;
+  const seq = ++link.seq;
+  if (!send({ type: "command", seq, t: now, device, mode, vector: v, buttons })) return;
+  link.sent.set(seq, now);
+  link.sends.push(now); // the worker's own send clock, for the Link card's "sent" figure
+  while (now - link.sends[0] > 1000) link.sends.shift();
+  if (link.sent.size > 500) link.sent.delete(link.sent.keys().next().value); // never acked
+}
+
+// the send clock: absolute deadlines, no burst to catch up after a stall
+let next = performance.now();
+function clock() {
+  const now = performance.now();
+  sendCommand();
+  if (link.latest) flushState(now);
+  next += PERIOD_MS;
+  if (next < now) next = now + PERIOD_MS;
+  setTimeout(clock, next - now);
+}
+
+async function estop(reason) {
+  const frame = { type: "estop", ...(reason ? { reason } : {}) };
+  if (link.role === "operator" && send(frame)) {
+    post({ type: "estop", via: "ws", ok: true });
+    const asked = performance.now();
+    link.estopWanted = asked;
+    setTimeout(() => { if (link.estopWanted === asked) restStop(reason); }, ESTOP_CONFIRM_MS);
+    return;
+  }
+  await restStop(reason);
+}
+
+async function restStop(reason) {
+  try {
+    const r = await fetch(`${link.origin}/api/estop`, {
+      method: "POST",
+      headers: { "Content-Type": "application/json", Authorization: `Bearer ${link.token}` },
+      body: JSON.stringify(reason ? { reason } : {}),
+    });
+    let detail = "";
+    if (!r.ok) { try { detail = (await r.json()).detail; } catch { detail = r.statusText; } }
+    post({ type: "estop", via: "rest", ok: r.ok, detail });
+  } catch (e) {
+    post({ type: "estop", via: "rest", ok: false, detail: String(e) });
+  }
+}
+
+self.onmessage = (ev) => {
+  const m = ev.data;
+  link.pageAt = performance.now();
+  switch (m.type) {
+    case "open":
+      link.url = m.url; link.origin = m.origin; link.token = m.token;
+      connect("operator"); clock();
+      break;
+    case "input":
+      link.input = m;
+      if (m.now) sendCommand(); // a change goes at once; the clock keeps the steady rate
+      break;
+    case "send": send(m.frame); break;
+    case "estop": estop(m.reason); break;
+    case "takeover": {
+      link.takeover = true;
+      const old = link.ws; link.ws = null; old?.close(); connect("operator");
+      break;
+    }
+    case "ready": link.pageReady = true; flushState(performance.now()); break;
+  }
+};

@@ -1,0 +1,140 @@
+"""The operator's link in Debian's Chromium, checked on the server: commands do not depend on the
+page's main thread (they run in link.worker.js), and a click in the 3D view does not take the
+keyboard away from the operator. No timed assertions: counts and orders only."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import pytest
+from playwright.sync_api import Browser, Page
+
+if TYPE_CHECKING:
+    from conftest import LiveServer
+
+pytestmark = pytest.mark.browser
+
+BLOCK_S = 3.0  # the page's main thread is held this long
+BLOCK_WATCHDOG_MS = 1500  # half of it: a pump on the main thread fires it, the worker does not
+
+
+class Recorder:
+    """What the server saw: every command's arrival (wall clock, seq, vector), every tick's tip
+    and every event, from hooks on the live runtime (a wrapped ``submit``, a sample sink and an
+    event sink)."""
+
+    def __init__(self, server: LiveServer) -> None:
+        rt = server.runtime
+        self.lock = threading.Lock()
+        self.arrivals: list[tuple[float, int, tuple[float, ...]]] = []
+        self.tips: list[tuple[float, float]] = []  # (wall clock, tip x)
+        self.events: list[tuple[float, str, dict[str, object]]] = []
+        submit = rt.submit
+
+        def recorded_submit(msg: Any) -> None:
+            with self.lock:
+                self.arrivals.append((time.time(), msg.seq, tuple(msg.vector)))
+            submit(msg)
+
+        rt.submit = recorded_submit  # type: ignore[method-assign]
+        rt.sample_sinks.append(lambda s: self.tips.append((time.time(), s.tip[0])))
+        rt.event_sinks.append(lambda kind, data: self.events.append((time.time(), kind, data)))
+
+    def watchdog_on(self, since: float, until: float = float("inf")) -> list[float]:
+        return [t for t, k, d in self.events if k == "watchdog" and d["on"] and since <= t <= until]
+
+    def pushing(self, since: float, until: float) -> list[float]:
+        """Arrival times of commands with a nonzero vector in [since, until]."""
+        with self.lock:
+            return [t for t, _, v in self.arrivals if since <= t <= until and any(v)]
+
+    def tip_x(self, since: float, until: float) -> list[float]:
+        return [x for t, x in list(self.tips) if since <= t <= until]
+
+
+def _open(browser: Browser, server: LiveServer, token: str) -> tuple[Page, list[str]]:
+    page = browser.new_page(viewport={"width": 1400, "height": 860})
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(f"{server.url}/?token={token}")
+    page.wait_for_function("window.sgm && window.sgm.connected && window.sgm.role === 'operator'")
+    page.wait_for_function("window.sgm.state && window.sgm.state.watchdog === false")
+    return page, errors
+
+
+def _wait(cond: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
+    """Wait for a server-side condition (a bound on the wait, not on the system's timing)."""
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def test_commands_keep_coming_while_the_page_main_thread_is_blocked(
+    browser: Browser, live_server_factory: Callable[..., LiveServer], free_port: Callable[[], int]
+) -> None:
+    """A held key keeps driving while a 3 s busy loop holds the page's main thread (with the
+    3D view shown): the worker's clock goes on sending, the tip goes on moving, and the
+    watchdog never fires. A pump on that thread (the console's former setInterval) sends
+    nothing for those 3 s, so the watchdog fires. The window is 1.5 s here, not 250 ms, so
+    that only the page can fire it: a shared 2-core machine stalls a process for a few hundred
+    ms now and then, and that is not what this test is about."""
+    server = live_server_factory(viser_port=free_port(), watchdog_ms=BLOCK_WATCHDOG_MS)
+    rec = Recorder(server)
+    page, errors = _open(browser, server, server.operator_token)
+    page.keyboard.down("d")
+    t_down = time.time()
+    _wait(lambda: len(rec.pushing(t_down, time.time())) >= 5, "the held key's commands")
+    start, end = page.evaluate(
+        """(ms) => {
+            const t0 = Date.now();
+            while (Date.now() - t0 < ms) {}  // the page's main thread does nothing else
+            return [t0, Date.now()];
+        }""",
+        BLOCK_S * 1000,
+    )
+    start, end = start / 1000, end / 1000
+    # the page's main thread did nothing else from start to end; read the server's record
+    mid = (start + end) / 2
+    first_half, second_half = rec.pushing(start, mid), rec.pushing(mid, end)
+    assert first_half and second_half, (len(first_half), len(second_half))
+    xs = rec.tip_x(start, end)
+    assert xs and xs[-1] > xs[0], "the tip did not move while the page was blocked"
+    assert not rec.watchdog_on(t_down), rec.events
+    page.keyboard.up("d")
+    assert not errors, errors
+
+
+def test_a_click_in_the_3d_view_does_not_take_the_keyboard(
+    browser: Browser, live_server_factory: Callable[..., LiveServer], free_port: Callable[[], int]
+) -> None:
+    """Click (and drag) in the view, then hold a key: the robot moves (seen on the server)."""
+    server = live_server_factory(viser_port=free_port())
+    rec = Recorder(server)
+    page, errors = _open(browser, server, server.operator_token)
+    frame = page.frame_locator("#viser")
+    frame.locator("canvas").first.wait_for()
+    box = page.locator("#viser").bounding_box()
+    assert box is not None
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.click(cx, cy)
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 60, cy + 20, steps=5)
+    page.mouse.up()
+    t0 = time.time()
+    page.keyboard.down("d")
+    _wait(lambda: len(rec.pushing(t0, time.time())) >= 5, "commands from the held key")
+    x0 = server.runtime.snapshot()["desired"][0]  # type: ignore[index]
+    _wait(
+        lambda: server.runtime.snapshot()["desired"][0] > x0 + 0.005,  # type: ignore[index]
+        "the desired point to move with the held key",
+    )
+    page.keyboard.up("d")
+    assert page.evaluate("document.hasFocus()")
+    assert page.locator("#focus-banner").is_hidden()
+    assert not errors, errors
