@@ -7,7 +7,7 @@ HOST    ?= 127.0.0.1
 PORT    ?= 8000
 # test workers: most of the suite waits on real-time servers and browsers, so more workers than
 # cores pays; one worker per test file keeps module fixtures (a compiled build, 120 trials) single
-JOBS    ?= 3
+JOBS    ?= 4
 
 .PHONY: run test lint typecheck pytest bench accel system-deps clean help
 
@@ -21,7 +21,6 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
@@ -45,7 +44,10 @@ typecheck: $(STAMP)
 pytest: $(STAMP) system-deps
 	$(BIN)/pytest -q -n $(JOBS) --dist loadfile
 
-test: lint typecheck pytest
+# lint and types beside the suite: the suite spends much of its time waiting on real-time
+# servers and browsers, so the three together take about as long as the suite alone
+test: $(STAMP) system-deps
+	@$(MAKE) --no-print-directory -j3 lint typecheck pytest
 
 accel: $(STAMP)
 	$(BIN)/sgm accel build
