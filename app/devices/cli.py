@@ -50,6 +50,10 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     c.add_argument("--base-T-mocap", metavar="JSON", help="tracker-to-base transform file")
     c.add_argument("--mocap-scale", type=float, default=1.0, help="tracker unit in m")
     c.add_argument("--seconds", type=float, default=2.0)
+    c.add_argument("--tip-stale-ms", type=float, default=50.0, help="tip older than this: fault")
+    c.add_argument(
+        "--telemetry-stale-ms", type=float, default=100.0, help="telemetry older: fault"
+    )
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.set_defaults(func=_check)
 
@@ -99,6 +103,8 @@ def _check(args: argparse.Namespace) -> int:
             mocap_udp=args.mocap_udp,
             base_T_mocap_file=args.base_T_mocap,
             mocap_scale=args.mocap_scale,
+            tip_stale_s=args.tip_stale_ms / 1000.0,
+            telemetry_stale_s=args.telemetry_stale_ms / 1000.0,
         )
     except (HardwareError, MocapError) as exc:
         raise _error(str(exc)) from None

@@ -46,9 +46,11 @@ def test_check_against_the_fake_mcu_process(
     fake_mcu: tuple[str, str], capsys: pytest.CaptureFixture[str]
 ) -> None:
     path, mocap = fake_mcu
-    code = main(
-        ["hardware", "check", "--serial", path, "--mocap-udp", mocap, "--seconds", "0.5", "--json"]
-    )
+    # staleness limits far above any stall of a busy test machine: this checks the check's
+    # steps, not the machine's timing (the defaults, 50 and 100 ms, are for a real robot)
+    limits = ["--tip-stale-ms", "5000", "--telemetry-stale-ms", "5000"]
+    args = ["hardware", "check", "--serial", path, "--mocap-udp", mocap, "--seconds", "0.5"]
+    code = main([*args, "--json", *limits])
     out = json.loads(capsys.readouterr().out)
     assert code == (0 if out["unhealthy_steps"] == 0 else 1), out  # 1: a stall on a busy host
     assert out["fault"] is None and out["bad_lines"] == 0
