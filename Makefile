@@ -5,9 +5,9 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 HOST    ?= 127.0.0.1
 PORT    ?= 8000
-# test workers: most of the suite waits on real-time servers and browsers, so more workers than
-# cores pays; one worker per test file keeps module fixtures (a compiled build, 120 trials) single
-JOBS    ?= 4
+# test workers: part of the suite waits on real-time servers and browsers, so 3 on 2 cores (4 were
+# no faster here); one worker per test file keeps module fixtures (a compiled build, 120 trials) single
+JOBS    ?= 3
 
 .PHONY: run test lint typecheck pytest bench accel system-deps clean help
 
@@ -21,7 +21,7 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q --no-compile -e '.[test]'
+	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
 # System packages the tests need: Debian's Chromium (Playwright drives it) and PostgreSQL.
@@ -44,10 +44,7 @@ typecheck: $(STAMP)
 pytest: $(STAMP) system-deps
 	$(BIN)/pytest -q -n $(JOBS) --dist loadfile --durations=15
 
-# lint and types beside the suite: the suite spends much of its time waiting on real-time
-# servers and browsers, so the three together take about as long as the suite alone
-test: $(STAMP) system-deps
-	@$(MAKE) --no-print-directory -j3 lint typecheck pytest
+test: lint typecheck pytest
 
 accel: $(STAMP)
 	$(BIN)/sgm accel build

@@ -51,9 +51,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     c.add_argument("--mocap-scale", type=float, default=1.0, help="tracker unit in m")
     c.add_argument("--seconds", type=float, default=2.0)
     c.add_argument("--tip-stale-ms", type=float, default=50.0, help="tip older than this: fault")
-    c.add_argument(
-        "--telemetry-stale-ms", type=float, default=100.0, help="telemetry older: fault"
-    )
+    c.add_argument("--telemetry-stale-ms", type=float, default=100.0, help="telemetry older: fault")
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.set_defaults(func=_check)
 
