@@ -124,7 +124,8 @@ def test_a_click_in_the_3d_view_does_not_take_the_keyboard(
     page.mouse.click(cx, cy)
     page.mouse.move(cx, cy)
     page.mouse.down()
-    page.mouse.move(cx + 60, cy + 20, steps=5)
+    # one step: each move of a drag re-renders the view, seconds apiece in software GL
+    page.mouse.move(cx + 60, cy + 20)
     page.mouse.up()
     t0 = time.time()
     page.keyboard.down("d")
