@@ -10,12 +10,13 @@ import argparse
 import importlib
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, ParadigmError, blended, preset
-from app.core.cliargs import CliError, add_param_argument
+from app.core.cliargs import CliError, add_param_argument, output_file
 
 # modules that add their own subcommands with ``add_parser(subparsers)``
 _PLUGINS = ("app.api.cli", "app.vision.cli", "app.study.cli", "app.devices.cli", "app.accel")
@@ -43,13 +44,20 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     p = sub.add_parser("simulate", help="run one headless two-item trial with a simulated operator")
     p.add_argument("--paradigm", default=None, help=f"one of: {', '.join(SLUGS)}")
     p.add_argument("--alpha", type=_floats, help="blended: per-axis autonomy X,Y,Z in [0, 1]")
-    p.add_argument("--guidance", default="none", help=f"with --alpha: {', '.join(GUIDANCE_MODES)}")
+    p.add_argument(
+        "--guidance", default=None, help=f"with --alpha only: {', '.join(GUIDANCE_MODES)} (none)"
+    )
     p.add_argument("--operator", default="expert", choices=("expert", "naive"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=_positive, default=100.0, help="control rate, Hz")
     p.add_argument("--max-time", type=_positive, default=300.0, help="give up after S seconds")
     p.add_argument("--scene", help="scene file (JSON); default: the paper's layout")
-    p.add_argument("--samples", metavar="CSV", help="write the recorded samples to this CSV file")
+    p.add_argument(
+        "--samples",
+        metavar="CSV",
+        type=output_file,
+        help="write the recorded samples to this CSV file (its folder must exist)",
+    )
     add_param_argument(p)
     p.add_argument("--list-params", action="store_true", help="list every parameter and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -65,14 +73,26 @@ def _simulate(args: argparse.Namespace) -> int:
     from app.study.trial import run_trial
 
     if args.list_params:
+        others = [
+            name
+            for name in ("paradigm", "alpha", "guidance", "samples", "scene", "json")
+            if getattr(args, name) not in (None, False)
+        ] + (["param"] if args.param else [])
+        if others:  # they would be ignored
+            raise CliError(f"--list-params lists and exits: drop --{', --'.join(others)}")
         for path, default in parameter_paths().items():
             print(f"{path:<40} {default}")
         return 0
     try:
+        if args.guidance is not None and args.alpha is None:
+            raise CliError(
+                "--guidance goes with --alpha (a preset --paradigm has its own guidance: "
+                "e.g. --paradigm fixed-assistance, or --alpha 0,0,0 --guidance fixed)"
+            )
         if args.alpha is not None:
             if args.paradigm is not None:
                 raise CliError("give either --paradigm or --alpha, not both")
-            paradigm = blended(args.alpha, args.guidance)
+            paradigm = blended(args.alpha, args.guidance or "none")
         else:
             paradigm = preset(args.paradigm or "full-teleoperation")
         scene = load_scene(args.scene) if args.scene else None
@@ -95,8 +115,11 @@ def _simulate(args: argparse.Namespace) -> int:
         sim=sim,
     )
     if args.samples:
-        with open(args.samples, "w") as fh:
-            fh.write(to_csv(result.samples, len(config.scene.items)))
+        try:
+            with open(args.samples, "w") as fh:
+                fh.write(to_csv(result.samples, len(config.scene.items)))
+        except OSError as exc:  # checked before the trial; the folder may have gone since
+            raise CliError(f"cannot write {args.samples}: {exc.strerror or exc}") from None
     summary = result.summary()
     if args.json:
         print(json.dumps(summary))
@@ -139,12 +162,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         code: int = args.func(args)
+        sys.stdout.flush()  # inside the try: a closed pipe shows here, not at exit
     except CliError as exc:
         print(f"sgm {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"sgm {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader left (``sgm simulate --list-params | head``): nothing more to say to it;
+        # stdout goes to /dev/null so that the interpreter's own flush at exit is quiet too
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for a program the pipe ended
     return code
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -68,6 +69,13 @@ def test_blended_run() -> None:
         (["--paradigm", "asme", "--alpha", "0,0,1"], "not both"),
         (["--param", "aan.kmax=3"], "unknown parameter path 'aan.kmax'"),
         (["--param", "aan.k_max"], "PATH=VALUE"),
+        (["--param", "aan.k_max=abc"], "aan.k_max: expected float, got 'abc'"),
+        (["--param", "rate_hz=fast"], "rate_hz: expected float"),
+        # refused before the trial runs, not after it
+        (["--samples", "/missing/dir/x.csv"], "no folder /missing/dir"),
+        (["--guidance", "fixed"], "--guidance goes with --alpha"),
+        (["--paradigm", "asme", "--guidance", "fixed"], "--guidance goes with --alpha"),
+        (["--list-params", "--json"], "drop --json"),
     ],
 )
 def test_bad_input_gets_one_line_and_nonzero_exit(args: list[str], needle: str) -> None:
@@ -85,3 +93,34 @@ def test_parameters_can_be_overridden() -> None:
     assert stiffer["assistance_mean_n"] > default["assistance_mean_n"]
     listed = sgm("simulate", "--list-params")
     assert "aan.k_max" in listed.stdout and "sim.tracker.noise_m" in listed.stdout
+
+
+def test_list_params_into_a_pipe_nobody_reads() -> None:
+    """``sgm simulate --list-params | head``: the reader has left (here before the first
+    write, so the broken pipe is certain): exit 141 as a shell tool would, no traceback."""
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        r = subprocess.run(
+            [sys.executable, "-m", "app.cli", "simulate", "--list-params"],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        os.close(write)
+    assert r.returncode == 141 and r.stderr == "", r.stderr
+
+
+def test_study_output_folder_is_checked_before_the_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from app.cli import main
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    code = main(["study", "tune", "--out", str(blocker / "out"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("sgm study: error: cannot create the output folder")
+    assert len(err.strip().splitlines()) == 1

@@ -4,6 +4,8 @@ stderr, exit code 2) and the ``--param PATH=VALUE`` option."""
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path
 
 
 class CliError(Exception):
@@ -40,3 +42,28 @@ def add_param_argument(p: argparse.ArgumentParser) -> None:
         help="override a control or simulator parameter, e.g. aan.k_max=60 or "
         "sim.tracker.noise_m=0.001 (repeat; sgm simulate --list-params lists them)",
     )
+
+
+def output_file(text: str) -> str:
+    """An argparse type for a file to write: its folder must exist and be writable, so a typo
+    is refused at once rather than after the work that was to fill it."""
+    path = Path(text)
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file")
+    if not folder.is_dir():
+        raise argparse.ArgumentTypeError(f"cannot write {text}: no folder {folder}")
+    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise argparse.ArgumentTypeError(f"cannot write {text}: permission denied")
+    return text
+
+
+def output_dir(path: Path) -> None:
+    """Create an output folder (and its parents) before the work starts; CliError if it
+    cannot be created or written."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"cannot create the output folder {path}: {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK):
+        raise CliError(f"cannot write into the output folder {path}: permission denied")

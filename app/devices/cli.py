@@ -33,11 +33,11 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     cmds = p.add_subparsers(dest="hardware_command", required=True, metavar="COMMAND")
 
     f = cmds.add_parser("fake-mcu", help="simulate the microcontroller on a pty (prints its path)")
-    f.add_argument("--mocap-udp", default="127.0.0.1:9870", help="send tip datagrams here")
+    f.add_argument("--mocap-udp", default=None, help="send tip datagrams here (127.0.0.1:9870)")
     f.add_argument("--no-mocap", action="store_true", help="do not send tip datagrams")
     f.add_argument("--base-T-mocap", metavar="JSON", help="tracker frame (default: the base)")
-    f.add_argument("--mocap-scale", type=float, default=1.0, help="tracker unit in m")
-    f.add_argument("--mocap-noise", type=float, default=0.0005, help="tip noise, m")
+    f.add_argument("--mocap-scale", type=float, default=None, help="tracker unit in m (1)")
+    f.add_argument("--mocap-noise", type=float, default=None, help="tip noise, m (0.0005)")
     f.add_argument("--telemetry-hz", type=float, default=100.0)
     f.add_argument("--scene", help="scene file (JSON): start pose and table height")
     f.add_argument("--seconds", type=float, default=math.inf, help="stop after S seconds")
@@ -61,17 +61,23 @@ def _fake_mcu(args: argparse.Namespace) -> int:
     from app.devices.fake_mcu import FakeMcu
     from app.devices.mocap import MocapError, load_transform, parse_address
 
+    mocap = {"--mocap-udp": args.mocap_udp, "--base-T-mocap": args.base_T_mocap}
+    mocap |= {"--mocap-scale": args.mocap_scale, "--mocap-noise": args.mocap_noise}
+    ignored = [name for name, value in mocap.items() if value is not None]
+    if args.no_mocap and ignored:
+        raise _error(f"--no-mocap sends no tip datagrams: drop {', '.join(ignored)}")
+    address = args.mocap_udp or "127.0.0.1:9870"
     try:
         scene = load_scene(args.scene) if args.scene else None
         transform = load_transform(args.base_T_mocap) if args.base_T_mocap else None
-        target = None if args.no_mocap else parse_address(args.mocap_udp)
+        target = None if args.no_mocap else parse_address(address)
         mcu = FakeMcu(
             scene=scene,
             telemetry_hz=args.telemetry_hz,
             mocap_to=target,
-            mocap_noise_m=args.mocap_noise,
+            mocap_noise_m=0.0005 if args.mocap_noise is None else args.mocap_noise,
             base_T_mocap=transform,
-            scale=args.mocap_scale,
+            scale=1.0 if args.mocap_scale is None else args.mocap_scale,
         )
     except (MocapError, ValueError, OSError) as exc:
         raise _error(str(exc).splitlines()[0]) from None
@@ -80,7 +86,7 @@ def _fake_mcu(args: argparse.Namespace) -> int:
         where = "no mocap" if target is None else f"tip datagrams to udp {target[0]}:{target[1]}"
         print(
             f"fake microcontroller on {mcu.port} ({where}); try: sgm serve --robot hardware "
-            f"--serial {mcu.port} --mocap-udp {args.mocap_udp}",
+            f"--serial {mcu.port} --mocap-udp {address}",
             file=sys.stderr,
             flush=True,
         )

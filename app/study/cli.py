@@ -89,7 +89,7 @@ def _run_file(args: argparse.Namespace) -> int:
 
 
 def _execute(args: argparse.Namespace, make: Any) -> int:
-    from app.core.cliargs import CliError
+    from app.core.cliargs import CliError, output_dir
     from app.study import engine, reports
 
     try:
@@ -99,6 +99,7 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
     except StudyError as exc:
         raise CliError(str(exc)) from None
     out = Path(args.out) if args.out else reports.default_dir() / spec.name
+    output_dir(out)  # before the runs, not after them
     cache = out / "cache.jsonl"
     if args.fresh:
         cache.unlink(missing_ok=True)

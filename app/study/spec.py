@@ -80,6 +80,10 @@ def apply(
     for path, value in overrides.items():
         if path not in valid:
             raise StudyError(unknown_path(path, valid))
+        try:  # "aan.k_max=abc" is refused here, not as a TypeError deep inside a trial
+            value = _check_value(path, value, valid[path])
+        except ValueError as exc:
+            raise StudyError(str(exc)) from None
         if path in RUN_FIELDS:
             run[path] = value
         elif path.startswith("sim."):

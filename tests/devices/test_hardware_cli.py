@@ -77,3 +77,11 @@ def test_fake_mcu_rejects_a_bad_transform_file(
     code = main(["hardware", "fake-mcu", "--base-T-mocap", str(f), "--seconds", "0"])
     assert code == 2
     assert "must be 4x4" in capsys.readouterr().err
+
+
+def test_fake_mcu_refuses_mocap_options_it_would_ignore(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    code = main(["hardware", "fake-mcu", "--no-mocap", "--mocap-udp", "127.0.0.1:1"])
+    assert code == 2
+    assert "--no-mocap sends no tip datagrams: drop --mocap-udp" in capsys.readouterr().err
