@@ -59,12 +59,19 @@ def _unauthorized(message: str) -> HTTPException:
 
 
 def require_experimenter(settings: SettingsDep, credentials: Credentials) -> Role:
+    """401 without a valid token (who are you?); 403 for the operator's (known, not allowed)."""
     if credentials is None:
         raise _unauthorized(
             "send 'Authorization: Bearer <experimenter token>' (printed by sgm serve at start-up)"
         )
-    if role_for(credentials.credentials, settings) != "experimenter":
+    role = role_for(credentials.credentials, settings)
+    if role is None:
         raise _unauthorized("wrong token: this needs the experimenter token")
+    if role != "experimenter":
+        raise HTTPException(
+            status_code=status.HTTP_403_FORBIDDEN,
+            detail=f"the {role} token may not do this: it needs the experimenter token",
+        )
     return "experimenter"
 
 

@@ -39,7 +39,8 @@ def test_writes_need_the_experimenter_token(live_server) -> None:
     assert r.status_code == 401
     assert "experimenter" in r.json()["detail"]
     op = {"Authorization": f"Bearer {live_server.operator_token}"}
-    assert httpx.put(url, json={"paradigm": "msae"}, headers=op).status_code == 401
+    r = httpx.put(url, json={"paradigm": "msae"}, headers=op)  # known, but not allowed
+    assert r.status_code == 403 and "experimenter token" in r.json()["detail"]
     r = httpx.put(url, json={"paradigm": "msae"}, headers=live_server.experimenter_headers)
     assert r.status_code == 200
     assert r.json()["name"] == "msae"
@@ -81,6 +82,15 @@ def test_scene_get_put_and_reset(live_server) -> None:
     )
     assert r.status_code == 200
     assert live_server.runtime.paradigm.name == "asme"
+    # no body at all: a reset that keeps the paradigm
+    r = httpx.post(f"{live_server.url}/api/reset", headers=live_server.experimenter_headers)
+    assert r.status_code == 200, r.text
+    assert live_server.runtime.paradigm.name == "asme"
+    for bad in ({"guidance": "fixed"}, {"paradigm": "asme", "alpha": [0, 0, 1]}):
+        r = httpx.post(
+            f"{live_server.url}/api/reset", json=bad, headers=live_server.experimenter_headers
+        )
+        assert r.status_code == 400, bad
 
 
 def test_console_is_served(live_server) -> None:

@@ -75,7 +75,7 @@ def test_writes_need_the_experimenter_token(live_server: LiveServer) -> None:
     with _client(live_server, live_server.operator_token) as op:
         assert (
             op.post("/api/participants", json={"code": "P9", "expertise": "expert"}).status_code
-            == 401
+            == 403  # a known token without the role
         )
         assert httpx.get(f"{live_server.url}/api/participants").status_code == 401
         # the instruments are public: the participant page builds its form from them

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException
+from typing import Annotated
+
+from fastapi import APIRouter, Body, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.api.deps import ExperimenterDep, RuntimeDep
@@ -14,12 +16,16 @@ router = APIRouter(prefix="/api", tags=["scene"])
 
 
 class ResetRequest(BaseModel):
+    """Every field optional, and so is the body: ``POST /api/reset`` alone keeps the paradigm."""
+
     model_config = ConfigDict(extra="forbid")
 
     paradigm: str | None = Field(default=None, description="a slug; default: the current one")
-    alpha: Vec3 | None = None
-    guidance: str = "none"
-    seed: int | None = None
+    alpha: Vec3 | None = Field(default=None, description="per-axis autonomy instead of a slug")
+    guidance: str | None = Field(
+        default=None, description="with alpha: none | assist-as-needed | fixed (default none)"
+    )
+    seed: int | None = Field(default=None, description="simulator seed; default: unseeded")
 
 
 @router.get("/scene")
@@ -35,11 +41,21 @@ def put_scene(scene: Scene, runtime: RuntimeDep, _: ExperimenterDep) -> Scene:
 
 
 @router.post("/reset")
-def reset(body: ResetRequest, runtime: RuntimeDep, _: ExperimenterDep) -> dict[str, object]:
-    """Start over: robot, cubes, controller and the operator's buttons."""
+def reset(
+    runtime: RuntimeDep,
+    _: ExperimenterDep,
+    body: Annotated[ResetRequest | None, Body()] = None,
+) -> dict[str, object]:
+    """Start over: robot, cubes, controller and the operator's buttons. No body (or ``{}``)
+    keeps the current paradigm."""
+    body = body or ResetRequest()
     try:
+        if body.paradigm is not None and body.alpha is not None:
+            raise ParadigmError("give either paradigm or alpha, not both")
+        if body.guidance is not None and body.alpha is None:
+            raise ParadigmError("guidance goes with alpha (a preset has its own guidance)")
         if body.alpha is not None:
-            par = blended(list(body.alpha), body.guidance)
+            par = blended(list(body.alpha), body.guidance or "none")
         else:
             par = preset(body.paradigm) if body.paradigm else runtime.paradigm
     except ParadigmError as exc:
