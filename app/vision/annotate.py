@@ -18,13 +18,15 @@ U8 = NDArray[np.uint8]
 
 _STATUS_BGR = {"used": (60, 200, 60), "outlier": (0, 160, 255), "seen": (60, 200, 60)}
 _REJECTED_BGR = (40, 40, 230)
+_UNCERTAIN_BGR = (0, 200, 255)  # amber: located, but not to the target
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
 def annotate(image: bytes | U8, result: ScanResult, *, camera: int = 0) -> bytes:
     """PNG bytes of camera ``camera``'s image with the board axes, each blob's outline
     (green used, orange outlier, red rejected), the model silhouette at the camera's own
-    estimate (thin white) and the fused positions (crosses with their xy in mm)."""
+    estimate (thin white) and the fused positions (crosses with their xy and uncertainty in
+    mm; amber and marked when the position is uncertain)."""
     report = result.cameras[camera]
     img = decode_image(image, name=report.name).copy()
     cf, cal = report.camera, report.calibration
@@ -46,12 +48,18 @@ def annotate(image: bytes | U8, result: ScanResult, *, camera: int = 0) -> bytes
         if not np.all(np.isfinite(uv)):
             continue
         u, v = (round(float(c)) for c in uv)
-        cv2.drawMarker(img, (u, v), (255, 0, 255), cv2.MARKER_CROSS, 14, 2, cv2.LINE_AA)
+        doubt = name in result.uncertain
+        color = _UNCERTAIN_BGR if doubt else (255, 0, 255)
+        cv2.drawMarker(img, (u, v), color, cv2.MARKER_CROSS, 14, 2, cv2.LINE_AA)
         x, y = (1000 * fused.position[:2]).round(1)
-        _label(img, f"{name} ({x:+.1f}, {y:+.1f}) mm", (u + 10, v + 18), (255, 0, 255))
+        pm = 1000 * fused.xy_uncertainty_m
+        text = f"{name} ({x:+.1f}, {y:+.1f}) +/-{pm:.1f} mm" + (" UNCERTAIN" if doubt else "")
+        _label(img, text, (u + 10, v + 18), color)
     header = f"{report.name}  reprojection {report.reprojection_error_px:.3f} px"
     if result.missing:
         header += "  missing: " + ", ".join(result.missing)
+    if result.uncertain:
+        header += "  uncertain: " + ", ".join(result.uncertain)
     _label(img, header, (10, 26), (255, 255, 255))
     ok, buf = cv2.imencode(".png", img)
     if not ok:  # pragma: no cover

@@ -108,8 +108,9 @@ class ObjectSpec(BaseModel):
     ``height_m`` is the height of the detected (top) face above the table: the cube edge
     for a cube, 0 for a flat target. ``footprint_m`` (cube edge, disc diameter) is only used
     to correct the small perspective bias of the blob centroid; it defaults to ``height_m``
-    for boxes. OpenCV hue runs 0..179; ``hsv_low[0] > hsv_high[0]`` means a range that wraps
-    through 0 (red).
+    for boxes. OpenCV hue runs 0..179 on a circle (179 is next to 0): ``hsv_low[0] >
+    hsv_high[0]`` means a range that wraps through 0 (red), and a range that touches hue 0 or
+    179 is taken across the wrap too (see :func:`resolve_hue_ranges`).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -245,3 +246,68 @@ def hsv_ranges_for_colors(
                 lo_tol = min(lo_tol, (-d - 1) // 2)
         out[name] = (((h - lo_tol) % 180, min_sat, min_val), ((h + hi_tol) % 180, 255, 255))
     return out
+
+
+HUE_BINS = 180  # OpenCV's 8-bit hue: 0..179, degrees / 2
+
+
+def _hue_set(low: int, high: int) -> set[int]:
+    """The hues a range covers; low > high wraps through 0."""
+    if low <= high:
+        return set(range(low, high + 1))
+    return set(range(low, HUE_BINS)) | set(range(0, high + 1))
+
+
+def resolve_hue_ranges(camera: CameraFile) -> tuple[CameraFile, tuple[str, ...]]:
+    """The camera file with every hue range that touches the wrap taken across it, and a
+    note per object whose range was ambiguous.
+
+    Why: hue is an angle, so red lies on both sides of 0. A range written ``[0, 8]`` or
+    ``[172, 179]`` sees only half of a red object once noise scatters its hue over 178..2,
+    and the half-blob it finds is in the wrong place. A range that touches hue 0 (or 179) and
+    does not already wrap (``low > high``) is extended past the wrap by its own width
+    (``[0, 8]`` becomes ``[171, 8]``, ``[172, 179]`` becomes ``[172, 7]``), but never into
+    another object's hue range in the same file. The full circle ``[0, 179]`` is left alone.
+    To keep a range on one side of the wrap, start it at 1 (or end it at 178).
+    """
+    notes: list[str] = []
+    objects = dict(camera.objects)
+    for name, spec in camera.objects.items():
+        lo, hi = spec.hsv_low[0], spec.hsv_high[0]
+        if lo > hi or (lo == 0 and hi == HUE_BINS - 1) or (lo != 0 and hi != HUE_BINS - 1):
+            continue
+        taken = set().union(
+            *(_hue_set(o.hsv_low[0], o.hsv_high[0]) for k, o in camera.objects.items() if k != name)
+        )
+        width = hi - lo + 1
+        # the hues past the wrap, nearest first: 179, 178, ... below 0; 0, 1, ... above 179
+        ext = [HUE_BINS - 1 - k for k in range(width)] if lo == 0 else list(range(width))
+        kept = 0
+        for h in ext:
+            if h in taken:
+                break
+            kept += 1
+        side = "0" if lo == 0 else "179"
+        if kept == 0:
+            notes.append(
+                f"{name}: hue range {lo}..{hi} touches hue {side} but the hues across the wrap "
+                f"belong to another object, so it is not wrapped; a red object may be seen only "
+                f"in part"
+            )
+            continue
+        new_lo, new_hi = (HUE_BINS - kept, hi) if lo == 0 else (lo, kept - 1)
+        capped = " (stopped short of another object's hues)" if kept < width else ""
+        notes.append(
+            f"{name}: hue range {lo}..{hi} touches hue {side}, so it is taken across the wrap "
+            f"as {new_lo}..{new_hi}{capped}; write hsv_low[0] = {new_lo} and hsv_high[0] = "
+            f"{new_hi} to say so, or keep the range off {side} to stop it wrapping"
+        )
+        objects[name] = spec.model_copy(
+            update={
+                "hsv_low": (new_lo, spec.hsv_low[1], spec.hsv_low[2]),
+                "hsv_high": (new_hi, spec.hsv_high[1], spec.hsv_high[2]),
+            }
+        )
+    if not notes:
+        return camera, ()
+    return camera.model_copy(update={"objects": objects}), tuple(notes)

@@ -161,6 +161,8 @@ def _cmd_locate(args: argparse.Namespace) -> int:
             save_scene(apply_to_scene(base, result), args.write_scene)
         except (OSError, ValueError) as exc:
             return _fail(f"cannot write the scene: {str(exc).splitlines()[0]}")
+    for warning in result.warnings:
+        print(f"sgm vision: warning: {warning}", file=sys.stderr)
     if args.json:
         print(result.dumps())
     else:
@@ -170,21 +172,29 @@ def _cmd_locate(args: argparse.Namespace) -> int:
 
 def _print_table(data: dict[str, Any], out: TextIO) -> None:
     print(
-        f"{'object':<12}{'x [m]':>10}{'y [m]':>10}{'z [m]':>10}  "
+        f"{'object':<12}{'x [m]':>10}{'y [m]':>10}{'z [m]':>10}  {'± xy':>8}{'± z':>8}  "
         f"{'cameras':<8}{'spread':>9}  z from",
         file=out,
     )
-    for name, (x, y, z) in data["objects"].items():
+    located = {**data["objects"], **{k: v["position"] for k, v in data["uncertain"].items()}}
+    for name, (x, y, z) in located.items():
         d = data["details"][name]
         n_used = len(d["cameras_used"])
         n_all = n_used + len(d["cameras_dropped"])
         src = "depth" if d["z_from_depth"] else "height"
+        u = d["uncertainty_mm"]
+        uxy, uz = (f"{v:.1f} mm" if v is not None else "?" for v in (u["xy"], u["z"]))
+        flag = "  UNCERTAIN" if d["uncertain"] else ""
         print(
-            f"{name:<12}{x:>10.4f}{y:>10.4f}{z:>10.4f}  {f'{n_used}/{n_all}':<8}"
-            f"{d['spread_mm']:>6.2f} mm  {src}",
+            f"{name:<12}{x:>10.4f}{y:>10.4f}{z:>10.4f}  {uxy:>8}{uz:>8}  {f'{n_used}/{n_all}':<8}"
+            f"{d['spread_mm']:>6.2f} mm  {src}{flag}",
             file=out,
         )
+    for name, v in data["uncertain"].items():
+        print(f"uncertain: {name}: {v['reason']}", file=out)
     print(f"missing: {', '.join(data['missing']) or 'none'}", file=out)
+    for name, why in data["missing_reasons"].items():
+        print(f"  {name}: {why}", file=out)
     for cam in data["cameras"]:
         pos = ", ".join(f"{v:+.3f}" for v in cam["position_m"])
         print(

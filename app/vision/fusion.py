@@ -6,6 +6,12 @@ while an occluded or mis-segmented view is off by several millimetres in one dir
 the consensus is built around the view with the most others within ``gate_m`` (a lone
 outlier can never be it while two good views agree), and views beyond the gate of the
 consensus are dropped.
+
+The fused position's uncertainty is the largest of what the evidence allows: the views' own
+uncertainties (weighted like the positions, not shrunk by their number, because their errors
+need not be independent: a face in shadow is in shadow for every camera), how far the used
+views lie from the result, and, when as many views were dropped as kept, how far the nearest
+dropped one is (nothing then says which side is right).
 """
 
 from __future__ import annotations
@@ -32,6 +38,10 @@ class FusedPosition:
     dropped: tuple[int, ...]  # valid views gated out as outliers
     spread_m: float  # largest xy distance from a used view to the result
     z_from_depth: bool
+    xy_uncertainty_m: float = float("inf")  # from the evidence, see the module docstring
+    z_uncertainty_m: float = float("inf")
+    uncertainty_note: str = ""  # what sets the xy uncertainty, in words
+    uncertainty_camera: int | None = None  # the camera the note is about, if one
 
 
 def fuse(
@@ -46,18 +56,40 @@ def fuse(
     keep = _consensus(xy, w, gate_m)
     wk = w[keep]
     fused_xy = (xy[keep] * wk[:, None]).sum(axis=0) / wk.sum()
-    kept = [e for (_, e), k in zip(valid, keep, strict=True) if k]
-    depth = [e for e in kept if e.z_from_depth]
+    kept = [(i, e) for (i, e), k in zip(valid, keep, strict=True) if k]
+    depth = [(i, e) for i, e in kept if e.z_from_depth]
     zsrc = depth or kept
-    zw = np.array([e.weight for e in zsrc])
-    z = float(np.dot(zw, [e.position[2] for e in zsrc]) / zw.sum())
-    spread = float(np.max(np.linalg.norm(xy[keep] - fused_xy, axis=1)))
+    zw = np.array([e.weight for _, e in zsrc])
+    zs = np.array([e.position[2] for _, e in zsrc])
+    z = float(np.dot(zw, zs) / zw.sum())
+    dist = np.linalg.norm(xy - fused_xy, axis=1)
+    spread = float(np.max(dist[keep]))
+
+    views_u = float(np.dot(wk, [e.xy_uncertainty_m for _, e in kept]) / wk.sum())
+    worst = max(kept, key=lambda ie: ie[1].xy_uncertainty_m)
+    terms = {worst[1].uncertainty_note: views_u}
+    if len(kept) > 1:
+        terms[f"the used cameras lie up to {1000 * spread:.1f} mm apart from the result"] = spread
+    n_dropped = int((~keep).sum())
+    if n_dropped and n_dropped >= len(kept):
+        nearest = float(np.min(dist[~keep]))
+        terms[
+            f"{n_dropped} camera(s) disagree by {1000 * nearest:.1f} mm or more with the "
+            f"{len(kept)} used, and nothing tells which is right"
+        ] = nearest
+    note = max(terms, key=lambda k: terms[k])
+    z_views = float(np.dot(zw, [e.z_uncertainty_m for _, e in zsrc]) / zw.sum())
+    z_spread = float(np.max(np.abs(zs - z)))
     return FusedPosition(
         position=np.array([fused_xy[0], fused_xy[1], z]),
-        used=tuple(i for (i, _), k in zip(valid, keep, strict=True) if k),
+        used=tuple(i for i, _ in kept),
         dropped=tuple(i for (i, _), k in zip(valid, keep, strict=True) if not k),
         spread_m=spread,
         z_from_depth=bool(depth),
+        xy_uncertainty_m=terms[note],
+        z_uncertainty_m=max(z_views, z_spread),
+        uncertainty_note=note,
+        uncertainty_camera=worst[0] if note == worst[1].uncertainty_note else None,
     )
 
 

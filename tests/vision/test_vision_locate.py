@@ -87,9 +87,13 @@ def test_occlusion_patch_over_a_cube(
     kit.assert_accurate(result, scene, check_z=True, label="occluded")
     det = result.cameras[0].detections["item_1"]
     assert det.estimate is not None and det.estimate.area_ratio < 0.85, det
-    # Also on its own the occluded view stays usable, if less precise.
-    alone = kit.errors_mm(locate(kit.inputs(patched[:1])), scene)
-    assert alone["item_1"][0] < 10.0, alone
+    # On its own the occluded view cannot support the target: it is flagged, not presented.
+    alone = locate(kit.inputs(patched[:1]))
+    assert "item_1" not in alone.positions() and "item_1" in alone.uncertain
+    assert "cam_1: blob covers" in alone.uncertain["item_1"], alone.uncertain
+    fused = alone.objects["item_1"]
+    err = np.hypot(*(fused.position[:2] - kit.truth(scene)["item_1"][:2]))
+    assert kit.XY_TOL_M < err <= fused.xy_uncertainty_m, (err, fused)
 
 
 def test_object_not_seen_is_missing_and_the_rest_located(
