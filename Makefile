@@ -20,7 +20,11 @@ help:
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
+# uv fetches the wheels in parallel and byte-compiles them on both cores: one after the other here
+# (2026-12-16, empty caches) pip took 417 s, pip + uv 135 s. Plain pip if uv cannot be had.
 $(STAMP): pyproject.toml | $(BIN)/python
+	( $(BIN)/pip install -q uv && \
+	  $(BIN)/uv pip install -q --python $(BIN)/python --compile-bytecode -e '.[test]' ) || \
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 

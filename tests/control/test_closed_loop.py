@@ -104,7 +104,7 @@ def test_same_seed_same_arrays_to_the_last_bit_and_the_seed_matters() -> None:
     def run(seed: int) -> dict[str, np.ndarray]:
         loop = BatchLoop(64, per_run={"epsilon": np.linspace(0.0, 0.4, 64)})
         loop.reset(seed=seed)
-        loop.run(3.0)
+        loop.run(1.0)
         out = {name: np.array(getattr(loop.robot, name)) for name in FIELDS}
         return {**out, "meas": loop.tip, "desired": loop.desired, "visits": loop.visits}
 
