@@ -276,8 +276,10 @@ def resolve_hue_ranges(camera: CameraFile) -> tuple[CameraFile, tuple[str, ...]]
         lo, hi = spec.hsv_low[0], spec.hsv_high[0]
         if lo > hi or (lo == 0 and hi == HUE_BINS - 1) or (lo != 0 and hi != HUE_BINS - 1):
             continue
+        # other objects' hues, and the range's own (a range over half the circle would
+        # otherwise wrap round onto itself)
         taken = set().union(
-            *(_hue_set(o.hsv_low[0], o.hsv_high[0]) for k, o in camera.objects.items() if k != name)
+            *(_hue_set(o.hsv_low[0], o.hsv_high[0]) for o in camera.objects.values())
         )
         width = hi - lo + 1
         # the hues past the wrap, nearest first: 179, 178, ... below 0; 0, 1, ... above 179

@@ -13,7 +13,14 @@ from app.vision.positioning import CameraEstimate
 
 
 def _est(
-    x: float, y: float, *, w: float = 1.0, z: float = 0.67, depth: bool = False
+    x: float,
+    y: float,
+    *,
+    w: float = 1.0,
+    z: float = 0.67,
+    depth: bool = False,
+    u: float = 5e-4,
+    uz: float = 2e-4,
 ) -> CameraEstimate:
     return CameraEstimate(
         position=np.array([x, y, z]),
@@ -23,6 +30,9 @@ def _est(
         area_ratio=1.0,
         weight=w,
         silhouette_px=None,
+        xy_uncertainty_m=u,
+        z_uncertainty_m=uz,
+        uncertainty_note=f"view of ±{1000 * u:.1f} mm",
     )
 
 
@@ -91,3 +101,62 @@ def test_a_single_outlier_never_moves_the_result(
     assert np.hypot(*(fused.position[:2] - mean)) <= FLOAT_TOL_M
     # ... and within the good views' square of the truth
     assert np.hypot(*(fused.position[:2] - (0.2, -0.1))) <= GOOD_MEAN_MAX_M + FLOAT_TOL_M
+
+
+def test_uncertainty_of_agreeing_views_is_their_weighted_own() -> None:
+    views = [_est(0.1, 0.1, u=4e-4, w=2.0), _est(0.1001, 0.1, u=1e-3, w=1.0)]
+    fused = fuse(list(enumerate(views)))
+    assert fused is not None and fused.used == (0, 1)
+    # not shrunk by the number of views: their errors need not be independent
+    assert math.isclose(fused.xy_uncertainty_m, (2 * 4e-4 + 1e-3) / 3)
+    assert fused.uncertainty_note == "view of ±1.0 mm" and fused.uncertainty_camera == 1
+    assert math.isclose(fused.z_uncertainty_m, 2e-4)
+
+
+def test_disagreement_sets_the_uncertainty_when_nothing_tells_who_is_right() -> None:
+    two = fuse([(0, _est(0.0, 0.0, w=1.0)), (1, _est(0.01, 0.0, w=3.0))])
+    assert two is not None and two.used == (1,)
+    assert two.xy_uncertainty_m >= 0.01 - 1e-12 and "disagree by 10.0 mm" in two.uncertainty_note
+    assert two.uncertainty_camera is None
+    three = fuse([(0, _est(0.0, 0.0)), (1, _est(0.01, 0.0)), (2, _est(0.0, 0.01))])
+    assert three is not None and three.xy_uncertainty_m == three.spread_m > 0.005
+    # a majority against one outlier: the outlier does not widen the result
+    four = fuse(
+        list(enumerate([_est(0.1, 0.1), _est(0.1002, 0.1), _est(0.1, 0.1002), _est(0.11, 0.1)]))
+    )
+    assert four is not None and four.dropped == (3,) and four.xy_uncertainty_m < 1e-3
+
+
+def test_z_uncertainty_covers_the_depth_views_spread() -> None:
+    fused = fuse(
+        [(0, _est(0.0, 0.0, z=0.670, depth=True)), (1, _est(0.0, 0.0, z=0.676, depth=True))]
+    )
+    assert fused is not None and fused.z_from_depth
+    assert math.isclose(fused.z_uncertainty_m, 0.003, rel_tol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    views=st.lists(
+        st.tuples(
+            st.floats(-GATE_M, GATE_M),
+            st.floats(-GATE_M, GATE_M),
+            st.floats(1e-4, 1e-2),
+            st.floats(0.1, 10.0),
+        ),
+        min_size=1,
+        max_size=6,
+    )
+)
+def test_fused_uncertainty_never_below_what_the_views_show(
+    views: list[tuple[float, float, float, float]],
+) -> None:
+    # Views within a gate of one point, each with its own uncertainty and weight: whatever
+    # fuse() keeps, the result is no more certain than its least uncertain used view, nor
+    # than the distance from it to any used view.
+    ests = [_est(0.2 + dx, -0.1 + dy, u=u, w=w) for dx, dy, u, w in views]
+    fused = fuse(list(enumerate(ests)))
+    assert fused is not None
+    used = [ests[i] for i in fused.used]
+    assert fused.xy_uncertainty_m >= min(e.xy_uncertainty_m for e in used) - FLOAT_TOL_M
+    assert fused.xy_uncertainty_m >= fused.spread_m - FLOAT_TOL_M

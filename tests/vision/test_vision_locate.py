@@ -17,7 +17,7 @@ from app.core.scene import Scene
 from app.vision.camera_file import Intrinsics
 from app.vision.errors import ImageReadError, VisionError
 from app.vision.scan import CameraInput, annotate, apply_to_scene, locate, scan_simulated
-from app.vision.synthetic import Lighting, RenderedView, default_rig, render_rig
+from app.vision.synthetic import RenderedView, default_rig, render_rig
 
 
 def test_default_layout_four_cameras(
@@ -59,18 +59,12 @@ def test_lens_distortion_is_modelled(scene: Scene, kit: SimpleNamespace) -> None
     assert all(c.reprojection_error_px < 0.2 for c in result.cameras)
 
 
-@pytest.mark.parametrize(
-    "lighting",
-    [
-        Lighting(gain=0.5, offset=-5.0, gradient=(0.2, -0.15)),
-        Lighting(gain=1.5, offset=8.0, gradient=(-0.2, 0.15), white_balance=(0.95, 1.0, 1.05)),
-    ],
-    ids=["dark", "bright"],
-)
-def test_lighting_changes(scene: Scene, kit: SimpleNamespace, lighting: Lighting) -> None:
-    views = render_rig(scene, seed=21, lighting=lighting)
+def test_lighting_changes(
+    scene: Scene, kit: SimpleNamespace, lit_views: tuple[str, list[RenderedView]]
+) -> None:
+    label, views = lit_views
     result = locate(kit.inputs(views))
-    kit.assert_accurate(result, scene, check_z=True, label=f"gain {lighting.gain}")
+    kit.assert_accurate(result, scene, check_z=True, label=label)
 
 
 def test_occlusion_patch_over_a_cube(
