@@ -6,16 +6,35 @@ const $ = (id) => document.getElementById(id);
 
 function say(text, bad = false) { const m = $("msg"); m.textContent = text; m.classList.toggle("bad", bad); }
 
+// Confident positions are plain rows; uncertain ones (the evidence cannot support the target)
+// are amber rows marked UNCERTAIN with the reason below, and were not moved into the scene.
 function showScan(result) {
-  const rows = Object.entries(result.objects).map(([name, p]) =>
-    el("tr", { "data-object": name }, el("td", {}, name),
-      ...p.map((v) => el("td", {}, fmt(1000 * v, 1)))));
-  $("scan-objects").tBodies[0].replaceChildren(...rows);
-  $("scan-missing").textContent = result.missing.length ? `not seen: ${result.missing.join(", ")}` : "every object located";
+  const target = result.target_mm ? result.target_mm.xy : 3;
+  const pm = (name) => {
+    const u = result.details[name] && result.details[name].uncertainty_mm;
+    return u && u.xy != null ? fmt(u.xy, 1) : "?";
+  };
+  const row = (name, p, doubt) => el("tr", { "data-object": name, class: doubt ? "uncertain" : "" },
+    el("td", {}, name), ...p.map((v) => el("td", {}, fmt(1000 * v, 1))), el("td", {}, pm(name)),
+    el("td", { class: "status-cell" }, doubt ? "UNCERTAIN" : `within ${target} mm`));
+  const uncertain = result.uncertain || {};
+  $("scan-objects").tBodies[0].replaceChildren(
+    ...Object.entries(result.objects).map(([name, p]) => row(name, p, false)),
+    ...Object.entries(uncertain).map(([name, u]) => row(name, u.position, true)));
+  const flagged = Object.keys(uncertain);
+  $("scan-missing").textContent = result.missing.length ? `not seen: ${result.missing.join(", ")}`
+    : flagged.length ? `uncertain, left where it was: ${flagged.join(", ")}` : "every object located";
+  const reasons = result.missing_reasons || {};
+  $("scan-notes").replaceChildren(
+    ...Object.entries(uncertain).map(([name, u]) =>
+      el("li", { class: "uncertain" }, `${name} uncertain, not moved: ${u.reason}`)),
+    ...result.missing.map((name) => el("li", {}, `${name} not located: ${reasons[name] || "not seen"}`)),
+    ...(result.warnings || []).map((w) => el("li", { class: "warning" }, `warning: ${w}`)));
   const bust = Date.now();
   $("scan-images-out").replaceChildren(...result.images.map((src, i) =>
     el("img", { src: `${src}?v=${bust}`, alt: `camera ${i + 1} with detections` })));
-  say(`scene updated from ${result.cameras.length} cameras`);
+  say(`scene updated from ${result.cameras.length} cameras` +
+    (flagged.length ? `; ${flagged.length} uncertain object(s) left where they were` : ""), flagged.length > 0);
 }
 
 async function scanSimulated() {
