@@ -15,7 +15,7 @@ help:
 	@echo "make run    - start the console (simulator + SQLite) at http://$(HOST):$(PORT)/"
 	@echo "make test   - ruff, mypy and the whole test suite (installs Chromium/PostgreSQL if missing)"
 	@echo "make bench  - print the benchmark figures (builds the compiled core first)"
-	@echo "make accel  - compile the core with mypyc: headless studies run 2-3x faster"
+	@echo "make accel  - compile the core with mypyc (headless studies run 2-3x faster); once per source change"
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -48,7 +48,11 @@ typecheck: $(STAMP)
 pytest: $(STAMP) system-deps
 	$(BIN)/pytest -q -n $(JOBS) --dist loadfile --durations=15
 
-test: lint typecheck pytest
+# lint and types use one core; the compiled core (for tests/test_accel.py and the claims' 120
+# trials) is built on the other meanwhile, and not again while the sources are unchanged
+test:
+	@$(MAKE) --no-print-directory -j2 --output-sync=target lint typecheck accel
+	@$(MAKE) --no-print-directory pytest
 
 accel: $(STAMP)
 	$(BIN)/sgm accel build

@@ -90,22 +90,28 @@ class _Finder(importlib.abc.MetaPathFinder):
         return importlib.util.spec_from_file_location(fullname, file) if file else None
 
 
+def is_fresh(directory: Path | None = None) -> bool:
+    """Whether ``directory`` (the default build) holds a build of exactly these sources."""
+    d = directory or default_dir()
+    try:
+        manifest = json.loads((d / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return manifest.get("digest") == digest() and all(
+        (d / rel).exists() for rel in manifest.get("files", {}).values()
+    )
+
+
 def activate(directory: Path | None = None) -> bool:
     """Use the compiled core if a fresh build exists and none of its modules is loaded yet."""
     global active
     if os.environ.get("SGM_ACCEL", "1") == "0" or active is not None:
         return active is not None
     d = directory or default_dir()
-    try:
-        manifest = json.loads((d / "manifest.json").read_text())
-    except (OSError, ValueError):
+    if any(m in sys.modules for m in MODULES) or not is_fresh(d):
         return False
-    if manifest.get("digest") != digest() or any(m in sys.modules for m in MODULES):
-        return False
-    files = {name: d / rel for name, rel in manifest["files"].items()}
-    if not all(f.exists() for f in files.values()):
-        return False
-    sys.meta_path.insert(0, _Finder(files))
+    manifest = json.loads((d / "manifest.json").read_text())
+    sys.meta_path.insert(0, _Finder({name: d / rel for name, rel in manifest["files"].items()}))
     active = d
     return True
 
@@ -148,12 +154,18 @@ def build(directory: Path | None = None) -> Path:
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p = sub.add_parser("accel", help="compile the core with mypyc for faster headless studies")
     p.add_argument("action", choices=("build", "status"))
+    p.add_argument(
+        "--force", action="store_true", help="build even when a build of these sources exists"
+    )
     p.set_defaults(func=_command)
 
 
 def _command(args: argparse.Namespace) -> int:
     d = default_dir()
     if args.action == "build":
+        if is_fresh(d) and not args.force:
+            print(f"{d} holds a build of these sources already (--force builds it again)")
+            return 0
         print(f"compiling the core with mypyc (about 30 s) into {d} ...", flush=True)
         try:
             build(d)

@@ -20,6 +20,11 @@ suite does not make (shared 2-core machines and CI runners are slow at random mo
 from __future__ import annotations
 
 import os
+
+# the suite tests the pure code (what a fresh edit runs); tests/test_accel.py and the claims'
+# trials use the compiled core explicitly. Set before `import app`, which activates a build.
+os.environ.setdefault("SGM_ACCEL", "0")
+
 import socket
 import threading
 import time

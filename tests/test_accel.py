@@ -27,6 +27,12 @@ def sgm(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The venv's build when it is fresh (``make test`` makes it beside lint and types), else
+    one built here."""
+    from app import accel
+
+    if accel.is_fresh():
+        return accel.default_dir()
     d = tmp_path_factory.mktemp("accel") / "build"
     r = sgm("accel", "build", env={"SGM_ACCEL_DIR": str(d)})
     assert r.returncode == 0, r.stderr
@@ -34,7 +40,7 @@ def build(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_compiled_and_pure_give_the_same_numbers(build: Path) -> None:
-    compiled = {"SGM_ACCEL_DIR": str(build)}
+    compiled = {"SGM_ACCEL_DIR": str(build), "SGM_ACCEL": "1"}
     status = sgm("accel", "status", env=compiled)
     assert "in use" in status.stdout, status.stdout
     for paradigm, operator in (
@@ -56,7 +62,7 @@ def test_a_stale_build_is_never_used(build: Path, tmp_path: Path) -> None:
     manifest = json.loads((stale / "manifest.json").read_text())
     manifest["digest"] = "0" * 64  # as if a source changed after the build
     (stale / "manifest.json").write_text(json.dumps(manifest))
-    r = sgm("accel", "status", env={"SGM_ACCEL_DIR": str(stale)})
+    r = sgm("accel", "status", env={"SGM_ACCEL_DIR": str(stale), "SGM_ACCEL": "1"})
     assert "pure Python core" in r.stdout, r.stdout
     off = sgm("accel", "status", env={"SGM_ACCEL_DIR": str(build), "SGM_ACCEL": "0"})
     assert "turned off" in off.stdout
@@ -92,3 +98,9 @@ def test_the_uncompiled_numpy_modules_cannot_stale_a_build(
     assert accel.digest() == before
     (copy / "sim" / "robot.py").write_text((copy / "sim" / "robot.py").read_text() + "\n")
     assert accel.digest() != before
+
+
+def test_a_build_of_the_same_sources_is_not_built_again(build: Path) -> None:
+    r = sgm("accel", "build", env={"SGM_ACCEL_DIR": str(build)})
+    assert r.returncode == 0, r.stderr
+    assert "holds a build of these sources already" in r.stdout, r.stdout

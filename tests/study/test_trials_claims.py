@@ -8,8 +8,10 @@ import multiprocessing
 import statistics
 from concurrent.futures import ProcessPoolExecutor
 
+import compiled_core
 import pytest
 
+from app import accel
 from app.control.paradigms import PRESETS, SLUGS
 from app.study.trial import run_trial
 
@@ -27,10 +29,16 @@ def _one(job: tuple[str, str, int]) -> dict[str, object]:
 @pytest.fixture(scope="module")
 def runs() -> dict[tuple[str, str], list[dict[str, object]]]:
     jobs = [(slug, op, seed) for slug in SLUGS for op in OPERATORS for seed in SEEDS]
-    # forkserver, as app.study.engine does: a fork of a process with other threads running (the
-    # live servers of other tests in this worker) can inherit a held lock and hang
-    ctx = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+    # spawn: a fork of a process with other threads running (the live servers of other tests in
+    # this worker) can inherit a held lock and hang, and the shared forkserver may have
+    # imported the pure core already (app.study.engine preloads it)
+    ctx = multiprocessing.get_context("spawn")
+    # on the compiled core when make test has built it (the same numbers to the last bit,
+    # tests/test_accel.py), 2-3 times faster; else on the pure code
+    build = str(accel.default_dir()) if accel.is_fresh() else None
+    with ProcessPoolExecutor(
+        max_workers=2, mp_context=ctx, initializer=compiled_core.use, initargs=(build,)
+    ) as pool:
         results = list(pool.map(_one, jobs, chunksize=4))
     out: dict[tuple[str, str], list[dict[str, object]]] = {}
     for (slug, op, _), r in zip(jobs, results, strict=True):
