@@ -180,6 +180,34 @@ def use_realtime(priority: int) -> str:
     return f"SCHED_FIFO {priority}"
 
 
+def use_nice(nice: int) -> str:
+    """Give every thread of this process the CPU priority ``nice``; what they run at now.
+
+    The control loop's real-time thread only covers the tick. Commands arrive, and the
+    operator's frames leave, on the web server's threads, which share the CPUs with the
+    browser on the same machine: a 3D view rendered in software WebGL keeps both cores busy,
+    and at the same priority the server's threads wait behind it for tens of milliseconds.
+    A lower nice value (-10) lets them run first whenever they have work, which is a few
+    per cent of a core. Linux keeps the value per thread, so it is set on each one; threads
+    started later inherit it. Lowering it needs CAP_SYS_NICE; without, nothing changes.
+    """
+    if not hasattr(os, "setpriority"):
+        return "unchanged (no setpriority on this platform)"
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]  # the calling thread only
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+        except ProcessLookupError:
+            continue  # the thread ended meanwhile
+        except OSError as exc:
+            now = os.getpriority(os.PRIO_PROCESS, 0)
+            return f"nice {now} (nice {nice} refused: {exc.strerror or exc})"
+    return f"nice {nice}"
+
+
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
 
 

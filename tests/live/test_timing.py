@@ -6,6 +6,8 @@ from __future__ import annotations
 import asyncio
 import os
 import struct
+import subprocess
+import sys
 import threading
 import time
 
@@ -158,3 +160,32 @@ def test_the_kernel_holds_the_request_while_it_is_open() -> None:
             assert struct.unpack("=i", f.read(4))[0] == 0
     finally:
         wl.release()
+
+
+@pytest.mark.skipif(not hasattr(os, "setpriority"), reason="no setpriority on this platform")
+def test_use_nice_reaches_every_thread_and_those_started_later() -> None:
+    """In a child process (the test's own threads keep their priority): a thread started before
+    the call and one started after both run at the new value (raising it needs no privilege)."""
+    script = """
+import os, threading
+from app.live.timing import use_nice
+seen = {}
+go = threading.Event()
+def before():
+    go.wait()
+    seen["before"] = os.getpriority(os.PRIO_PROCESS, 0)
+t = threading.Thread(target=before)
+t.start()
+label = use_nice(7)
+def after():
+    seen["after"] = os.getpriority(os.PRIO_PROCESS, 0)
+u = threading.Thread(target=after)
+u.start(); u.join(); go.set(); t.join()
+print(label, seen["before"], seen["after"], os.getpriority(os.PRIO_PROCESS, 0))
+"""
+    if os.getpriority(os.PRIO_PROCESS, 0) > 7:
+        pytest.skip("this process runs above nice 7 already")
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=True
+    ).stdout.split()
+    assert out == ["nice", "7", "7", "7", "7"], out
