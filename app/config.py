@@ -1,11 +1,17 @@
 """Server settings: command-line options override ``SGM_*`` environment variables.
 
 Tokens left empty are generated at start-up (``secrets.token_urlsafe``) and printed in the
-console URL, as Jupyter does; the database URL also reads the conventional ``DATABASE_URL``.
+console URL, as Jupyter does; ``SGM_EXPERIMENTER_TOKEN`` and ``SGM_OPERATOR_TOKEN`` fix them
+(links on a tablet then survive a restart). The database URL also reads the conventional
+``DATABASE_URL``. An ``SGM_*`` variable that is no setting is ignored by the settings, so
+``sgm serve`` warns about it by name (:func:`unknown_env`): a typo in a token's name would
+otherwise silently give a new token on every start.
 """
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Mapping
 from typing import Literal
 
 from pydantic import AliasChoices, Field, model_validator
@@ -93,3 +99,43 @@ class Settings(BaseSettings):
             if self.use_grasp_sensor:
                 raise ValueError("use_grasp_sensor: the real robot has no grasp sensor")
         return self
+
+
+# SGM_* variables read by other parts than the server's settings (the compiled core; benches
+# and tests): not typos
+OTHER_ENV = frozenset(
+    {
+        "SGM_ACCEL",
+        "SGM_ACCEL_DIR",
+        "SGM_BENCH_SECONDS",
+        "SGM_SCREENSHOT_DIR",
+        "SGM_TEST_POSTGRES_URL",
+    }
+)
+
+
+def env_names() -> frozenset[str]:
+    """Every ``SGM_*`` variable the settings read."""
+    prefix = str(Settings.model_config.get("env_prefix", ""))
+    names = {f"{prefix}{name}".upper() for name in Settings.model_fields}
+    for field in Settings.model_fields.values():
+        alias = field.validation_alias
+        if isinstance(alias, AliasChoices):
+            names |= {c.upper() for c in alias.choices if isinstance(c, str) and c.isupper()}
+    return frozenset(names)
+
+
+def unknown_env(environ: Mapping[str, str]) -> list[str]:
+    """One warning per ``SGM_*`` variable that nothing reads, with the nearest real name."""
+    known = env_names()
+    out = []
+    for name in sorted(environ):
+        upper = name.upper()  # the settings read them case-insensitively
+        if not upper.startswith("SGM_") or upper in known or upper in OTHER_ENV:
+            continue
+        # compared without the prefix, which every candidate shares
+        names = {n.removeprefix("SGM_"): n for n in known | OTHER_ENV}
+        near = difflib.get_close_matches(upper.removeprefix("SGM_"), sorted(names), 1, 0.75)
+        hint = f" (did you mean {names[near[0]]}?)" if near else ""
+        out.append(f"{name} is not a setting and is ignored{hint}")
+    return out

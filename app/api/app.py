@@ -23,6 +23,7 @@ from app.api.errors import study_error
 from app.api.routes import ROUTERS
 from app.config import Settings
 from app.live.runtime import Runtime
+from app.study.db import DataLock, lock_data
 from app.study.errors import StudyError
 from app.study.service import open_study
 
@@ -80,10 +81,27 @@ async def _warm_routes(app: FastAPI) -> int:
     return status
 
 
-def create_app(settings: Settings | None = None, *, runtime: Runtime | None = None) -> FastAPI:
-    """The console app. Empty tokens in ``settings`` are generated (see ``app.state.settings``)."""
+def create_app(
+    settings: Settings | None = None,
+    *,
+    runtime: Runtime | None = None,
+    data_lock: DataLock | None = None,
+) -> FastAPI:
+    """The console app. Empty tokens in ``settings`` are generated (see ``app.state.settings``).
+
+    The database is taken first (``data_lock``, or here): a second server on the same data
+    raises :class:`~app.study.db.DataFolderBusy` before it opens the robot or reads a trial,
+    so it can neither stop the first one's robot nor mark its running trial interrupted.
+    """
     settings = with_tokens(settings or Settings())
-    rt = runtime or Runtime(settings=settings)
+    lock = data_lock or lock_data(settings.database_url)
+    try:
+        rt = runtime or Runtime(settings=settings)
+        study = open_study(rt, settings, data_lock=lock)  # releases the lock if it fails
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -125,7 +143,7 @@ def create_app(settings: Settings | None = None, *, runtime: Runtime | None = No
     )
     app.state.settings = settings
     app.state.runtime = rt
-    app.state.study = open_study(rt, settings)  # study storage, recorder and trial lifecycle
+    app.state.study = study  # study storage, recorder and trial lifecycle
     app.add_exception_handler(StudyError, study_error)  # its kinds -> 404, 409, 422
     for router in ROUTERS:
         app.include_router(router)

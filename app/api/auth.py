@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import secrets
+import socket
 from typing import Literal
 
 from app.config import Settings
@@ -35,11 +36,33 @@ def role_for(token: str | None, settings: Settings) -> Role | None:
     return None
 
 
+def reachable_host(host: str) -> str:
+    """The host to print in a URL for a server bound to ``host``.
+
+    A wildcard bind (``0.0.0.0``, ``::``, empty) listens on every interface, but is no address
+    a browser can open: print this machine's address on its default route (what a tablet on
+    the lab's network reaches; a UDP ``connect`` only picks the route, it sends nothing), or
+    loopback when there is no network. An IPv6 literal gets its brackets.
+    """
+    if host in ("0.0.0.0", "", "::"):
+        try:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.connect(("192.0.2.1", 9))  # TEST-NET-1: never routed anywhere real
+                addr = str(s.getsockname()[0])
+            if addr and not addr.startswith("0."):
+                return addr
+        except OSError:
+            pass
+        return "127.0.0.1"
+    return f"[{host}]" if ":" in host else host
+
+
 def console_urls(settings: Settings, *, port: int | None = None) -> dict[Role, str]:
-    host = settings.host
-    shown = "127.0.0.1" if host in ("0.0.0.0", "") else ("[::1]" if host == "::" else host)
+    """The two pages to open, with their tokens: the experimenter's page and the operator's
+    console, on ``port`` (the bound one; default the settings')."""
+    shown = reachable_host(settings.host)
     base = f"http://{shown}:{port if port is not None else settings.port}/"
     return {
-        "experimenter": f"{base}?token={settings.experimenter_token}",
+        "experimenter": f"{base}experimenter.html?token={settings.experimenter_token}",
         "operator": f"{base}?token={settings.operator_token}",
     }

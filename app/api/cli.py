@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import ipaddress
 import logging
-from typing import Any
+import os
+import socket
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import uvicorn
+    from pydantic import ValidationError
 
 from app.core.cliargs import CliError, add_param_argument
 
@@ -43,14 +51,39 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
+_HARDWARE_OPTIONS = ("serial", "baud", "mocap_udp", "base_T_mocap", "mocap_scale")
+
+
+def bind_console(host: str, port: int) -> socket.socket:
+    """The console's listening socket, bound before anything else starts.
+
+    A port another program holds is then a one-line error before a token is printed, a robot
+    opened or a database read (uvicorn would bind only after the app's start-up).
+    """
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn does
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise CliError(
+                f"port {port} on {host} is taken by another program (another sgm serve?): "
+                "stop it, or choose another port with --port"
+            ) from None
+        raise CliError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    sock.set_inheritable(True)
+    return sock
+
+
 def _serve(args: argparse.Namespace) -> int:
-    import uvicorn
     from pydantic import ValidationError
 
-    from app.api.app import create_app, server_config
-    from app.api.auth import console_urls, with_tokens
-    from app.config import Settings
+    from app.api.auth import with_tokens
+    from app.config import Settings, unknown_env
     from app.devices.hardware import HardwareError
+    from app.study.db import DataFolderBusy, lock_data
 
     overrides: dict[str, object] = {}
     for arg, key in (
@@ -70,27 +103,81 @@ def _serve(args: argparse.Namespace) -> int:
             overrides[key] = getattr(args, arg)
     if args.param:
         overrides["params"] = dict(args.param)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    for warning in unknown_env(os.environ):
+        log.warning("%s", warning)
     try:
         settings = with_tokens(Settings(**overrides))  # type: ignore[arg-type]
-        app = create_app(settings)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(map(str, err["loc"]))
-        msg = str(err["msg"]).removeprefix("Value error, ")
-        raise CliError(f"{where}: {msg}" if where else msg) from None
-    except (OSError, ValueError, HardwareError) as exc:
-        raise CliError(str(exc).splitlines()[0]) from None
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        raise _settings_error(exc) from None
+    ignored = [f"--{a.replace('_', '-')}" for a in _HARDWARE_OPTIONS if getattr(args, a)]
+    if settings.robot != "hardware" and ignored:
+        raise CliError(f"{', '.join(ignored)} apply to --robot hardware only")
+    # the order matters: the data folder first (a second server touches nothing of the
+    # first's), then the port (a busy one fails before a token is printed), then the app
+    try:
+        lock = lock_data(settings.database_url)
+    except DataFolderBusy as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"cannot use the database {settings.database_url}: {exc}") from None
+    sock: socket.socket | None = None
+    try:
+        sock = bind_console(settings.host, settings.port)
+        from app.api.app import create_app, server_config  # the heavy imports, once bound
+        from app.api.auth import console_urls, reachable_host
+        from app.api.deps import viser_port_of
+
+        app = create_app(settings, data_lock=lock)  # releases the lock if it fails
+    except BaseException as exc:
+        if sock is not None:
+            sock.close()
+        if lock is not None:
+            lock.release()
+        if isinstance(exc, ValidationError):
+            raise _settings_error(exc) from None
+        if isinstance(exc, OSError | ValueError | HardwareError):
+            raise CliError(str(exc).splitlines()[0]) from None
+        raise
     if not _is_loopback(settings.host):
         log.warning(
             "binding %s: reachable from the network; the 3D view (viser) has no authentication",
             settings.host,
         )
-    urls = console_urls(settings)
-    print("sgm console running. Open one of these in a browser:", flush=True)
-    print(f"    experimenter: {urls['experimenter']}", flush=True)
-    print(f"    operator:     {urls['operator']}", flush=True)
-    if settings.viser_port:
-        print(f"    3D view only: http://{settings.host}:{settings.viser_port}/", flush=True)
-    uvicorn.Server(server_config(app, settings)).run()
+    port = int(sock.getsockname()[1])
+
+    def announce() -> None:
+        """Once the app has started: the ports as bound (viser may have moved)."""
+        urls = console_urls(settings, port=port)
+        print("sgm console running. Open one of these in a browser:", flush=True)
+        print(f"    experimenter: {urls['experimenter']}", flush=True)
+        print(f"    operator:     {urls['operator']}", flush=True)
+        viser = viser_port_of(app)
+        if viser:
+            print(f"    3D view only: http://{reachable_host(settings.host)}:{viser}/", flush=True)
+
+    _announcing_server(server_config(app, settings), announce).run(sockets=[sock])
     return 0
+
+
+def _settings_error(exc: ValidationError) -> CliError:
+    err = exc.errors()[0]
+    where = ".".join(map(str, err["loc"]))
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    return CliError(f"{where}: {msg}" if where else msg)
+
+
+def _announcing_server(config: uvicorn.Config, announce: Callable[[], None]) -> uvicorn.Server:
+    """uvicorn's server, which calls ``announce`` once it serves (the URLs), not before.
+
+    Built here so that importing this module (every ``sgm`` command does) imports no uvicorn.
+    """
+    import uvicorn
+
+    class AnnouncingServer(uvicorn.Server):
+        async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+            await super().startup(sockets=sockets)
+            if self.started and not self.should_exit:
+                announce()
+
+    return AnnouncingServer(config)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, FastAPI, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from app.api.auth import Role, role_for
@@ -34,6 +34,13 @@ def get_study(request: Request) -> StudyService:
     """The service create_app opened (``app.state.study``)."""
     study: StudyService = request.app.state.study
     return study
+
+
+def viser_port_of(app: FastAPI) -> int | None:
+    """The 3D view's port as viser bound it (a busy one moves it to the next free port), or
+    None while it is off or not started: what the health and welcome frames report."""
+    port: int | None = getattr(getattr(app.state, "scene_view", None), "port", None)
+    return port
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]

@@ -16,6 +16,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.websockets import WebSocketState
 
 from app.api.auth import Role, role_for
+from app.api.deps import viser_port_of
 from app.config import Settings
 from app.live import protocol as proto
 from app.live.broadcast import Subscriber
@@ -137,7 +138,13 @@ async def _serve(
 
 
 def _welcome(
-    runtime: Runtime, settings: Settings, role: str, access: Role, every: int, can: bool
+    ws: WebSocket,
+    runtime: Runtime,
+    settings: Settings,
+    role: str,
+    access: Role,
+    every: int,
+    can: bool,
 ) -> str:
     return proto.welcome_frame(
         role=role,
@@ -148,7 +155,7 @@ def _welcome(
         scene=runtime.scene.model_dump(mode="json"),
         mappings=runtime.config.mappings,
         can_set_paradigm=can,
-        viser_port=settings.viser_port or None,
+        viser_port=viser_port_of(ws.app),  # the port viser bound, not the one asked for
         max_frame_bytes=settings.max_frame_bytes,
         max_msgs_per_s=settings.max_msgs_per_s,
         paradigm=runtime.paradigm,
@@ -185,7 +192,7 @@ async def operator_ws(ws: WebSocket) -> None:
     else:
         runtime.connect_operator(takeover=True)
     can = role == "experimenter" or settings.operator_may_set_paradigm
-    await ws.send_text(_welcome(runtime, settings, "operator", role, 1, can))
+    await ws.send_text(_welcome(ws, runtime, settings, "operator", role, 1, can))
     try:
         await _serve(ws, runtime=runtime, settings=settings, role=role, kind="operator", sub=sub)
     finally:
@@ -214,7 +221,7 @@ async def observer_ws(ws: WebSocket) -> None:
     every = max(1, round(settings.rate_hz / hz))
     await ws.accept()
     sub = runtime.hub.subscribe(maxlen=settings.queue_frames, every=every)
-    await ws.send_text(_welcome(runtime, settings, "observer", role, every, False))
+    await ws.send_text(_welcome(ws, runtime, settings, "observer", role, every, False))
     try:
         await _serve(ws, runtime=runtime, settings=settings, role=role, kind="observer", sub=sub)
     finally:

@@ -39,6 +39,7 @@ function onFrame(msg) {
     case "welcome":
       ui.welcome = msg; ui.role = msg.role; ui.connected = true;
       $("takeover").hidden = msg.role === "operator";
+      $("experimenter-link").hidden = msg.access !== "experimenter";  // the operator's token gets 403 there
       $("role").textContent = `${msg.access} · ${msg.rate_hz} Hz`;
       setupParadigms(msg);
       setupView(msg);

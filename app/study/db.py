@@ -10,8 +10,11 @@ scene. The sample columns are not written here: they are derived from the fields
 
 from __future__ import annotations
 
+import fcntl
+import os
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -171,6 +174,62 @@ def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
     cur.execute("PRAGMA foreign_keys=ON")
     cur.execute("PRAGMA busy_timeout=5000")
     cur.close()
+
+
+class DataFolderBusy(RuntimeError):
+    """Another server owns this database: one server per data folder."""
+
+
+@dataclass
+class DataLock:
+    """An exclusive ``flock`` on ``<database>.lock``, held while a server owns the database.
+
+    The kernel drops it when the process dies, however it dies, so a crashed server never
+    leaves it behind; the file stays (removing it would race a starting server).
+    """
+
+    path: Path
+    fd: int
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)  # closing the descriptor drops the lock
+            self.fd = -1
+
+
+def sqlite_file(url: str) -> Path | None:
+    """The database file of a ``sqlite:///PATH`` URL; None for memory and other databases."""
+    if not url.startswith("sqlite"):
+        return None
+    path = url.split(":///", 1)[1] if ":///" in url else ""
+    path = path.split("?", 1)[0]
+    return None if path in ("", ":memory:") else Path(path)
+
+
+def lock_data(url: str) -> DataLock | None:
+    """Take the database for this process, before anything reads or writes it.
+
+    Raises :class:`DataFolderBusy` naming the other server's pid when another process holds
+    it. Only SQLite files are guarded: a server database (PostgreSQL) is not (None).
+    """
+    db = sqlite_file(url)
+    if db is None:
+        return None
+    path = db.with_name(db.name + ".lock")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise DataFolderBusy(
+            f"{db} is in use by another sgm serve (pid {holder}): one server per data folder. "
+            "Use that one, stop it first, or give this one its own SGM_DATABASE_URL"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    return DataLock(path, fd)
 
 
 def make_engine(url: str) -> Engine:

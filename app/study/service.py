@@ -26,6 +26,7 @@ from app.control.paradigms import PRESETS, Paradigm
 from app.core.scene import Scene
 from app.study.db import (
     ENDED,
+    DataLock,
     EventRow,
     Participant,
     Response,
@@ -126,8 +127,10 @@ class StudyService:
         *,
         recorder: Recorder | None = None,
         questionnaire_dirs: Sequence[str | Path] = (),
+        data_lock: DataLock | None = None,
     ) -> None:
         self.factory = factory
+        self.data_lock = data_lock  # held until close: recovery is this server's alone
         self.runtime = runtime
         self.recorder = recorder or Recorder(factory)
         self.instruments: dict[str, Instrument] = load_all(questionnaire_dirs)
@@ -152,6 +155,8 @@ class StudyService:
         if running is not None:
             self._finish(running, "interrupted")
         self.recorder.close()
+        if self.data_lock is not None:
+            self.data_lock.release()
 
     # runtime events (called inside the control loop: O(1), never block) ---------------------
     def _on_event(self, kind: str, data: dict[str, object]) -> None:
@@ -459,15 +464,24 @@ class StudyService:
         return session_zip(ss.model_dump(), trials, responses)
 
 
-def open_study(runtime: RuntimeHooks, settings: Settings) -> StudyService:
+def open_study(
+    runtime: RuntimeHooks, settings: Settings, *, data_lock: DataLock | None = None
+) -> StudyService:
     """The study service of a console (create_app keeps it as ``app.state.study``).
 
     The database is ``settings.database_url``; extra questionnaire instruments come from
-    ``settings.questionnaire_dir`` (``SGM_QUESTIONNAIRE_DIR``).
+    ``settings.questionnaire_dir`` (``SGM_QUESTIONNAIRE_DIR``). ``data_lock`` is the database
+    taken with :func:`~app.study.db.lock_data` (the service releases it on close).
     """
     extra = settings.questionnaire_dir
-    return StudyService(
-        session_factory(make_engine(settings.database_url)),
-        runtime,
-        questionnaire_dirs=[extra] if extra else [],
-    )
+    try:
+        return StudyService(
+            session_factory(make_engine(settings.database_url)),
+            runtime,
+            questionnaire_dirs=[extra] if extra else [],
+            data_lock=data_lock,
+        )
+    except BaseException:
+        if data_lock is not None:
+            data_lock.release()
+        raise

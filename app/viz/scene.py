@@ -104,7 +104,11 @@ class SceneView:
         self.replay: Replay | None = None
 
     def start(self) -> None:
-        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        asked = self.port
+        self.server = viser.ViserServer(host=self.host, port=asked, verbose=False)
+        self.port = self.server.get_port()  # viser takes the next free port when one is busy
+        if asked and self.port != asked:
+            log.warning("3D view: port %d is busy, viser serves on %d instead", asked, self.port)
         self.server.scene.set_up_direction("+z")
         self._build_static()
         self._build_gui()

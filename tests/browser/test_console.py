@@ -27,6 +27,9 @@ def test_drive_switch_and_look(
     page.goto(f"{server.url}/?token={server.experimenter_token}")
     page.wait_for_function("window.sgm && window.sgm.connected && window.sgm.role === 'operator'")
     assert "token=" not in page.url  # kept in the tab's storage, not in the address bar
+    # the experimenter's token: a link to the experimenter page (same tab, same stored token)
+    assert page.locator("#experimenter-link").is_visible()
+    assert page.locator("#experimenter-link").get_attribute("href") == "experimenter.html"
     page.wait_for_function("window.sgm.state && window.sgm.state.watchdog === false")
     assert page.locator("#conn").inner_text() == "driving"
 
@@ -81,6 +84,7 @@ def test_operator_token_cannot_switch_and_wrong_token_is_explained(
     page.goto(f"{live_server.url}/?token={live_server.operator_token}")
     page.wait_for_function("window.sgm && window.sgm.connected")
     assert page.locator("#preset").is_disabled()
+    assert not page.locator("#experimenter-link").is_visible()  # that page would answer 403
     assert "experimenter" in page.locator("#paradigm-hint").inner_text()
     other = browser.new_page()
     other.goto(f"{live_server.url}/?token=not-the-token")

@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import math
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
-from app.api.deps import RuntimeDep, SettingsDep
+from app.api.deps import RuntimeDep, viser_port_of
 from app.live.protocol import PROTOCOL_VERSION
 
 router = APIRouter(prefix="/api", tags=["health"])
 
 
 @router.get("/health")
-def health(runtime: RuntimeDep, settings: SettingsDep) -> dict[str, object]:
+def health(runtime: RuntimeDep, request: Request) -> dict[str, object]:
     """Public (no token): loop timing, the operator slot, the watchdog and the e-stop."""
     timing: dict[str, float | int | None] = {
         k: (None if isinstance(v, float) and not math.isfinite(v) else v)
@@ -34,6 +34,6 @@ def health(runtime: RuntimeDep, settings: SettingsDep) -> dict[str, object]:
         "estop": runtime.estop.to_dict(),
         "observers": max(0, len(runtime.hub.subscribers) - int(runtime.operator_connected)),
         "sink_errors": runtime.sink_errors,
-        "viser_port": settings.viser_port or None,
+        "viser_port": viser_port_of(request.app),  # as bound: 8081 when 8080 was busy
         "robot": runtime.world.status(),
     }
