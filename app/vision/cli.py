@@ -116,7 +116,7 @@ def add_parser(subparsers: argparse._SubParsersAction[Any]) -> None:
 
     acc = sub.add_parser(
         "accuracy-sim",
-        help="measure the scan's accuracy on random simulated layouts",
+        help="measure the scan's accuracy on random simulated layouts (and with red objects)",
     )
     acc.add_argument("--layouts", type=int, default=10, help="number of layouts (default 10)")
     acc.add_argument("--seed", type=int, default=0)

@@ -128,6 +128,7 @@ def test_accuracy_sim_reports(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["vision", "accuracy-sim", "--layouts", "1"]) == 0
     out = capsys.readouterr().out
     assert "xy error: max" in out and "objects missing: 0" in out
+    assert "red objects" in out and "confident but over the target: 0" in out
     assert main(["vision", "accuracy-sim", "--layouts", "0"]) == 2
 
 

@@ -93,7 +93,8 @@ def test_red_cube_by_hand_ranges_in_every_view_and_light(
     kit: SimpleNamespace,
 ) -> None:
     label, lit = lit_views
-    for k, view in enumerate([*default_views, *lit]):
+    extra = default_views if label == "bright" else []  # the default light once, not per param
+    for k, view in enumerate([*extra, *lit]):
         how = sorted(BY_HAND)[k % 2]
         lo, hi = BY_HAND[how]
         if label == "dark":  # at gain 0.5 the cube's value is under the by-hand floor of 90
@@ -128,7 +129,9 @@ def test_half_segmented_cube_carries_an_uncertainty_that_covers_its_error(
     uncertainty covers the true error, so a blob off by more than the target says so."""
     truth = kit.truth(scene)["item_1"]
     partial = []
-    for view in [*default_views, *lit_views[1]]:
+    label, lit = lit_views
+    extra = default_views if label == "dark" else []  # the default light once, not per param
+    for view in [*extra, *lit]:
         cal = calibrate(view.image, view.camera_file)
         hsv = to_hsv(view.image)
         for lo, hi in BY_HAND.values():
@@ -144,7 +147,8 @@ def test_half_segmented_cube_carries_an_uncertainty_that_covers_its_error(
             if err > kit.XY_TOL_M:
                 partial.append((view.camera.name, est.overlap))
                 assert est.xy_uncertainty_m > kit.XY_TOL_M and est.overlap < 0.9
-    assert partial, "no partly segmented view: the test lost its case"
+    # seed 7's cam_3 has its red faces split across the wrap: the case this test is about
+    assert partial or not extra, "no partly segmented view: the test lost its case"
 
 
 def test_blocked_wrap_gives_missing_or_uncertain_never_a_wrong_position(
