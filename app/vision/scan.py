@@ -316,10 +316,12 @@ def _doubt(
         why = fused.uncertainty_note
         if fused.uncertainty_camera is not None:
             why = f"{reports[fused.uncertainty_camera].name}: {why}"
-        parts.append(
-            f"±{1000 * fused.xy_uncertainty_m:.1f} mm in xy, over the "
-            f"{1000 * target_xy_m:g} mm target ({why})"
+        size = (
+            f"±{1000 * fused.xy_uncertainty_m:.1f} mm in xy"
+            if np.isfinite(fused.xy_uncertainty_m)
+            else "no bound in xy"
         )
+        parts.append(f"{size}, over the {1000 * target_xy_m:g} mm target ({why})")
     if not fused.z_uncertainty_m <= target_z_m:
         parts.append(
             f"±{1000 * fused.z_uncertainty_m:.1f} mm in z, over the {1000 * target_z_m:g} mm "
