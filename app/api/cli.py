@@ -112,7 +112,7 @@ def _serve(args: argparse.Namespace) -> int:
         raise _settings_error(exc) from None
     ignored = [f"--{a.replace('_', '-')}" for a in _HARDWARE_OPTIONS if getattr(args, a)]
     if settings.robot != "hardware" and ignored:
-        raise CliError(f"{', '.join(ignored)} apply to --robot hardware only")
+        raise CliError(f"{', '.join(ignored)}: only with --robot hardware (ignored otherwise)")
     # the order matters: the data folder first (a second server touches nothing of the
     # first's), then the port (a busy one fails before a token is printed), then the app
     try:

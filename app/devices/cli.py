@@ -119,18 +119,21 @@ def _check(args: argparse.Namespace) -> int:
             raise _error(str(exc)) from None
         start_tel = robot.stats.telemetry
         start_mocap = tips.received if isinstance(tips := robot.tip_source, UdpTipSource) else 0
+        hold = _Hold(robot)
         start = time.monotonic()
         faults = 0
         n = max(1, round(args.seconds * 100))
         cost: list[float] = []
         for k in range(n):
             t0 = time.perf_counter()
-            obs = robot.step(MotorCommand.hold(), gripper_on=False, dt=0.01)
+            obs = robot.step(hold.command(), gripper_on=False, dt=0.01)
             cost.append(time.perf_counter() - t0)
             faults += not robot.healthy
+            hold.measure()
             time.sleep(max(0.0, start + (k + 1) * 0.01 - time.monotonic()))
         elapsed = time.monotonic() - start
-        estop = _check_estop(robot)
+        held = hold.report()
+        estop = _check_estop(robot, hold)
         s = robot.stats
         tips = robot.tip_source
         mocap = tips.received if isinstance(tips, UdpTipSource) else 0
@@ -151,6 +154,7 @@ def _check(args: argparse.Namespace) -> int:
             "tip": list(obs.tip),
             "length_m": obs.length,
             "pressure_pa": obs.pressure,
+            "hold": held,
             "estop": estop,
         }
     if args.json:
@@ -158,15 +162,66 @@ def _check(args: argparse.Namespace) -> int:
     else:
         for key, value in result.items():
             print(f"{key:>17}: {value}")
-    return 0 if faults == 0 and estop["ok"] else 1
+    return 0 if faults == 0 and held["ok"] and estop["ok"] else 1
 
 
 # what the e-stop may still move once it has settled, while motion is commanded
 ESTOP_MAX_RAD = 0.005
 ESTOP_MAX_M = 0.002
+# what holding still may move (the motors' angles, the everted length), as the telemetry says
+HOLD_MAX_RAD = 0.005
+HOLD_MAX_M = 0.003
 
 
-def _steps(robot: HardwareRobot, seconds: float, *, push: MotorCommand | None = None) -> None:
+class _Hold:
+    """Hold the robot still: steering motors at zero velocity, and the everted length held
+    where it was in closed loop on the telemetry (P plus the passive-growth feed-forward, as
+    the console's controller does): zero reel velocity alone lets the body creep on under
+    pressure, which is what made repeated checks grow the robot. Also measures how far it
+    moved, which the check reports and judges."""
+
+    def __init__(self, robot: HardwareRobot) -> None:
+        from app.control.lowlevel import ControlGains
+
+        self.robot = robot
+        self.gains = ControlGains()
+        tel = robot.telemetry
+        self.length = tel.reel_m if tel is not None else math.nan
+        self.q = tel.q if tel is not None else None
+        self.moved_m = 0.0
+        self.moved_rad = 0.0
+
+    def command(self) -> MotorCommand:
+        tel = self.robot.telemetry
+        if tel is None or not math.isfinite(self.length):
+            return MotorCommand.hold()
+        g = self.gains
+        over = max(tel.pressure_pa - g.pressure_yield_pa, 0.0)
+        reel = g.kp_eversion * (self.length - tel.reel_m) - g.ff_passive_per_pa * over
+        return MotorCommand(0.0, 0.0, 0.0, reel)
+
+    def measure(self) -> None:
+        tel = self.robot.telemetry
+        if tel is None or self.q is None:
+            self.moved_m = self.moved_rad = math.inf
+            return
+        self.moved_m = max(self.moved_m, abs(tel.reel_m - self.length))
+        q = max(abs(a - b) for a, b in zip(tel.q, self.q, strict=True))
+        self.moved_rad = max(self.moved_rad, q)
+
+    def report(self) -> dict[str, object]:
+        """How far it moved while held (the largest excursion), and whether that is still."""
+        finite = math.isfinite(self.moved_m) and math.isfinite(self.moved_rad)
+        return {
+            "length_moved_m": round(self.moved_m, 6) if finite else None,
+            "motion_rad": round(self.moved_rad, 6) if finite else None,
+            "ok": finite and self.moved_m <= HOLD_MAX_M and self.moved_rad <= HOLD_MAX_RAD,
+        }
+
+
+def _steps(
+    robot: HardwareRobot, hold: _Hold, seconds: float, *, push: MotorCommand | None = None
+) -> None:
     """Step at 100 Hz holding still; ``push`` also writes a motion line before each step."""
     from app.devices import link
 
@@ -174,21 +229,21 @@ def _steps(robot: HardwareRobot, seconds: float, *, push: MotorCommand | None = 
     for k in range(max(1, round(seconds * 100))):
         if push is not None:
             robot.write_line(link.Command.of(robot.next_seq, push, gripper=False))
-        robot.step(MotorCommand.hold(), gripper_on=False, dt=0.01)
+        robot.step(hold.command(), gripper_on=False, dt=0.01)
         time.sleep(max(0.0, start + (k + 1) * 0.01 - time.monotonic()))
 
 
-def _check_estop(robot: HardwareRobot) -> dict[str, object]:
+def _check_estop(robot: HardwareRobot, hold: _Hold) -> dict[str, object]:
     """Raise the stop, let it settle, command motion for 0.5 s (the firmware must ignore it:
     the telemetry shows no motion), release it; each step acknowledged by the firmware."""
     robot.emergency_stop(True)
-    _steps(robot, 0.3)
+    _steps(robot, hold, 0.3)
     latched = robot.mcu_estop is True
     before = robot.telemetry
-    _steps(robot, 0.5, push=MotorCommand(0.3, -0.3, 0.3, 0.05))
+    _steps(robot, hold, 0.5, push=MotorCommand(0.3, -0.3, 0.3, 0.05))
     after = robot.telemetry
     robot.emergency_stop(False)
-    _steps(robot, 0.2)
+    _steps(robot, hold, 0.2)
     released = robot.mcu_estop is False
     moved_rad = moved_m = math.inf
     if before is not None and after is not None:

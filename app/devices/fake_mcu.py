@@ -94,7 +94,9 @@ class FakeMcu:
         self.estop = False  # latched by X, released by R
         self.estops = 0
         self.ignored = 0  # C lines that came while latched
-        self._brake_length = 0.0
+        # stopped (at power-up too): the reel held at _brake_length until the next C
+        self._brake_length = self._state.length
+        self._held = True
         self.telemetry_sent = 0
         self._master = -1
         self._slave = -1
@@ -181,13 +183,15 @@ class FakeMcu:
                 else:
                     self._cmd = msg.motor()
                     self.gripper = msg.gripper
+                    self._held = False
             elif isinstance(msg, link.Stop):
                 self._cmd = MotorCommand.hold()
+                self._hold_here()
                 self.stops += 1
             elif isinstance(msg, link.EStop):
                 if not self.estop:
                     self.estop, self.estops = True, self.estops + 1
-                    self._brake_length = self._state.length
+                    self._hold_here()
                 self._cmd = MotorCommand.hold()
                 ack = link.ACK_ESTOP
             elif isinstance(msg, link.Release):
@@ -203,8 +207,15 @@ class FakeMcu:
             text = "estop: latched" if ack == link.ACK_ESTOP else "estop: released"
             self._send(link.encode(link.McuError(ack, text)))
 
+    def _hold_here(self) -> None:
+        """Stopped (S, the watchdog, X): hold the reel at the length it has now, under the
+        lock. Zero velocities alone let the body creep on under pressure (16 mm/s here)."""
+        if not self._held:
+            self._held = True
+            self._brake_length = self._state.length
+
     def _brake(self, state: rb.RobotState) -> MotorCommand:
-        """Latched: steering motors stopped, and the reel held at its latched length (the
+        """Stopped or latched: steering motors stopped, and the reel held at its length (the
         model's brake alone lets the body creep under pressure), as docs/hardware.md asks."""
         p = self.params
         creep = p.passive_per_pa * max(state.pressure - p.pressure_yield_pa, 0.0)
@@ -242,6 +253,7 @@ class FakeMcu:
                     self.watchdog_trips += 1
                     with self._lock:
                         self._cmd = MotorCommand.hold()
+                        self._hold_here()
                     ms = round(1000 * self.watchdog_s)
                     text = f"watchdog: no command for {ms} ms, motors stopped"
                     self._send(link.encode(link.McuError(link.ERR_WATCHDOG, text)))
@@ -250,7 +262,7 @@ class FakeMcu:
             # the model in fixed steps up to now (bounded catch-up after a stall)
             steps = 0
             with self._lock:
-                state, cmd, braked = self._state, self._cmd, self.estop
+                state, cmd, braked = self._state, self._cmd, self.estop or self._held
             while sim_t + self.dt <= now - t0 and steps < 500:
                 if braked:
                     cmd = self._brake(state)

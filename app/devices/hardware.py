@@ -12,6 +12,7 @@ then in place of every command line until it is released.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 
 import serial
 
+from app.control.lowlevel import ControlGains, ControlState, control_step
 from app.core.interfaces import RobotBackend
 from app.core.messages import MotorCommand, Observation
 from app.core.scene import Scene
@@ -33,6 +35,7 @@ log = logging.getLogger("sgm.hardware")
 
 _READ_MAX = 4096  # bytes drained per step at most (~35 lines)
 _RELEASE_TRIES = 50  # R lines (one per step) until the firmware acknowledges the release
+_HOME_DT = 0.01  # the return to the start pose runs at 100 Hz
 
 
 class HardwareError(RuntimeError):
@@ -58,6 +61,29 @@ def _clamp(v: float, limit: float) -> float:
     return max(-limit, min(limit, v))
 
 
+_NO_TRUTH: Vec3 = (math.nan, math.nan, math.nan)
+
+
+def _along(p: Vec3, length: float) -> Vec3:
+    """The point at ``length`` from the base in the direction of ``p``."""
+    n = math.hypot(*p)
+    return (p[0] * length / n, p[1] * length / n, p[2] * length / n) if n > 0 else p
+
+
+def _toward(p: Vec3, goal: Vec3, step: float) -> Vec3:
+    d = math.dist(p, goal)
+    if d <= step:
+        return goal
+    f = step / d
+    return (p[0] + f * (goal[0] - p[0]), p[1] + f * (goal[1] - p[1]), p[2] + f * (goal[2] - p[2]))
+
+
+def _quiet_close(port: serial.SerialBase) -> None:
+    """Close a port that may be dead: pyserial's close can raise termios.error or OSError."""
+    with contextlib.suppress(Exception):  # termios.error is no OSError
+        port.close()
+
+
 class HardwareRobot(RobotBackend):
     """The physical robot over ``serial_url`` with the tip from ``tip_source``.
 
@@ -75,9 +101,20 @@ class HardwareRobot(RobotBackend):
         reset_timeout_s: float = 1.0,
         tip_stale_s: float = 0.05,
         telemetry_stale_s: float = 0.1,
+        reopen_s: float = 1.0,
+        home_retract_m: float = 0.10,
+        home_speed_m_s: float = 0.05,
+        home_tolerance_m: float = 0.01,
+        home_timeout_s: float = 30.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.serial_url = serial_url
+        self.reopen_s = reopen_s  # a lost link is reopened this often
+        self.home_retract_m = home_retract_m
+        self.home_speed_m_s = home_speed_m_s
+        self.home_tolerance_m = home_tolerance_m
+        self.home_timeout_s = home_timeout_s
+        self._resets = 0  # the first reset finds the robot where the lab set it up
         self.baudrate = baudrate
         self.tip_source = tip_source
         self.scene = scene or Scene()
@@ -86,20 +123,14 @@ class HardwareRobot(RobotBackend):
         self.telemetry_stale_s = telemetry_stale_s
         self._clock = clock
         try:
-            # a device path gets non-blocking writes (a full OS buffer drops the line rather
-            # than stalling the loop); URL handlers (loop://, socket://) emulate the baud
-            # rate on a zero write timeout, so they get their own default
-            self._port = serial.serial_for_url(
-                serial_url,
-                baudrate=baudrate,
-                timeout=0,
-                write_timeout=None if "://" in serial_url else 0,
-            )
+            self._port = self._open()
         except (serial.SerialException, ValueError) as exc:
             raise HardwareError(
                 f"cannot open the serial port {serial_url}: {exc} "
                 "(is the microcontroller plugged in, and are you in the 'dialout' group?)"
             ) from None
+        self.link_lost: str | None = None  # why the port failed, until it is open again
+        self._reopen_at = -math.inf
         self._lines = link.LineBuffer()
         self.stats = LinkStats()
         self.errors: deque[link.McuError] = deque(maxlen=32)
@@ -113,6 +144,49 @@ class HardwareRobot(RobotBackend):
         self.estop = False  # raised: every step sends X instead of C
         self.mcu_estop: bool | None = None  # what the firmware last acknowledged (None: never)
         self._release_tries = 0
+
+    def _open(self) -> serial.SerialBase:
+        # a device path gets non-blocking writes (a full OS buffer drops the line rather than
+        # stalling the loop) and an exclusive lock (a second console cannot drive the same
+        # robot); URL handlers (loop://, socket://) emulate the baud rate on a zero write
+        # timeout, so they get their own default
+        url = "://" in self.serial_url
+        return serial.serial_for_url(
+            self.serial_url,
+            baudrate=self.baudrate,
+            timeout=0,
+            write_timeout=None if url else 0,
+            **({} if url else {"exclusive": True}),
+        )
+
+    # -- the link: lost once, back once ----------------------------------------------------
+    def _lose(self, what: str, exc: BaseException) -> None:
+        """The port failed (the cable was pulled, the MCU reset): one warning, then quiet
+        until it is back; the port is closed and reopened every ``reopen_s``."""
+        if self.link_lost is None:
+            self.link_lost = f"{what} failed: {exc}"
+            log.warning(
+                "lost the link to the microcontroller on %s (%s): holding still, reopening "
+                "it every %.1f s",
+                self.serial_url,
+                self.link_lost,
+                self.reopen_s,
+            )
+            self._reopen_at = self._clock() + self.reopen_s
+        _quiet_close(self._port)
+
+    def _try_reopen(self, now: float) -> None:
+        if now < self._reopen_at:
+            return
+        self._reopen_at = now + self.reopen_s
+        try:
+            port = self._open()
+        except (serial.SerialException, ValueError, OSError):
+            return  # still gone: already said so
+        self._port = port
+        self._lines = link.LineBuffer()
+        log.warning("the link to the microcontroller on %s is back", self.serial_url)
+        self.link_lost = None
 
     # -- health ----------------------------------------------------------------------------
     @property
@@ -137,6 +211,8 @@ class HardwareRobot(RobotBackend):
                 + (f"{1000 * tel_age:.0f} ms" if math.isfinite(tel_age) else "ever")
                 + f" (limit {1000 * self.telemetry_stale_s:.0f} ms)"
             )
+        if self.link_lost is not None:
+            problems.insert(0, f"serial link lost ({self.link_lost})")
         if sample is not None:
             self._tip = sample[1]
         return "; ".join(problems) or None
@@ -144,11 +220,14 @@ class HardwareRobot(RobotBackend):
     # -- serial ----------------------------------------------------------------------------
     def _write(self, msg: link.Message) -> None:
         data = link.encode(msg)
+        if self.link_lost is not None:
+            self.stats.write_dropped += 1
+            return
         try:
             n = self._port.write(data)
-        except serial.SerialException as exc:
+        except (serial.SerialException, OSError) as exc:
             self.stats.write_dropped += 1
-            log.warning("serial write failed on %s: %s", self.serial_url, exc)
+            self._lose("write", exc)
             return
         if n is not None and n < len(data):
             # the OS buffer is full; the MCU sees a truncated line and drops it by its CRC
@@ -157,11 +236,14 @@ class HardwareRobot(RobotBackend):
 
     def _drain(self, now: float) -> None:
         """Parse every complete line the port holds; never blocks, never raises on garbage."""
+        if self.link_lost is not None:
+            self._try_reopen(now)
+            if self.link_lost is not None:
+                return
         try:
             data = self._port.read(_READ_MAX)  # timeout=0: what is there, at once
         except (serial.SerialException, OSError) as exc:
-            self.stats.bad_lines += 1
-            log.warning("serial read failed on %s: %s", self.serial_url, exc)
+            self._lose("read", exc)
             return
         if not data:
             return
@@ -200,7 +282,11 @@ class HardwareRobot(RobotBackend):
             self.scene = scene
         self._items = tuple(self.scene.item_center(i) for i in range(len(self.scene.items)))
         for _ in range(64):  # whatever queued up before the reset is old
-            if not self._port.in_waiting:
+            try:
+                if self.link_lost is not None or not self._port.in_waiting:
+                    break
+            except (serial.SerialException, OSError) as exc:
+                self._lose("read", exc)
                 break
             self._drain(self._clock())
         self._telemetry_at = -math.inf
@@ -218,9 +304,87 @@ class HardwareRobot(RobotBackend):
             if now >= deadline:
                 raise HardwareError(self._missing(tel_ok=tel_ok, tip_ok=tip_ok))
             time.sleep(0.002)
+        self._resets += 1
+        if self._resets > 1:  # between trials; the first finds it where the lab set it up
+            now = self._return_to_start()
         self._t0 = now
         self.fault = self._check(now)
         return self._observe(now)
+
+    def _return_to_start(self) -> float:
+        """Bring the tip back to the scene's start pose: retract along the body first (off the
+        table and the cubes), steer at that length, then grow to the start tip.
+
+        Ordinary ``C`` lines from the same closed loop as the tick (:func:`control_step`), the
+        desired point moving at ``home_speed_m_s``; ``S`` at the end. Nothing moves while the
+        emergency stop is raised (the firmware would ignore it anyway): the trial then starts
+        where the robot is, with a warning. HardwareError after ``home_timeout_s``.
+        """
+        now = self._clock()
+        start = self.scene.start_tip
+        if self.estop:
+            log.warning("reset under the emergency stop: the robot stays where it is")
+            return now
+        tip = self._tip
+        if math.dist(tip, start) <= self.home_tolerance_m:
+            return now
+        length = math.hypot(*tip)
+        short = max(0.2, min(length, math.hypot(*start)) - self.home_retract_m)
+        start_len = math.hypot(*start)
+        waypoints = [
+            _along(tip, short),  # retract along the body
+            _along(start, short),  # steer at the short length
+            start,  # grow to the start pose
+        ]
+        log.info("reset: returning the robot to its start pose %s (tip at %s)", start, tip)
+        gains = ControlGains()
+        state = ControlState()
+        desired = tip
+        deadline = now + self.home_timeout_s
+        begin = now
+        k = 0
+        while waypoints:
+            now = self._clock()
+            if now >= deadline:
+                self._write(link.Stop(self._seq))
+                raise HardwareError(
+                    f"the robot did not return to its start pose within "
+                    f"{self.home_timeout_s:.0f} s: the tip is "
+                    f"{1000 * math.dist(self._tip, start):.0f} mm from it"
+                    + (f" ({self.fault})" if self.fault else "")
+                )
+            self._drain(now)
+            self.fault = self._check(now)
+            goal = waypoints[0]
+            desired = _toward(desired, goal, self.home_speed_m_s * _HOME_DT)
+            tel = self._telemetry
+            pressure = tel.pressure_pa if tel is not None else 0.0
+            state, cmd, _ = control_step(state, desired, self._tip, pressure, _HOME_DT, gains=gains)
+            if self.fault is not None or self.estop:
+                cmd = MotorCommand.hold()
+            m, r = link.MOTOR_MAX_RAD_S, link.REEL_MAX_M_S
+            self._write(
+                link.Command(
+                    self._seq,
+                    _clamp(cmd.s1, m),
+                    _clamp(cmd.s2, m),
+                    _clamp(cmd.s3, m),
+                    _clamp(cmd.reel, r),
+                    False,  # inflate: nothing is carried back
+                )
+            )
+            if desired == goal and math.dist(self._tip, goal) <= self.home_tolerance_m:
+                waypoints.pop(0)
+            k += 1
+            time.sleep(max(0.0, begin + k * _HOME_DT - self._clock()))
+        self._write(link.Stop(self._seq))
+        log.info(
+            "reset: back at the start pose (%.0f mm off, length %.3f m of %.3f m)",
+            1000 * math.dist(self._tip, start),
+            self._telemetry.reel_m if self._telemetry is not None else math.nan,
+            start_len,
+        )
+        return self._clock()
 
     def _missing(self, *, tel_ok: bool, tip_ok: bool) -> str:
         s = f"{self.reset_timeout_s:.1f} s"
@@ -296,7 +460,7 @@ class HardwareRobot(RobotBackend):
         return Observation(
             t=now - self._t0,
             tip=self._tip,
-            tip_true=self._tip,  # no ground truth on the real robot: the best estimate
+            tip_true=_NO_TRUTH,  # no ground truth on the real robot (docs/protocol.md: null)
             pressure=tel.pressure_pa if tel is not None else math.nan,
             holding=None,  # the real system has no grasp sensor
             items=self._items,  # measured once before the trial
@@ -334,14 +498,15 @@ class HardwareRobot(RobotBackend):
         return True
 
     def close(self) -> None:
-        """Stop the motors, then release the port and the tip source."""
-        if self._port.is_open:
-            try:
-                self._write(link.Stop(self._seq))
-                self._port.flush()
-            except (serial.SerialException, OSError, TimeoutError):
-                pass
-            self._port.close()
+        """Stop the motors, then release the port and the tip source (quietly when the port
+        is gone: the MCU's own watchdog stops a robot whose PC has vanished)."""
+        if self.link_lost is None and self._port.is_open:
+            self._write(link.Stop(self._seq))
+            if self.link_lost is None:
+                # termios.error (no OSError) when the device has just vanished
+                with contextlib.suppress(Exception):
+                    self._port.flush()
+        _quiet_close(self._port)
         self.tip_source.close()
 
     def __enter__(self) -> HardwareRobot:

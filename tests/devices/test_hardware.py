@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 import math
+import termios
 import time
 from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
+import serial
 
 from app.control.lowlevel import ControlGains, ControlState, control_step
 from app.core.messages import MotorCommand, Observation
@@ -109,7 +112,7 @@ def test_reset_reads_the_robot_and_the_scene(rig: Rig) -> None:
     true = rig.mcu.state()
     assert rig.robot.healthy and rig.robot.fault is None
     assert math.dist(obs.tip, true.tip) < 0.01  # noisy, and the fake keeps moving
-    assert obs.tip_true == obs.tip
+    assert all(math.isnan(v) for v in obs.tip_true)  # no ground truth: null in the record
     assert obs.pressure == pytest.approx(true.pressure, abs=1.0)
     assert obs.length == pytest.approx(true.length, abs=0.01)
     assert obs.holding is None and math.isnan(obs.wrinkle)
@@ -317,3 +320,105 @@ def test_the_emergency_stop_latches_the_mcu_until_released(rig: Rig) -> None:
     assert not rig.mcu.estop
     _until(rig, lambda: rig.mcu.state().q[0] > after.q[0] + 0.01, push, limit_s=2.0)
     assert rig.robot.stats.mcu_errors == 0  # acknowledgements are not errors
+
+
+def test_a_trial_reset_returns_the_robot_to_its_start_pose(rig: Rig) -> None:
+    """The first reset leaves the robot where it was set up; a later one (between trials)
+    retracts it along the body, steers it back and grows it to the scene's start tip."""
+    rig.robot.home_retract_m, rig.robot.home_speed_m_s = 0.05, 0.1  # a short return, fast
+    start = Scene().start_tip
+    rig.robot.reset()
+    rig.restart_clock()
+    for _ in range(100):  # 1 s of pull on one cable and growth: several cm away
+        rig.step(MotorCommand(0.3, 0.0, 0.0, 0.04))
+    assert math.dist(rig.mcu.state().tip, start) > 0.03
+    reels: list[float] = []
+    write = rig.robot._write
+
+    def record(msg: link.Message) -> None:
+        if isinstance(msg, link.Command):
+            reels.append(msg.reel)
+        write(msg)
+
+    rig.robot._write = record  # type: ignore[method-assign]
+    obs = rig.robot.reset()
+    assert math.dist(rig.mcu.state().tip, start) < 0.015, rig.mcu.state().tip
+    assert math.dist(obs.tip, start) < 0.015 and rig.robot.healthy
+    # retract first (the reel winds in), grow back at the end
+    assert reels and sum(reels[:20]) < 0 and max(reels[len(reels) // 2 :]) > 0
+    assert rig.mcu.stops >= 2  # and stopped there
+
+    # under the emergency stop a reset moves nothing
+    rig.robot.emergency_stop(True)
+    reels.clear()
+    rig.robot.reset()
+    assert reels == []
+
+
+class _DeadPort:
+    """A serial port whose device has vanished: every call fails, as pyserial's do then."""
+
+    is_open = True
+
+    @property
+    def in_waiting(self) -> int:
+        raise OSError(5, "Input/output error")
+
+    def read(self, n: int) -> bytes:
+        raise serial.SerialException("device reports readiness to read but returned no data")
+
+    def write(self, data: bytes) -> int:
+        raise serial.SerialException("write failed: [Errno 5] Input/output error")
+
+    def flush(self) -> None:
+        raise termios.error(5, "Input/output error")
+
+    def close(self) -> None:
+        raise termios.error(5, "Input/output error")
+
+
+def test_a_lost_link_is_logged_once_and_once_more_when_it_is_back(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    from app.devices import hardware
+
+    rig.robot.reopen_s = 0.05  # many reopen attempts while it is gone, none of them logged
+    rig.robot.reset()
+    plugged = False
+    real_open = serial.serial_for_url
+
+    def reopen(*args: object, **kwargs: object) -> object:
+        if not plugged:
+            raise serial.SerialException("[Errno 2] No such file or directory")
+        return real_open(*args, **kwargs)
+
+    monkeypatch.setattr(hardware.serial, "serial_for_url", reopen)
+    rig.robot._port.close()
+    rig.robot._port = _DeadPort()  # type: ignore[assignment]  # the cable is pulled
+    with caplog.at_level(logging.INFO, logger="sgm.hardware"):
+        rig.restart_clock()
+        for _ in range(40):
+            obs = rig.step(MotorCommand(0.2, 0.0, 0.0, 0.01))
+        fault = rig.robot.fault
+        assert fault is not None and fault.startswith("serial link lost (read failed")
+        assert rig.robot.stats.held_steps >= 30 and obs.tip is not None
+        plugged = True  # back in
+        _until(rig, lambda: rig.robot.healthy, MotorCommand.hold(), limit_s=3.0)
+    said = [r.getMessage() for r in caplog.records if r.name == "sgm.hardware"]
+    assert len(said) == 2, said
+    assert said[0].startswith("lost the link to the microcontroller") and "is back" in said[1]
+
+
+def test_close_after_the_microcontroller_vanished_is_quiet(
+    rig: Rig, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The pty goes away under the open port (the fake MCU stops): pyserial's read fails, and
+    its flush would raise termios.error at shutdown; one warning, then a quiet close."""
+    rig.robot.reset()
+    rig.mcu.stop()
+    with caplog.at_level(logging.WARNING, logger="sgm.hardware"):
+        for _ in range(20):
+            rig.robot.step(MotorCommand.hold(), gripper_on=False, dt=DT)
+        rig.robot.close()  # no termios.error
+    said = [r.getMessage() for r in caplog.records if r.name == "sgm.hardware"]
+    assert len(said) == 1 and said[0].startswith("lost the link"), said

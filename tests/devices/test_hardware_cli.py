@@ -57,6 +57,8 @@ def test_check_against_the_fake_mcu_process(
     assert out["telemetry_hz"] > 0 and out["mocap_hz"] > 0
     assert 0.3 < out["tip"][2] < 0.7  # the start pose, in the base frame (z down)
     assert out["pressure_pa"] > 0
+    hold = out["hold"]  # held still: the length in closed loop, not creeping on
+    assert hold["ok"] and hold["length_moved_m"] <= 0.003, hold
     estop = out["estop"]  # raised, motion ignored, released
     assert estop["ok"] and estop["acknowledged"] and estop["released"], estop
 
@@ -85,3 +87,12 @@ def test_fake_mcu_refuses_mocap_options_it_would_ignore(
     code = main(["hardware", "fake-mcu", "--no-mocap", "--mocap-udp", "127.0.0.1:1"])
     assert code == 2
     assert "--no-mocap sends no tip datagrams: drop --mocap-udp" in capsys.readouterr().err
+
+
+def test_serve_refuses_hardware_options_for_the_simulator(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    code = main(["serve", "--robot", "sim", "--baud", "9600", "--port", "0"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == "sgm serve: error: --baud: only with --robot hardware (ignored otherwise)"
