@@ -52,6 +52,13 @@ class Settings(BaseSettings):
     realtime_priority: int = Field(
         default=50, ge=0, le=99, description="SCHED_FIFO priority of the control loop; 0: off"
     )
+    server_nice: int = Field(
+        default=-10,
+        ge=-20,
+        le=19,
+        description="CPU priority (nice) of every server thread while serving, so commands and "
+        "the operator's frames go before a browser's software 3D rendering; 0: left as started",
+    )
     cpu_wake_latency_us: int = Field(
         default=0,
         ge=-1,

@@ -67,10 +67,12 @@ class _Server:
     ``seq_ack``, watchdog flag and simulated tip (``tip_true``: the tracker's noise would add to
     a path length)."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, nice: int | None = None) -> None:
         self.port = _free_port()
         env = {**os.environ, "SGM_EXPERIMENTER_TOKEN": EXPERIMENTER, "SGM_OPERATOR_TOKEN": OPERATOR,
                "SGM_DATABASE_URL": "sqlite:///:memory:"}  # fmt: skip
+        if nice is not None:
+            env["SGM_SERVER_NICE"] = str(nice)
         cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port),
                "--viser-port", str(_free_port())]  # fmt: skip
         self.proc = subprocess.Popen(
@@ -115,6 +117,10 @@ class _Server:
                     self.ticks.append(
                         (msg["server_t"], msg["seq_ack"], msg["watchdog"], tuple(msg["tip_true"]))
                     )
+
+    def priority(self) -> str:
+        health = httpx.get(f"{self.url}/api/health", timeout=5).json()
+        return str(health["loop"].get("server_priority", "?"))
 
     def reset(self) -> None:
         headers = {"Authorization": f"Bearer {EXPERIMENTER}"}
@@ -185,10 +191,12 @@ def _hold(page: Any, server: _Server, seconds: float) -> dict[str, float]:
     }
 
 
-def measure(seconds: float = 60.0) -> dict[str, dict[str, float]]:
+def _session(seconds: float, *, nice: int | None, hide: bool) -> tuple[list[dict[str, float]], str]:
+    """One server and one browser: the hold with the view shown, then (``hide``) hidden."""
     from playwright.sync_api import sync_playwright
 
-    with _Server() as server, sync_playwright() as pw:
+    out: list[dict[str, float]] = []
+    with _Server(nice=nice) as server, sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 860})
@@ -196,13 +204,23 @@ def measure(seconds: float = 60.0) -> dict[str, dict[str, float]]:
             page.wait_for_function("window.sgm && window.sgm.role === 'operator'")
             page.frame_locator("#viser").locator("canvas").first.wait_for(timeout=60_000)
             page.wait_for_timeout(2000)  # the view has drawn its scene
-            shown = _hold(page, server, seconds)
-            page.evaluate("() => { const v = document.getElementById('viser'); "
-                          "v.src = 'about:blank'; v.hidden = true; }")  # fmt: skip
-            hidden = _hold(page, server, seconds)
+            out.append(_hold(page, server, seconds))
+            if hide:
+                page.evaluate("() => { const v = document.getElementById('viser'); "
+                              "v.src = 'about:blank'; v.hidden = true; }")  # fmt: skip
+                out.append(_hold(page, server, seconds))
         finally:
             browser.close()
-    return {"shown": shown, "hidden": hidden}
+        return out, server.priority()
+
+
+def measure(seconds: float = 60.0) -> dict[str, Any]:
+    """The console as started (its threads ahead of the browser's when it may), the view
+    shown then hidden; then, for what that priority buys, the view shown with the server's
+    threads at the browser's priority (``SGM_SERVER_NICE=0``)."""
+    (shown, hidden), priority = _session(seconds, nice=None, hide=True)
+    (same,), _ = _session(seconds, nice=0, hide=False)
+    return {"shown": shown, "hidden": hidden, "same_priority": same, "priority": priority}
 
 
 def run(seconds: float | None = None, *, quick: bool = False) -> list[tuple[str, str]]:
@@ -213,7 +231,12 @@ def run(seconds: float | None = None, *, quick: bool = False) -> list[tuple[str,
     secs = seconds if seconds is not None else default
     m = measure(secs)
     rows: list[tuple[str, str]] = []
-    for name, r in (("3D view shown", m["shown"]), ("reference, view hidden", m["hidden"])):
+    runs = (
+        (f"3D view shown (server threads: {m['priority']})", m["shown"]),
+        ("reference, view hidden", m["hidden"]),
+        ("reference, view shown, server threads at the browser's priority", m["same_priority"]),
+    )
+    for name, r in runs:
         head = f"browser, key held {secs:g} s, {name}"
         rows += [
             (f"{head}: command inter-arrival at the server p50 / p99 / max",

@@ -103,6 +103,7 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         "experimenter_token": EXPERIMENTER_TOKEN,
         "operator_token": OPERATOR_TOKEN,
         "database_url": db,
+        "server_nice": 0,  # the test process keeps its priority (other workers share the CPUs)
         **overrides,
     }
     settings = Settings(**values)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
 import sys
 from collections.abc import AsyncIterator, MutableMapping
 from contextlib import asynccontextmanager
@@ -23,11 +24,32 @@ from app.api.errors import study_error
 from app.api.routes import ROUTERS
 from app.config import Settings
 from app.live.runtime import Runtime
+from app.live.timing import use_nice
 from app.study.db import DataLock, lock_data
 from app.study.errors import StudyError
 from app.study.service import open_study
 
 log = logging.getLogger("sgm.app")
+
+
+def _raise_priority(nice: int, app: FastAPI) -> int | None:
+    """Every server thread at ``nice`` (see ``use_nice``); the value to go back to, if changed."""
+    app.state.priority = "unchanged (server_nice 0)"
+    if not nice or not hasattr(os, "getpriority"):
+        return None
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    app.state.priority = use_nice(nice)
+    if "refused" in app.state.priority:
+        log.warning(
+            "server threads at %s: commands and frames wait behind other programs (a browser "
+            "rendering the 3D view in software) when the CPUs are busy. Give the interpreter "
+            "CAP_SYS_NICE (sudo setcap cap_sys_nice+ep %s) or a nice limit "
+            "(/etc/security/limits.conf); SGM_SERVER_NICE=0 silences this.",
+            app.state.priority,
+            os.path.realpath(sys.executable),
+        )
+        return None
+    return before
 
 
 def static_dir() -> Path:
@@ -109,6 +131,7 @@ def create_app(
         # the GIL, which would show up as tick lateness
         switch = sys.getswitchinterval()
         sys.setswitchinterval(settings.gil_switch_ms / 1000.0)
+        nice = _raise_priority(settings.server_nice, app)
         # everything that imports or spins up threads happens before the first deadline: done
         # later, viser's import alone holds the event loop for half a second
         view = None
@@ -134,6 +157,8 @@ def create_app(
             rt.world.close()
             gc.unfreeze()
             sys.setswitchinterval(switch)
+            if nice is not None:
+                use_nice(nice)
             app.state.study.close()  # study: a running trial ends interrupted, queue flushed
 
     app = FastAPI(

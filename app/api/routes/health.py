@@ -28,6 +28,7 @@ def health(runtime: RuntimeDep, request: Request) -> dict[str, object]:
             **timing,
             "scheduling": runtime.scheduling,
             "cpu_wake_latency": runtime.wake_latency.label,
+            "server_priority": getattr(request.app.state, "priority", "unchanged"),
         },
         "operator_connected": runtime.operator_connected,
         "watchdog": snap["watchdog"],
