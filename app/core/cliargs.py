@@ -4,6 +4,7 @@ stderr, exit code 2) and the ``--param PATH=VALUE`` option."""
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from pathlib import Path
 
@@ -67,3 +68,25 @@ def output_dir(path: Path) -> None:
         raise CliError(f"cannot create the output folder {path}: {exc.strerror or exc}") from None
     if not os.access(path, os.W_OK):
         raise CliError(f"cannot write into the output folder {path}: permission denied")
+
+
+def positive(text: str) -> float:
+    """An argparse type: a finite number above zero (a rate, a duration, a scale)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
+def non_negative(text: str) -> float:
+    """An argparse type: a finite number, zero or more (a noise level)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"must be zero or more, got {text}")
+    return v

@@ -16,6 +16,7 @@ import sys
 import time
 from typing import TYPE_CHECKING, Any
 
+from app.core.cliargs import non_negative, positive
 from app.core.messages import MotorCommand
 
 if TYPE_CHECKING:
@@ -36,11 +37,11 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     f.add_argument("--mocap-udp", default=None, help="send tip datagrams here (127.0.0.1:9870)")
     f.add_argument("--no-mocap", action="store_true", help="do not send tip datagrams")
     f.add_argument("--base-T-mocap", metavar="JSON", help="tracker frame (default: the base)")
-    f.add_argument("--mocap-scale", type=float, default=None, help="tracker unit in m (1)")
-    f.add_argument("--mocap-noise", type=float, default=None, help="tip noise, m (0.0005)")
-    f.add_argument("--telemetry-hz", type=float, default=100.0)
+    f.add_argument("--mocap-scale", type=positive, default=None, help="tracker unit in m (1)")
+    f.add_argument("--mocap-noise", type=non_negative, default=None, help="tip noise, m (0.0005)")
+    f.add_argument("--telemetry-hz", type=positive, default=100.0)
     f.add_argument("--scene", help="scene file (JSON): start pose and table height")
-    f.add_argument("--seconds", type=float, default=math.inf, help="stop after S seconds")
+    f.add_argument("--seconds", type=non_negative, default=math.inf, help="stop after S seconds")
     f.set_defaults(func=_fake_mcu)
 
     c = cmds.add_parser("check", help="hold the robot still and report telemetry and mocap rates")
@@ -48,10 +49,12 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     c.add_argument("--baud", type=int, default=115200)
     c.add_argument("--mocap-udp", default="0.0.0.0:9870", help="listen for tip datagrams here")
     c.add_argument("--base-T-mocap", metavar="JSON", help="tracker-to-base transform file")
-    c.add_argument("--mocap-scale", type=float, default=1.0, help="tracker unit in m")
-    c.add_argument("--seconds", type=float, default=2.0)
-    c.add_argument("--tip-stale-ms", type=float, default=50.0, help="tip older than this: fault")
-    c.add_argument("--telemetry-stale-ms", type=float, default=100.0, help="telemetry older: fault")
+    c.add_argument("--mocap-scale", type=positive, default=1.0, help="tracker unit in m")
+    c.add_argument("--seconds", type=positive, default=2.0)
+    c.add_argument("--tip-stale-ms", type=positive, default=50.0, help="tip older than this: fault")
+    c.add_argument(
+        "--telemetry-stale-ms", type=positive, default=100.0, help="telemetry older: fault"
+    )
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.set_defaults(func=_check)
 

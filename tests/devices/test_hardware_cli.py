@@ -96,3 +96,21 @@ def test_serve_refuses_hardware_options_for_the_simulator(
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == "sgm serve: error: --baud: only with --robot hardware (ignored otherwise)"
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["fake-mcu", "--telemetry-hz", "0"],
+        ["fake-mcu", "--mocap-noise", "-1"],
+        ["check", "--serial", "loop://", "--seconds", "nan"],
+    ],
+)
+def test_bad_numbers_are_one_line_usage_errors(
+    args: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["hardware", *args])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error: argument" in err[0], err
