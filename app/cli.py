@@ -19,7 +19,14 @@ from app.control.paradigms import GUIDANCE_MODES, SLUGS, ParadigmError, blended,
 from app.core.cliargs import CliError, add_param_argument, output_file
 
 # modules that add their own subcommands with ``add_parser(subparsers)``
-_PLUGINS = ("app.api.cli", "app.vision.cli", "app.study.cli", "app.devices.cli", "app.accel")
+_PLUGINS = (
+    "app.api.cli",
+    "app.vision.cli",
+    "app.study.cli",
+    "app.devices.cli",
+    "app.accel",
+    "app.bridge",
+)
 
 
 def _floats(text: str) -> list[float]:

@@ -32,7 +32,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("live",),
     ("viz",),
     ("api",),
-    ("cli", "client"),
+    ("cli", "client", "bridge"),
 )
 LEVEL = {unit: i for i, units in enumerate(LAYERS) for unit in units}
 

@@ -86,7 +86,13 @@ def aan_step(
     elif mode == "closer" and tau > params.xi_c:
         k -= rate
     k = min(max(k, 0.0), params.k_max)
-    return AanState(mode, tau, k, hist), min(k * m, params.f_max)
+    return AanState(mode, tau, k, hist), aan_magnitude(k, m, f_max=params.f_max)
+
+
+def aan_magnitude(k: float, m: float, *, f_max: float) -> float:
+    """|f| of assist-as-needed at stiffness ``k`` and distance ``m``: one definition for the
+    server's tick and a device bridge rendering the same law at its own rate."""
+    return min(k * m, f_max)
 
 
 def reset_slope(state: AanState) -> AanState:

@@ -16,6 +16,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, ValidationError
 
+from app.control.haptics import NO_LAW, ForceLaw, law_dict
 from app.control.mapping import DEFAULT_MAPPINGS, DeviceMapping
 from app.control.paradigms import GUIDANCE_MODES, PRESETS, Guidance, Paradigm, ParadigmError
 from app.control.paradigms import blended as blended_paradigm
@@ -273,9 +274,12 @@ def state_frame(
     lateness_ms: float,
     tick_ms: float,
     missed: int,
+    law: ForceLaw = NO_LAW,
 ) -> dict[str, object]:
     """The ``state`` frame after a tick (``obs`` is what the tick saw). A dict, not text: the
-    hub serialises it once per tick for every client; its key order is the wire order."""
+    hub serialises it once per tick for every client; its key order is the wire order.
+    ``law`` is the guidance law behind ``force``, which a device bridge renders at its own rate
+    (:mod:`app.control.haptics`)."""
     par = state.paradigm
     return {
         "type": "state",
@@ -297,6 +301,7 @@ def state_frame(
         "distance": out.distance,
         "force": list(out.force),
         "force_device": list(out.force_device),
+        "law": law_dict(law),
         "device": device,
         "stiffness": out.stiffness,
         "holding": None if obs.holding is None else obs.holding + 1,

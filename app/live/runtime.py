@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from app.config import Settings
+from app.control.haptics import law_of
 from app.control.mapping import DEFAULT_MAPPINGS, to_device_force
 from app.control.paradigms import PRESETS, Paradigm
 from app.control.tick import ControlConfig, ControllerState, TickOutput, initial, switch
@@ -511,6 +512,7 @@ class Runtime:
             lateness_ms=lateness_ms,
             tick_ms=tick_ms,
             missed=dl.missed,
+            law=law_of(self._state, out, tip=obs.tip, config=self._config),
         )
         self._last = Published(self._state.tick, sample, frame)
 
