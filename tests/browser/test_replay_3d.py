@@ -26,12 +26,14 @@ def test_replay_page_shows_the_trial_in_the_3d_view(
     page.click("#show3d")
     expect(page.locator("#view3d-card")).to_be_visible()
     view = server.app.state.scene_view
-    deadline = time.monotonic() + 10
+    # bounds on the waits, not on the system's speed: a loaded 2-core machine took over 10 s
+    deadline = time.monotonic() + 60
     while view.replay is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert view.replay is not None and view.replay.trial_id == trial
     page.locator("#time").fill("80")  # the range input: sample 80 (0.8 s)
     page.locator("#time").dispatch_event("input")
+    deadline = time.monotonic() + 60
     while view.replay.index != 80 and time.monotonic() < deadline:
         time.sleep(0.05)
     assert view.replay.index == 80
