@@ -16,11 +16,13 @@ from typing import Any
 import anyio
 import uvicorn
 from fastapi import FastAPI
+from fastapi.exceptions import RequestValidationError
 from fastapi.staticfiles import StaticFiles
 
 from app.api import ws
 from app.api.auth import with_tokens
-from app.api.errors import study_error
+from app.api.errors import study_error, validation_error
+from app.api.guard import JsonGuard
 from app.api.routes import ROUTERS
 from app.config import Settings
 from app.live.runtime import Runtime
@@ -170,6 +172,8 @@ def create_app(
     app.state.runtime = rt
     app.state.study = study  # study storage, recorder and trial lifecycle
     app.add_exception_handler(StudyError, study_error)  # its kinds -> 404, 409, 422
+    app.add_exception_handler(RequestValidationError, validation_error)  # never a 500
+    app.add_middleware(JsonGuard, settings=settings)  # NaN, 2**70, lone surrogates: 422
     for router in ROUTERS:
         app.include_router(router)
     app.include_router(ws.router)

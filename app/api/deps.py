@@ -9,11 +9,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-from fastapi import Depends, FastAPI, HTTPException, Request, status
+from fastapi import Depends, FastAPI, HTTPException, Path as PathParam, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from app.api.auth import Role, role_for
 from app.config import Settings
+from app.core.fields import INT64_MAX
 from app.live.runtime import Runtime
 from app.study.service import StudyService
 
@@ -54,6 +55,8 @@ def get_studies_dir(settings: SettingsDep) -> Path:
 
 
 StudiesDir = Annotated[Path, Depends(get_studies_dir)]
+# an id in a path: beyond 64 bits no database can look it up (a 422, not an OverflowError)
+IdPath = Annotated[int, PathParam(ge=1, le=INT64_MAX)]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 
 

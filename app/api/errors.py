@@ -7,7 +7,11 @@ starts at ``body``, as the request validation's own do.
 
 from __future__ import annotations
 
+import math
+
 from fastapi import Request, status
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from app.study.errors import Conflict, Invalid, NotFound, StudyError
@@ -35,3 +39,24 @@ async def study_error(request: Request, exc: Exception) -> JSONResponse:
     else:
         detail = str(exc)
     return JSONResponse({"detail": detail}, status_code=status_of(exc))
+
+
+def _quotable(value: object) -> object:
+    """``value`` as JSON can hold it: NaN and Infinity as text, lone surrogates escaped."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, str):
+        return value.encode("utf-8", "backslashreplace").decode("utf-8")
+    if isinstance(value, dict):
+        return {str(_quotable(k)): _quotable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_quotable(v) for v in value]
+    return value
+
+
+async def validation_error(request: Request, exc: Exception) -> JSONResponse:
+    """FastAPI's 422 body, with every echoed input made quotable: its own handler answers 500
+    when the input it echoes is NaN or holds a lone surrogate."""
+    assert isinstance(exc, RequestValidationError)
+    detail = _quotable(jsonable_encoder(exc.errors()))
+    return JSONResponse({"detail": detail}, status_code=status.HTTP_422_UNPROCESSABLE_CONTENT)

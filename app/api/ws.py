@@ -102,8 +102,16 @@ async def _serve(
                     )
                 continue
             try:
+                raw: str | bytes = text if text is not None else (message.get("bytes") or b"")
+                # the limit is in bytes: "é" is one character and two bytes on the wire
+                size = len(raw.encode("utf-8")) if isinstance(raw, str) else len(raw)
+                if size > settings.max_frame_bytes:
+                    raise proto.ProtocolError(
+                        "too_large",
+                        f"frame of {size} bytes; the limit is {settings.max_frame_bytes}",
+                    )
                 msg = proto.parse(
-                    text if text is not None else (message.get("bytes") or b""),
+                    raw,
                     max_bytes=settings.max_frame_bytes,
                     mappings=mappings,
                 )
@@ -122,6 +130,10 @@ async def _serve(
                         )
                     runtime.raise_estop(by=role, reason=msg.reason)
                 else:
+                    if kind != "operator":
+                        raise proto.ProtocolError(
+                            "read_only", "observers cannot switch paradigms; use PUT /api/paradigm"
+                        )
                     if not can_switch:
                         raise proto.ProtocolError(
                             "forbidden", "switching paradigms needs the experimenter token"

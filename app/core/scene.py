@@ -11,13 +11,20 @@ import json
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
 from app.core.vectors import Vec3
 
 Vec2 = tuple[float, float]
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+# strict: "0.1" and true are not numbers; finite: JSON has no NaN
+Finite = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+# the workspace: no vine of this robot reaches past 1 m from the base in x or y (its full
+# length is 1.1 m), so a position beyond is a typo, and one at 1e300 would put Infinity into
+# every state frame's distances (which a browser's JSON.parse refuses)
+WORKSPACE_M = 1.0
+Coord = Annotated[Finite, Field(ge=-WORKSPACE_M, le=WORKSPACE_M)]
+MAX_OBJECTS = 16
 
 
 class SceneObject(BaseModel):
@@ -25,8 +32,8 @@ class SceneObject(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    name: str
-    xy: tuple[Finite, Finite]
+    name: str = Field(min_length=1, max_length=64)
+    xy: tuple[Coord, Coord]
     color: str = Field(default="#888888", pattern=r"^#[0-9a-fA-F]{6}$")
 
 
@@ -38,12 +45,12 @@ class Scene(BaseModel):
     table_z: Finite = Field(default=0.70, gt=0.1, le=2.0, description="table plane, m below base")
     cube_size: Finite = Field(default=0.03, gt=0.0, le=0.2, description="cube edge, m")
     target_radius: Finite = Field(default=0.03, gt=0.0, le=0.2, description="drawn radius, m")
-    start_tip: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.45)
-    items: tuple[SceneObject, ...] = (
+    start_tip: tuple[Coord, Coord, Finite] = (0.0, 0.0, 0.45)
+    items: Annotated[tuple[SceneObject, ...], Field(max_length=MAX_OBJECTS)] = (
         SceneObject(name="item_1", xy=(-0.15, -0.12), color="#d62728"),
         SceneObject(name="item_2", xy=(0.15, 0.15), color="#2ca02c"),
     )
-    targets: tuple[SceneObject, ...] = (
+    targets: Annotated[tuple[SceneObject, ...], Field(max_length=MAX_OBJECTS)] = (
         SceneObject(name="target_1", xy=(0.15, -0.12), color="#1f77b4"),
         SceneObject(name="target_2", xy=(-0.15, 0.15), color="#ff7f0e"),
     )
@@ -76,18 +83,24 @@ class Scene(BaseModel):
         return (x, y, self.table_z - self.cube_size)
 
     def with_positions(self, positions: dict[str, Vec2]) -> Scene:
-        """A copy with some objects moved (e.g. after a workspace scan)."""
+        """A copy with some objects moved (e.g. after a workspace scan), validated again: a
+        position outside the workspace raises ``ValueError`` (pydantic's) naming it."""
         unknown = set(positions) - {o.name for o in (*self.items, *self.targets)}
         if unknown:
             raise ValueError(f"unknown scene objects: {sorted(unknown)}")
 
-        def moved(o: SceneObject) -> SceneObject:
-            return o.model_copy(update={"xy": positions[o.name]}) if o.name in positions else o
+        def moved(o: SceneObject) -> dict[str, object]:
+            d = o.model_dump()
+            if o.name in positions:
+                x, y = positions[o.name]
+                d["xy"] = (float(x), float(y))
+            return d
 
-        return self.model_copy(
-            update={
-                "items": tuple(moved(o) for o in self.items),
-                "targets": tuple(moved(o) for o in self.targets),
+        return Scene.model_validate(
+            {
+                **self.model_dump(),
+                "items": [moved(o) for o in self.items],
+                "targets": [moved(o) for o in self.targets],
             }
         )
 

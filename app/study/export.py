@@ -111,8 +111,11 @@ def session_zip(
     session: Mapping[str, object],
     trials: Sequence[TrialExport],
     responses: Sequence[Mapping[str, object]],
+    *,
+    notes: Sequence[str] = (),
 ) -> bytes:
-    """One session as a zip: session.json, summary.csv, responses.csv/.json, trials/*.csv."""
+    """One session as a zip: session.json, summary.csv, responses.csv/.json, trials/*.csv,
+    and NOTES.txt when ``notes`` says what had to be escaped or skipped to export it."""
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
         z.writestr("session.json", json.dumps(session, indent=2, default=str))
@@ -123,6 +126,8 @@ def session_zip(
         z.writestr("summary.csv", _csv(rows, header))
         z.writestr("responses.csv", responses_csv(responses))
         z.writestr("responses.json", json.dumps(list(responses), indent=2, default=str))
+        if notes:
+            z.writestr("NOTES.txt", "".join(f"{n}\n" for n in notes))
         for t in trials:
             if t.samples:
                 z.writestr(t.filename, to_csv(t.samples, t.n_items))

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.control.paradigms import SLUGS
+from app.core.fields import Count, Id, Seed
 from app.study.samples import Sample
 from app.study.schedule import Order
 
@@ -33,11 +34,13 @@ class ParticipantOut(ParticipantIn):
 class SessionIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    participant_id: int
-    paradigms: list[str] = Field(default_factory=lambda: list(SLUGS), min_length=1)
-    trials_per_paradigm: int = Field(default=5, ge=1, le=100)
+    participant_id: Id
+    paradigms: list[Annotated[str, Field(max_length=64)]] = Field(
+        default_factory=lambda: list(SLUGS), min_length=1, max_length=64
+    )
+    trials_per_paradigm: Count = Field(default=5, ge=1, le=100)
     order: Order = "random"
-    seed: int | None = Field(default=None, description="random order and simulator seeds")
+    seed: Seed | None = Field(default=None, description="random order and simulator seeds")
 
 
 class TrialBrief(BaseModel):
@@ -76,9 +79,9 @@ class SessionOut(BaseModel):
 class ResponseIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    paradigm: str
-    questionnaire: str = Field(examples=["post-paradigm", "nasa-tlx"])
-    answers: dict[str, Any]
+    paradigm: str = Field(max_length=64)
+    questionnaire: str = Field(max_length=64, examples=["post-paradigm", "nasa-tlx"])
+    answers: dict[Annotated[str, Field(max_length=64)], Any] = Field(max_length=256)
 
 
 class ResponseOut(ResponseIn):

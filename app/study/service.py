@@ -94,13 +94,41 @@ def _participant_out(p: Participant) -> ParticipantOut:
     return ParticipantOut.model_validate(p, from_attributes=True)
 
 
-def _response_out(r: Response) -> ResponseOut:
-    return ResponseOut(
+def _escaped(value: object) -> object:
+    """``value`` with lone surrogates in its strings written as ``\\udXXX`` text."""
+    if isinstance(value, str):
+        return value.encode("utf-8", "backslashreplace").decode("utf-8")
+    if isinstance(value, dict):
+        return {str(_escaped(k)): _escaped(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_escaped(v) for v in value]
+    return value
+
+
+def _response_out(r: Response, notes: list[str] | None = None) -> ResponseOut:
+    """The stored row as an answer. A row the API could not answer (stored before requests
+    were checked: a lone surrogate in a comment) is escaped or, unreadable, shown with no
+    answers, never an error for the whole list; ``notes`` (and the log) say which."""
+    note = None
+    try:
+        stored = json.loads(r.answers)
+        answers = _escaped(stored)
+        if answers != stored:
+            note = f"response {r.id}: invalid Unicode in its answers, written escaped (\\udXXX)"
+    except (ValueError, RecursionError):
+        answers, note = {}, f"response {r.id}: its stored answers are not JSON; left out"
+    if not isinstance(answers, dict):
+        answers, note = {}, f"response {r.id}: its stored answers are not an object; left out"
+    if note is not None:
+        log.warning("%s", note)
+        if notes is not None:
+            notes.append(note)
+    return ResponseOut.model_construct(
         id=r.id,
         session_id=r.session_id,
-        paradigm=r.paradigm,
-        questionnaire=r.questionnaire,
-        answers=json.loads(r.answers),
+        paradigm=_escaped(r.paradigm),
+        questionnaire=_escaped(r.questionnaire),
+        answers=answers,
         created_at=r.created_at,
     )
 
@@ -174,9 +202,16 @@ class StudyService:
 
     # participants -----------------------------------------------------------------------------
     def create_participant(self, *, code: str, expertise: str, notes: str = "") -> ParticipantOut:
+        """A code is taken whatever its case: ``p01`` and ``P01`` are one participant on paper."""
         with transaction(self.factory) as s:
-            if s.scalar(select(Participant.id).where(Participant.code == code)) is not None:
-                raise Conflict(f"participant code {code!r} is taken; choose another code")
+            taken = s.scalar(
+                select(Participant.code).where(func.lower(Participant.code) == code.lower())
+            )
+            if taken is not None:
+                raise Conflict(
+                    f"participant code {code!r} is taken (as {taken!r}; codes ignore case); "
+                    "choose another code"
+                )
             p = Participant(code=code, expertise=expertise, notes=notes)
             s.add(p)
             s.flush()
@@ -410,14 +445,17 @@ class StudyService:
             s.flush()
             return _response_out(r)
 
-    def list_responses(self, session_id: int | None = None) -> list[ResponseOut]:
+    def list_responses(
+        self, session_id: int | None = None, *, notes: list[str] | None = None
+    ) -> list[ResponseOut]:
+        """The responses (one session's or all), each row readable (see ``_response_out``)."""
         with self.factory() as s:
             q = select(Response).order_by(Response.id)
             if session_id is not None:
                 if s.get(StudySession, session_id) is None:
                     raise NotFound.for_id("session", session_id)
                 q = q.where(Response.session_id == session_id)
-            return [_response_out(r) for r in s.scalars(q)]
+            return [_response_out(r, notes) for r in s.scalars(q)]
 
     # results ----------------------------------------------------------------------------------
     def summaries(self, session_id: int | None = None) -> list[dict[str, Any]]:
@@ -460,8 +498,9 @@ class StudyService:
                     rec.n_items, trial.metrics, rec.samples,
                 )
             )  # fmt: skip
-        responses = [_export_record(r) for r in self.list_responses(session_id)]
-        return session_zip(ss.model_dump(), trials, responses)
+        notes: list[str] = []
+        responses = [_export_record(r) for r in self.list_responses(session_id, notes=notes)]
+        return session_zip(ss.model_dump(), trials, responses, notes=notes)
 
 
 def open_study(

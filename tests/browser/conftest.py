@@ -6,7 +6,7 @@ import os
 from collections.abc import Iterator
 
 import pytest
-from playwright.sync_api import Browser, sync_playwright
+from playwright.sync_api import Browser, expect, sync_playwright
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = [
@@ -19,6 +19,11 @@ ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
+
+
+# bounds on how long an expectation waits, not on the system's speed: Playwright's 5 s default
+# runs out now and then on a loaded 2-core machine rendering WebGL in software
+expect.set_options(timeout=30_000)
 
 
 @pytest.fixture(scope="module")

@@ -51,7 +51,7 @@ def sender() -> Iterator[socket.socket]:
 
 
 def _wait_for(source: UdpTipSource, count: int, *, dropped: int = 0) -> None:
-    deadline = time.monotonic() + 5.0
+    deadline = time.monotonic() + 30.0  # a bound on the wait, not on the speed
     while source.received < count or source.dropped < dropped:
         if time.monotonic() > deadline:
             raise AssertionError(f"got {source.received} samples, {source.dropped} dropped")

@@ -22,7 +22,7 @@ def _recorded_trial(c: httpx.Client) -> int:
 
 
 def _shown_tip(view) -> tuple[float, ...]:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 30  # a bound on the wait (a loaded machine), not on speed
     while time.monotonic() < deadline:
         time.sleep(0.1)  # the view task redraws at up to 60 Hz
         tip = tuple(float(v) for v in view._h["tip"].position)

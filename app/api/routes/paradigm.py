@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from app.api.deps import ExperimenterDep, RuntimeDep
 from app.control.paradigms import GUIDANCE_MODES, PRESETS, ParadigmError, blended, preset
-from app.core.vectors import Vec3
+from app.core.fields import StrictVec3
 from app.live.protocol import paradigm_dict
 
 router = APIRouter(prefix="/api", tags=["paradigm"])
@@ -18,9 +18,9 @@ class ParadigmRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    paradigm: str | None = None
-    alpha: Vec3 | None = None
-    guidance: str | None = None
+    paradigm: str | None = Field(default=None, max_length=64)
+    alpha: StrictVec3 | None = None
+    guidance: str | None = Field(default=None, max_length=64)
 
 
 def _current(runtime: RuntimeDep) -> dict[str, object]:

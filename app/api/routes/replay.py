@@ -6,9 +6,10 @@ from typing import TYPE_CHECKING, Any
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.deps import ExperimenterDep, StudyDep
+from app.api.deps import ExperimenterDep, IdPath, StudyDep
+from app.core.fields import Real
 from app.viz.replay import Replay
 
 if TYPE_CHECKING:  # viser is imported only when the 3D view runs
@@ -18,7 +19,9 @@ router = APIRouter(prefix="/api", tags=["replay"])
 
 
 class Seek(BaseModel):
-    t: float = Field(ge=0.0, allow_inf_nan=False, description="seconds into the trial")
+    model_config = ConfigDict(extra="forbid")
+
+    t: Real = Field(ge=0.0, description="seconds into the trial")
 
 
 def _view(request: Request) -> SceneView:
@@ -43,7 +46,7 @@ def _status(view: SceneView) -> dict[str, Any]:
 
 @router.post("/trials/{trial_id}/replay")
 async def start_replay(
-    trial_id: int, request: Request, study: StudyDep, _: ExperimenterDep
+    trial_id: IdPath, request: Request, study: StudyDep, _: ExperimenterDep
 ) -> dict[str, Any]:
     """Show this trial's recording in the 3D view, from its start."""
     view = _view(request)

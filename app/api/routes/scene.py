@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from app.api.deps import ExperimenterDep, RuntimeDep
 from app.control.paradigms import ParadigmError, blended, preset
 from app.core.scene import Scene
-from app.core.vectors import Vec3
+from app.core.fields import Seed, StrictVec3
 
 router = APIRouter(prefix="/api", tags=["scene"])
 
@@ -20,12 +20,18 @@ class ResetRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    paradigm: str | None = Field(default=None, description="a slug; default: the current one")
-    alpha: Vec3 | None = Field(default=None, description="per-axis autonomy instead of a slug")
-    guidance: str | None = Field(
-        default=None, description="with alpha: none | assist-as-needed | fixed (default none)"
+    paradigm: str | None = Field(
+        default=None, max_length=64, description="a slug; default: the current one"
     )
-    seed: int | None = Field(default=None, description="simulator seed; default: unseeded")
+    alpha: StrictVec3 | None = Field(
+        default=None, description="per-axis autonomy instead of a slug"
+    )
+    guidance: str | None = Field(
+        default=None,
+        max_length=64,
+        description="with alpha: none | assist-as-needed | fixed (default none)",
+    )
+    seed: Seed | None = Field(default=None, description="simulator seed; default: unseeded")
 
 
 @router.get("/scene")

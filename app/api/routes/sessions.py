@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Response, status
 from fastapi.concurrency import run_in_threadpool
 
-from app.api.deps import ExperimenterDep, OperatorDep, StudyDep
+from app.api.deps import ExperimenterDep, IdPath, OperatorDep, StudyDep
 from app.study.figures import render_figure
 from app.study.schemas import ResponseIn, ResponseOut, SessionIn, SessionOut
 from app.study.service import StudyService
@@ -26,19 +26,19 @@ def list_sessions(study: StudyDep, _: ExperimenterDep) -> list[SessionOut]:
 
 
 @router.get("/sessions/{session_id}")
-def get_session(session_id: int, study: StudyDep, _: OperatorDep) -> SessionOut:
+def get_session(session_id: IdPath, study: StudyDep, _: OperatorDep) -> SessionOut:
     """Readable with the operator token too: the participant's tablet shows the schedule."""
     return study.get_session(session_id)
 
 
 @router.post("/sessions/{session_id}/responses", status_code=status.HTTP_201_CREATED)
-def add_response(session_id: int, body: ResponseIn, study: StudyDep, _: OperatorDep) -> ResponseOut:
+def add_response(session_id: IdPath, body: ResponseIn, study: StudyDep, _: OperatorDep) -> ResponseOut:
     """The operator token may post: the participant fills the form on a tablet."""
     return study.add_response(session_id, **body.model_dump())
 
 
 @router.get("/sessions/{session_id}/responses")
-def list_responses(session_id: int, study: StudyDep, _: ExperimenterDep) -> list[ResponseOut]:
+def list_responses(session_id: IdPath, study: StudyDep, _: ExperimenterDep) -> list[ResponseOut]:
     return study.list_responses(session_id)
 
 
@@ -46,7 +46,7 @@ def list_responses(session_id: int, study: StudyDep, _: ExperimenterDep) -> list
     "/sessions/{session_id}/export",
     responses={200: {"content": {"application/zip": {}}, "description": "the session as a zip"}},
 )
-async def export_session(session_id: int, study: StudyDep, _: ExperimenterDep) -> Response:
+async def export_session(session_id: IdPath, study: StudyDep, _: ExperimenterDep) -> Response:
     data = await run_in_threadpool(study.export_session, session_id)
     return Response(
         data,
@@ -61,7 +61,9 @@ async def png(study: StudyService, kind: str, session_id: int | None) -> Respons
 
 
 @router.get("/sessions/{session_id}/plots/{kind}.png", responses={200: PNG})
-async def session_plot(session_id: int, kind: str, study: StudyDep, _: ExperimenterDep) -> Response:
+async def session_plot(
+    session_id: IdPath, kind: str, study: StudyDep, _: ExperimenterDep
+) -> Response:
     """placement-error, execution-time, error-vs-time, assistance or ratings, for one session."""
     return await png(study, kind, session_id)
 

@@ -8,9 +8,17 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, File, HTTPException, Request, Response, UploadFile
+from fastapi import APIRouter, File, HTTPException, Query, Request, Response, UploadFile
 
 from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep
+from app.api.uploads import (
+    MAX_CAMERA_FILE_BYTES,
+    MAX_CAMERAS,
+    MAX_IMAGE_BYTES,
+    UploadRejected,
+    check_image,
+)
+from app.core.fields import SEED_MAX
 from app.live.runtime import Runtime
 from app.study.service import StudyService
 from app.vision.errors import VisionError
@@ -35,7 +43,10 @@ def _refuse_during_trial(study: StudyService) -> None:
 def _apply(
     request: Request, runtime: Runtime, result: ScanResult, images: list[bytes]
 ) -> dict[str, Any]:
-    scene = apply_to_scene(runtime.scene, result)
+    try:
+        scene = apply_to_scene(runtime.scene, result)
+    except ValueError as exc:  # a located object outside the workspace
+        raise HTTPException(422, f"the scan put an object outside the workspace: {exc}") from None
     runtime.reset(paradigm=runtime.paradigm, scene=scene)
     request.app.state.scan_images = [
         annotate(img, result, camera=i) for i, img in enumerate(images)
@@ -45,6 +56,14 @@ def _apply(
         "scene": scene.model_dump(),
         "images": [f"/api/workspace/scan/images/{i}.png" for i in range(len(images))],
     }
+
+
+async def _read(f: UploadFile, limit: int, name: str) -> bytes:
+    """The file's bytes, or 413 past ``limit`` (read no further than one byte over)."""
+    data = await f.read(limit + 1)
+    if len(data) > limit:
+        raise UploadRejected(f"{name}: over {limit} bytes", status=413)
+    return data
 
 
 @router.post("/scan")
@@ -61,16 +80,29 @@ async def scan(
     _refuse_during_trial(study)
     if len(cameras) != len(images) or (depths and len(depths) != len(cameras)):
         raise HTTPException(422, "send one image (and, if any, one depth) per camera file")
-    raw = [await f.read() for f in images]
+    if len(cameras) > MAX_CAMERAS:
+        raise HTTPException(413, f"{len(cameras)} cameras; the limit is {MAX_CAMERAS}")
+    try:
+        cams = [
+            await _read(f, MAX_CAMERA_FILE_BYTES, f"cameras[{i}]") for i, f in enumerate(cameras)
+        ]
+        raw = [await _read(f, MAX_IMAGE_BYTES, f"images[{i}]") for i, f in enumerate(images)]
+        deps = [await _read(f, MAX_IMAGE_BYTES, f"depths[{i}]") for i, f in enumerate(depths or [])]
+        for i, data in enumerate(raw):
+            check_image(data, name=f"images[{i}]")
+        for i, data in enumerate(deps):
+            check_image(data, name=f"depths[{i}]")
+    except UploadRejected as exc:
+        raise HTTPException(exc.status, str(exc)) from None
     try:
         inputs = [
             CameraInput.from_bytes(
-                await cam.read(),
+                cams[i],
                 raw[i],
-                await depths[i].read() if depths else None,
+                deps[i] if deps else None,
                 name=images[i].filename or f"camera {i + 1}",
             )
-            for i, cam in enumerate(cameras)
+            for i in range(len(cams))
         ]
         result = locate(inputs)
     except VisionError as exc:
@@ -80,7 +112,11 @@ async def scan(
 
 @router.post("/scan/simulated")
 def scan_sim(
-    request: Request, runtime: RuntimeDep, study: StudyDep, _: ExperimenterDep, seed: int = 0
+    request: Request,
+    runtime: RuntimeDep,
+    study: StudyDep,
+    _: ExperimenterDep,
+    seed: Annotated[int, Query(ge=0, le=SEED_MAX)] = 0,
 ) -> dict[str, Any]:
     """Render the simulator's four cameras of the current scene and scan them."""
     _refuse_during_trial(study)
@@ -92,7 +128,8 @@ def scan_sim(
 
 
 @router.get("/scan/images/{index}.png")
-def scan_image(request: Request, index: int) -> Response:
+def scan_image(request: Request, index: int, _: ExperimenterDep) -> Response:
+    """The last scan's annotated camera image: the real lab, so the experimenter's token."""
     images: list[bytes] = getattr(request.app.state, "scan_images", [])
     if not 0 <= index < len(images):
         raise HTTPException(404, "no such scan image: run a scan first")
