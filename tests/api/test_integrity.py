@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import httpx
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 if TYPE_CHECKING:
@@ -132,7 +132,8 @@ def test_a_stored_lone_surrogate_is_escaped_and_the_export_says_so(
         (
             "PUT",
             "/api/scene",
-            '{"items": [{"name": "a", "xy": [1e300, 0]}], "targets": [{"name": "b", "xy": [0, 0]}]}',
+            '{"items": [{"name": "a", "xy": [1e300, 0]}],'
+            ' "targets": [{"name": "b", "xy": [0, 0]}]}',
             ["body", "items", 0, "xy", 0],
         ),
     ],
@@ -284,6 +285,7 @@ def test_fuzz_every_request_model_never_500s_nor_half_stores(
                 len(client.get(f"/api/sessions/{sid}/responses").json()),
             )
 
+        @settings(max_examples=60)  # about 8 per endpoint, every run (the profile's seeding)
         @given(endpoint=st.sampled_from(ENDPOINTS), value=json_values)
         def check(endpoint: tuple[str, str], value: object) -> None:
             method, path = endpoint

@@ -9,8 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.api.deps import ExperimenterDep, RuntimeDep
 from app.control.paradigms import ParadigmError, blended, preset
-from app.core.scene import Scene
 from app.core.fields import Seed, StrictVec3
+from app.core.scene import Scene
 
 router = APIRouter(prefix="/api", tags=["scene"])
 

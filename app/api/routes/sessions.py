@@ -32,7 +32,9 @@ def get_session(session_id: IdPath, study: StudyDep, _: OperatorDep) -> SessionO
 
 
 @router.post("/sessions/{session_id}/responses", status_code=status.HTTP_201_CREATED)
-def add_response(session_id: IdPath, body: ResponseIn, study: StudyDep, _: OperatorDep) -> ResponseOut:
+def add_response(
+    session_id: IdPath, body: ResponseIn, study: StudyDep, _: OperatorDep
+) -> ResponseOut:
     """The operator token may post: the participant fills the form on a tablet."""
     return study.add_response(session_id, **body.model_dump())
 
