@@ -17,6 +17,7 @@ from app.api.auth import Role, role_for
 from app.config import Settings
 from app.core.fields import INT64_MAX
 from app.live.runtime import Runtime
+from app.study.errors import Conflict
 from app.study.service import StudyService
 
 _bearer = HTTPBearer(auto_error=False, description="the token printed at start-up")
@@ -96,6 +97,14 @@ def require_operator(settings: SettingsDep, credentials: Credentials) -> Role:
     if role is None:
         raise _unauthorized("wrong token: this needs the operator or the experimenter token")
     return role
+
+
+def refuse_during_trial(study: StudyService, what: str) -> None:
+    """409 (Conflict) while a trial records: a reset, a new scene or paradigm mid-trial would
+    send its samples back to t = 0 and score it under a condition it did not run."""
+    running = study.running_trial_id or study.recorder.paused_trial
+    if running is not None:
+        raise Conflict(f"trial {running} is running; stop or abort it before {what}")
 
 
 ExperimenterDep = Annotated[Role, Depends(require_experimenter)]

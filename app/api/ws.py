@@ -138,6 +138,14 @@ async def _serve(
                         raise proto.ProtocolError(
                             "forbidden", "switching paradigms needs the experimenter token"
                         )
+                    study = ws.app.state.study
+                    running = study.running_trial_id or study.recorder.paused_trial
+                    if running is not None:
+                        raise proto.ProtocolError(
+                            "trial_running",
+                            f"trial {running} is running under its own paradigm; "
+                            "stop or abort it first",
+                        )
                     runtime.set_paradigm(proto.resolve_paradigm(msg))
             except proto.ProtocolError as exc:
                 sub.push_control(proto.error_frame(exc.code, exc.message, seq=exc.seq))

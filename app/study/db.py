@@ -307,14 +307,20 @@ def delete_recording(session: Session, trial_id: int) -> None:
 def recover_interrupted(factory: sessionmaker[Session]) -> list[int]:
     """Startup recovery: trials left ``running`` by a dead server become ``interrupted``.
 
-    What they recorded is kept. Returns the ids of the trials changed.
+    What they recorded is kept, and each ends at its last recorded sample (started_at plus
+    its trial time), not at this restart: the time it ran is what the data show. Returns the
+    ids of the trials changed.
     """
+    from datetime import timedelta
+
+    from sqlalchemy import func
+
     with transaction(factory) as s:
-        ids = list(s.scalars(select(Trial.id).where(Trial.status == "running")))
-        if ids:
-            s.execute(
-                update(Trial)
-                .where(Trial.id.in_(ids))
-                .values(status="interrupted", ended_at=now(), metrics=None)
-            )
-    return ids
+        trials = list(s.scalars(select(Trial).where(Trial.status == "running")))
+        for t in trials:
+            last = s.scalar(select(func.max(SAMPLES.c.t)).where(SAMPLES.c.trial_id == t.id))
+            start = t.started_at
+            t.ended_at = start + timedelta(seconds=float(last or 0.0)) if start else now()
+            t.status = "interrupted"
+            t.metrics = None
+    return [t.id for t in trials]

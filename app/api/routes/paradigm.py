@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.deps import ExperimenterDep, RuntimeDep
+from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep, refuse_during_trial
 from app.control.paradigms import GUIDANCE_MODES, PRESETS, ParadigmError, blended, preset
 from app.core.fields import StrictVec3
 from app.live.protocol import paradigm_dict
@@ -39,8 +39,10 @@ def get_paradigm(runtime: RuntimeDep) -> dict[str, object]:
 
 @router.put("/paradigm")
 def put_paradigm(
-    body: ParadigmRequest, runtime: RuntimeDep, _: ExperimenterDep
+    body: ParadigmRequest, runtime: RuntimeDep, study: StudyDep, _: ExperimenterDep
 ) -> dict[str, object]:
+    """Switch live, bumpless; 409 while a trial runs (each trial has its own paradigm)."""
+    refuse_during_trial(study, "switching the paradigm")
     try:
         if body.paradigm is not None and body.alpha is not None:
             raise ParadigmError("give either paradigm or alpha, not both")

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Body, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.deps import ExperimenterDep, RuntimeDep
+from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep, refuse_during_trial
 from app.control.paradigms import ParadigmError, blended, preset
 from app.core.fields import Seed, StrictVec3
 from app.core.scene import Scene
@@ -40,8 +40,9 @@ def get_scene(runtime: RuntimeDep) -> Scene:
 
 
 @router.put("/scene")
-def put_scene(scene: Scene, runtime: RuntimeDep, _: ExperimenterDep) -> Scene:
-    """Replace the layout; this resets the robot and the controller (do it between trials)."""
+def put_scene(scene: Scene, runtime: RuntimeDep, study: StudyDep, _: ExperimenterDep) -> Scene:
+    """Replace the layout; this resets the robot and the controller (409 while a trial runs)."""
+    refuse_during_trial(study, "changing the scene")
     runtime.reset(paradigm=runtime.paradigm, scene=scene)
     return runtime.scene
 
@@ -49,11 +50,13 @@ def put_scene(scene: Scene, runtime: RuntimeDep, _: ExperimenterDep) -> Scene:
 @router.post("/reset")
 def reset(
     runtime: RuntimeDep,
+    study: StudyDep,
     _: ExperimenterDep,
     body: Annotated[ResetRequest | None, Body()] = None,
 ) -> dict[str, object]:
     """Start over: robot, cubes, controller and the operator's buttons. No body (or ``{}``)
-    keeps the current paradigm."""
+    keeps the current paradigm. 409 while a trial runs (its start resets, as it must)."""
+    refuse_during_trial(study, "resetting")
     body = body or ResetRequest()
     try:
         if body.paradigm is not None and body.alpha is not None:
