@@ -97,6 +97,10 @@ class Settings(BaseSettings):
     questionnaire_dir: str | None = Field(
         default=None, description="extra questionnaire files (JSON) besides the built-in ones"
     )
+    require_consent: bool = Field(
+        default=True,
+        description="no trial of a session before its participant's consent is recorded",
+    )
 
     @model_validator(mode="after")
     def _check_robot(self) -> Settings:

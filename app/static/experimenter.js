@@ -1,6 +1,6 @@
 // Experimenter page: participants, a session's schedule (next trial highlighted), trial control,
 // live metrics of the running trial (polling GET /api/trials/{id}) and the result plots.
-import { api, el, fmt, query } from "./experimenter.shared.js";
+import { api, el, fmt, query, token } from "./experimenter.shared.js";
 
 const $ = (id) => document.getElementById(id);
 const KINDS = ["placement-error", "execution-time", "error-vs-time", "assistance", "ratings"];
@@ -42,7 +42,7 @@ function trialRow(t) {
     el("td", {}, btn("Start", "start", t.status === "pending" && !session.running_trial_id, "primary"),
       btn("Stop", "stop", running), btn("Abort", "abort", running, "danger"),
       btn("Discard", "discard", !["pending", "running"].includes(t.status)),
-      t.status !== "pending" ? el("a", { href: `replay.html?trial=${t.id}`, target: "_blank" }, "replay") : ""));
+      t.status !== "pending" ? el("a", { href: `replay.html?trial=${t.id}#token=${encodeURIComponent(token())}`, target: "_blank" }, "replay") : ""));
 }
 
 async function refresh() {
@@ -54,15 +54,23 @@ async function refresh() {
   $("session-title").textContent = `· #${session.id} ${session.participant} (${session.expertise}), ${session.order}`;
   $("schedule").tBodies[0].replaceChildren(...trials.map(trialRow));
   $("export").disabled = false;
-  const link = $("participant-link");
-  const done = session.schedule.filter((t) => t.status !== "pending");
-  const paradigm = (done.at(-1) || session.schedule[0]).paradigm;
-  link.href = `participant.html?session=${session.id}&paradigm=${paradigm}`;
-  link.textContent = `participant form (${paradigm})`;
-  link.hidden = false;
+  await participantForm();
   clearInterval(liveTimer);
   if (session.running_trial_id) liveTimer = setInterval(() => guard(() => live(session.running_trial_id)), 500);
   await live(session.running_trial_id);
+}
+
+// the participant form for a tablet: a link and a QR code carrying the session's own token
+async function participantForm() {
+  const [link, due] = await Promise.all([api(`/api/sessions/${session.id}/link`), api(`/api/sessions/${session.id}/due`)]);
+  $("participant-link").href = link.url;
+  $("participant-link").textContent = link.url.split("#")[0];
+  $("participant-qr").innerHTML = link.qr_svg;  // our own server's SVG
+  $("participant-note").textContent = link.note;
+  const missing = due.filter((d) => d.state === "due").map((d) => `${d.questionnaire}${d.block ? ` (${d.block})` : ""}`);
+  $("missing").textContent = missing.length ? missing.join(", ") : "nothing due";
+  $("missing").dataset.count = String(missing.length);
+  $("participant-box").hidden = false;
 }
 
 async function live(trialId) {
@@ -133,7 +141,8 @@ $("session-form").addEventListener("submit", (ev) => guard(async () => {
   ev.preventDefault();
   const f = Object.fromEntries(new FormData(ev.target));
   const body = { participant_id: Number(f.participant_id), order: f.order, trials_per_paradigm: Number(f.trials_per_paradigm),
-    seed: f.seed === "" ? null : Number(f.seed) };
+    seed: f.seed === "" ? null : Number(f.seed),
+    questionnaires: f.questionnaires.split(",").map((q) => q.trim()).filter(Boolean) };
   const s = await api("/api/sessions", { method: "POST", body });
   say(`session ${s.id} created`); await loadSessions(s.id); await refresh();
 }));

@@ -1,12 +1,31 @@
 // Shared helpers of the study pages: the token (same scheme as the console) and fetch with it.
+// A link may carry the token in ?token= or in #token= (a fragment never reaches a server's log,
+// which is how the participant link and the replay links carry theirs).
 const params = new URLSearchParams(location.search);
-if (params.get("token")) {
-  sessionStorage.setItem("sgm-token", params.get("token"));
+const hash = new URLSearchParams(location.hash.slice(1));
+const given = params.get("token") || hash.get("token");
+if (given) {
+  sessionStorage.setItem("sgm-token", given);
   params.delete("token");
   history.replaceState(null, "", location.pathname + (params.toString() ? "?" + params : ""));
 }
 export const query = params;
 export const token = () => sessionStorage.getItem("sgm-token") || "";
+
+// A page opened without a token asks for it instead of failing with empty plots and a 401.
+export function askToken(why) {
+  if (token()) return false;
+  const input = el("input", { type: "password", placeholder: "token", size: 28, "aria-label": "token" });
+  const form = el("form", { class: "row token-ask" }, el("span", {}, why), input,
+    el("button", { class: "primary", type: "submit" }, "Use"));
+  form.addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    sessionStorage.setItem("sgm-token", input.value.trim());
+    location.reload();
+  });
+  document.body.prepend(form);
+  return true;
+}
 
 export async function api(path, { method = "GET", body, raw = false } = {}) {
   const r = await fetch(path, {

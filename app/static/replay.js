@@ -1,6 +1,6 @@
 // Replay of a recorded trial from samples.csv: tip path, desired point and cubes over time,
 // drawn from above and from the side (base frame, z down; the side view shows height).
-import { api, el, fmt, query } from "./experimenter.shared.js";
+import { api, askToken, el, fmt, query } from "./experimenter.shared.js";
 
 const $ = (id) => document.getElementById(id);
 const trialId = query.get("trial");
@@ -73,6 +73,7 @@ async function show3d() {
 }
 
 async function main() {
+  if (askToken("This replay needs the experimenter token:")) return;
   if (!trialId) { $("msg").textContent = "open with ?trial=ID"; return; }
   trial = await api(`/api/trials/${trialId}`);
   rows = parse(await api(`/api/trials/${trialId}/samples.csv`));

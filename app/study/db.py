@@ -34,7 +34,9 @@ from sqlalchemy import (
     delete,
     event,
     insert,
+    inspect,
     select,
+    text,
     update,
 )
 from sqlalchemy.orm import (
@@ -85,6 +87,8 @@ class StudySession(Base):
     order: Mapped[str] = mapped_column(String(16))
     seed: Mapped[int | None] = mapped_column(Integer, nullable=True)
     ordinal: Mapped[int] = mapped_column(Integer, default=0)  # Latin-square row
+    # JSON list of instrument ids the session asks; None (sessions from before) = the defaults
+    questionnaires: Mapped[str | None] = mapped_column(Text, nullable=True)
     created_at: Mapped[datetime] = mapped_column(default=now)
 
     participant: Mapped[Participant] = relationship(back_populates="sessions")
@@ -158,10 +162,36 @@ class Response(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), index=True)
-    paradigm: Mapped[str] = mapped_column(String(64))
+    paradigm: Mapped[str] = mapped_column(String(64))  # the block; "" for a session-wide one
     questionnaire: Mapped[str] = mapped_column(String(64))
     answers: Mapped[str] = mapped_column(Text)  # JSON object
     created_at: Mapped[datetime] = mapped_column(default=now)
+    version: Mapped[str | None] = mapped_column(String(64), nullable=True)  # the instrument's
+    recorded_by: Mapped[str | None] = mapped_column(String(16), nullable=True)  # role
+    replaced_at: Mapped[datetime | None] = mapped_column(nullable=True)  # kept, superseded
+
+
+class ParticipantLink(Base):
+    """The token of a session's participant form: it may post only that session's due answers."""
+
+    __tablename__ = "participant_links"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), unique=True)
+    token: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[datetime] = mapped_column(default=now)
+
+
+class Deletion(Base):
+    """That a participant's data was deleted (withdrawal): when, why and how much, none of it."""
+
+    __tablename__ = "deletions"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    participant_id: Mapped[int] = mapped_column(Integer)  # no foreign key: the row is gone
+    at: Mapped[datetime] = mapped_column(default=now)
+    reason: Mapped[str] = mapped_column(Text, default="")
+    counts: Mapped[str] = mapped_column(Text, default="{}")  # JSON: rows deleted per table
 
 
 # Engine ---------------------------------------------------------------------------------------
@@ -254,7 +284,24 @@ def make_engine(url: str) -> Engine:
     else:
         engine = create_engine(url, pool_pre_ping=True)
     Base.metadata.create_all(engine)
+    _add_missing_columns(engine)
     return engine
+
+
+def _add_missing_columns(engine: Engine) -> None:
+    """Databases from before a column was added get it (nullable, so old rows stay valid).
+
+    ``create_all`` makes missing tables only; a column added to a model since is added here,
+    which is all the schema migration this project has needed.
+    """
+    insp = inspect(engine)
+    with engine.begin() as conn:
+        for table in Base.metadata.sorted_tables:
+            have = {c["name"] for c in insp.get_columns(table.name)}
+            for col in table.columns:
+                if col.name not in have and col.nullable:
+                    kind = col.type.compile(dialect=engine.dialect)
+                    conn.execute(text(f'ALTER TABLE {table.name} ADD COLUMN "{col.name}" {kind}'))
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:

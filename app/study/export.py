@@ -89,7 +89,8 @@ def _csv(rows: Sequence[Mapping[str, object]], header: Sequence[str]) -> str:
 
 
 def responses_csv(responses: Sequence[Mapping[str, object]]) -> str:
-    """Long format, one row per answer: paradigm, questionnaire, item, value."""
+    """Long format, one row per answer: paradigm, questionnaire, item, value, the instrument's
+    version and when it was answered (consent's text version and time among them)."""
     rows = []
     for r in responses:
         answers = r["answers"]
@@ -102,9 +103,31 @@ def responses_csv(responses: Sequence[Mapping[str, object]]) -> str:
                     "questionnaire": r["questionnaire"],
                     "item": item,
                     "value": value,
+                    "version": r.get("version"),
+                    "created_at": r.get("created_at"),
                 }
             )
-    return _csv(rows, ("response_id", "paradigm", "questionnaire", "item", "value"))
+    header = ("response_id", "paradigm", "questionnaire", "item", "value", "version", "created_at")
+    return _csv(rows, header)
+
+
+def scores_csv(responses: Sequence[Mapping[str, object]]) -> str:
+    """Long format, one row per score of a response (docs/studies-api.md: how each is scored)."""
+    rows = []
+    for r in responses:
+        scores = r.get("scores") or {}
+        assert isinstance(scores, Mapping)
+        for name, value in scores.items():
+            rows.append(
+                {
+                    "response_id": r["id"],
+                    "paradigm": r["paradigm"],
+                    "questionnaire": r["questionnaire"],
+                    "score": name,
+                    "value": value,
+                }
+            )
+    return _csv(rows, ("response_id", "paradigm", "questionnaire", "score", "value"))
 
 
 def session_zip(
@@ -125,6 +148,7 @@ def session_zip(
         ]
         z.writestr("summary.csv", _csv(rows, header))
         z.writestr("responses.csv", responses_csv(responses))
+        z.writestr("scores.csv", scores_csv(responses))
         z.writestr("responses.json", json.dumps(list(responses), indent=2, default=str))
         if notes:
             z.writestr("NOTES.txt", "".join(f"{n}\n" for n in notes))

@@ -19,13 +19,32 @@ if TYPE_CHECKING:
 
 
 def ratings_frame(responses: Sequence[ResponseOut]) -> pd.DataFrame:
-    """Numeric answers in long form: paradigm, questionnaire, item, value."""
-    rows = [
-        {"paradigm": r.paradigm, "questionnaire": r.questionnaire, "item": k, "value": v}
-        for r in responses
-        for k, v in r.answers.items()
-        if isinstance(v, int | float) and not isinstance(v, bool)
-    ]
+    """One panel's data per instrument in long form: paradigm, questionnaire, item, value.
+
+    A scored instrument shows its scores (SUS 0-100, raw and weighted TLX, trust; a ranking
+    the mean rank of each paradigm; the TLX weights per dimension), any other its numeric
+    answers. Consent is no rating and is left out.
+    """
+    rows: list[dict[str, object]] = []
+    for r in responses:
+        if r.questionnaire == "consent":
+            continue
+        block = r.paradigm or "session"
+        if r.questionnaire == "ranking" or any("." in k for k in r.scores):
+            for k, v in r.scores.items():
+                item, _, paradigm = k.partition(".")
+                rows.append({"paradigm": paradigm, "questionnaire": r.questionnaire,
+                             "item": f"{item} (rank)", "value": v})  # fmt: skip
+            continue
+        values = r.scores or {
+            k: v
+            for k, v in r.answers.items()
+            if isinstance(v, int | float) and not isinstance(v, bool)
+        }
+        rows += [
+            {"paradigm": block, "questionnaire": r.questionnaire, "item": k, "value": v}
+            for k, v in values.items()
+        ]
     return pd.DataFrame(rows, columns=["paradigm", "questionnaire", "item", "value"])
 
 

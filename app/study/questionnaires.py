@@ -5,22 +5,31 @@ An instrument is a JSON file (``<id>.json``) with ``id``, ``title``, ``descripti
 
 - ``scale``: an integer from ``min`` to ``max`` (e.g. a 7-point scale), ``anchors`` label the ends;
 - ``slider``: a number from ``min`` to ``max`` in steps of ``step`` (e.g. NASA-TLX, 0 to 100);
-- ``text``: free text up to ``max_length`` characters.
+- ``text``: free text up to ``max_length`` characters;
+- ``choice``: one of the item's ``options`` (e.g. one NASA-TLX pairwise comparison);
+- ``ranking``: every paradigm of the session once, in order (the end-of-session ranking);
+- ``consent``: ``true``, the participant's agreement to the text in ``description``.
 
-Items are required unless ``"required": false``. The built-in instruments live in
-``app/data/questionnaires/``; a lab adds its own by pointing the extra directory at a folder of
-such files (a file with a built-in's id replaces it).
+Items are required unless ``"required": false``. An instrument says when it is ``due`` (after
+each paradigm block, ``once`` per session after the first block, at the ``end`` of the session,
+or ``before`` the first trial, which is consent's), how it is ``scoring`` scored
+(:mod:`app.study.scoring`), its ``version`` (recorded with each answer) and its ``citation``.
+The built-in instruments live in ``app/data/questionnaires/``; a lab adds its own by pointing
+the extra directory at a folder of such files (a file with a built-in's id replaces it).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+Due = Literal["after-block", "once", "end", "before"]
+Scoring = Literal["none", "nasa-tlx", "nasa-tlx-weights", "sus", "trust", "ranking"]
 
 BUILTIN_DIR = Path(__file__).resolve().parent.parent / "data" / "questionnaires"
 
@@ -30,7 +39,10 @@ class Item(BaseModel):
 
     id: str = Field(pattern=r"^[a-z0-9_]+$")
     label: str
-    type: Literal["scale", "slider", "text"]
+    type: Literal["scale", "slider", "text", "choice", "ranking", "consent"]
+    options: tuple[str, ...] = ()
+    option_labels: tuple[str, ...] = ()
+    reverse: bool = False  # scored reversed (the scorer of the instrument decides how)
     min: float = 0
     max: float = 100
     step: float | None = None
@@ -40,7 +52,11 @@ class Item(BaseModel):
 
     @model_validator(mode="after")
     def _range(self) -> Item:
-        if self.type != "text" and not self.min < self.max:
+        if self.type == "choice" and len(self.options) < 2:
+            raise ValueError(f"item {self.id}: a choice needs two or more options")
+        if self.option_labels and len(self.option_labels) != len(self.options):
+            raise ValueError(f"item {self.id}: one option label per option")
+        if self.type in ("scale", "slider") and not self.min < self.max:
             raise ValueError(f"item {self.id}: min must be below max")
         if self.type == "scale" and (self.min != int(self.min) or self.max != int(self.max)):
             raise ValueError(f"item {self.id}: a scale needs whole-number min and max")
@@ -53,6 +69,10 @@ class Instrument(BaseModel):
     id: str = Field(pattern=r"^[a-z0-9][a-z0-9-]*$")
     title: str
     description: str = ""
+    version: str = "1"
+    due: Due = "after-block"
+    scoring: Scoring = "none"
+    citation: str = ""
     items: tuple[Item, ...] = Field(min_length=1)
 
     @model_validator(mode="after")
@@ -94,8 +114,12 @@ def load_all(extra_dirs: Iterable[str | Path] = ()) -> dict[str, Instrument]:
     return found
 
 
-def validate_answers(inst: Instrument, answers: Mapping[str, object]) -> dict[str, object]:
+def validate_answers(
+    inst: Instrument, answers: Mapping[str, object], *, paradigms: Sequence[str] = ()
+) -> dict[str, object]:
     """The answers, checked and normalised (scales as int, sliders as float).
+
+    ``paradigms`` are the session's: what a ``ranking`` item must order, each once.
 
     Raises :class:`AnswerError` naming every missing, unknown or out-of-range field.
     """
@@ -110,6 +134,30 @@ def validate_answers(inst: Instrument, answers: Mapping[str, object]) -> dict[st
         if value is None or value == "":
             if item.required:
                 errors.append((item.id, "missing: this item needs an answer"))
+            continue
+        if item.type == "choice":
+            if not isinstance(value, str) or value not in item.options:
+                errors.append((item.id, f"choose one of {', '.join(item.options)}"))
+            else:
+                out[item.id] = value
+            continue
+        if item.type == "ranking":
+            if (
+                not isinstance(value, list)
+                or not all(isinstance(v, str) for v in value)
+                or sorted(value) != sorted(paradigms)
+            ):
+                errors.append(
+                    (item.id, f"order each of {', '.join(paradigms)} once, first to last")
+                )
+            else:
+                out[item.id] = list(value)
+            continue
+        if item.type == "consent":
+            if value is not True:
+                errors.append((item.id, "consent must be true: the participant agrees"))
+            else:
+                out[item.id] = True
             continue
         if item.type == "text":
             if not isinstance(value, str):

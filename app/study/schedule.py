@@ -88,3 +88,35 @@ def schedule(
         for rep in range(trials_per_paradigm):
             slots.append(Slot(index=len(slots), paradigm=p, repetition=rep))
     return slots
+
+
+@dataclass(frozen=True, slots=True)
+class DueSlot:
+    """One answer a session asks for: an instrument for a block (None: the whole session)."""
+
+    questionnaire: str
+    block: str | None
+    when: str
+    open: bool
+
+
+def due_slots(
+    blocks: Sequence[str], ended: set[str], instruments: Sequence[tuple[str, str]]
+) -> list[DueSlot]:
+    """Every answer of a session in the order the participant gives them, and which are open.
+
+    ``blocks`` is the session's block order, ``ended`` the blocks whose trials have all ended,
+    ``instruments`` (id, due) pairs. ``before`` is open from the start (consent), ``after-block``
+    once its block ended, ``once`` after the first ended block, ``end`` when every block ended.
+    """
+    by = {
+        w: [q for q, d in instruments if d == w] for w in ("before", "after-block", "once", "end")
+    }
+    slots = [DueSlot(q, None, "before", True) for q in by["before"]]
+    for k, b in enumerate(blocks):
+        slots += [DueSlot(q, b, "after-block", b in ended) for q in by["after-block"]]
+        if k == 0:
+            slots += [DueSlot(q, None, "once", bool(ended)) for q in by["once"]]
+    done = bool(blocks) and all(b in ended for b in blocks)
+    slots += [DueSlot(q, None, "end", done) for q in by["end"]]
+    return slots

@@ -41,6 +41,12 @@ class SessionIn(BaseModel):
     trials_per_paradigm: Count = Field(default=5, ge=1, le=100)
     order: Order = "random"
     seed: Seed | None = Field(default=None, description="random order and simulator seeds")
+    questionnaires: list[Annotated[str, Field(max_length=64)]] | None = Field(
+        default=None,
+        max_length=64,
+        description="instrument ids the participant answers (default: post-paradigm, nasa-tlx, "
+        "nasa-tlx-weights, ranking; consent comes first when the server requires it)",
+    )
 
 
 class TrialBrief(BaseModel):
@@ -70,6 +76,7 @@ class SessionOut(BaseModel):
     order: str
     seed: int | None
     ordinal: int = Field(description="the participant's position in the study (Latin-square row)")
+    questionnaires: list[str]
     created_at: datetime
     schedule: list[TrialBrief]
     next_trial_id: int | None
@@ -79,14 +86,30 @@ class SessionOut(BaseModel):
 class ResponseIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    paradigm: str = Field(max_length=64)
+    paradigm: str | None = Field(
+        default=None,
+        max_length=64,
+        description="the block: the paradigm just rated; null for a once-per-session, "
+        "end-of-session or consent instrument",
+    )
     questionnaire: str = Field(max_length=64, examples=["post-paradigm", "nasa-tlx"])
     answers: dict[Annotated[str, Field(max_length=64)], Any] = Field(max_length=256)
+    replace: bool = Field(
+        default=False,
+        description="experimenter only: supersede the standing answer to this instrument and "
+        "block (kept, marked replaced) instead of a 409",
+    )
 
 
-class ResponseOut(ResponseIn):
+class ResponseOut(BaseModel):
     id: int
     session_id: int
+    paradigm: str | None
+    questionnaire: str
+    answers: dict[str, Any]
+    scores: dict[str, float] = Field(default_factory=dict, description="see docs/studies-api.md")
+    version: str | None = Field(default=None, description="the instrument's, when answered")
+    recorded_by: str | None = Field(default=None, description="experimenter or participant")
     created_at: datetime
 
 

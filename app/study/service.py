@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import Settings
 from app.control.paradigms import PRESETS, Paradigm
 from app.core.scene import Scene
+from app.study import forms
 from app.study.db import (
     ENDED,
     DataLock,
@@ -42,6 +43,7 @@ from app.study.db import (
 )
 from app.study.errors import Conflict, Invalid, NotFound
 from app.study.export import TrialExport, session_zip
+from app.study.forms import DueOut
 from app.study.metrics import compute
 from app.study.questionnaires import AnswerError, Instrument, load_all, validate_answers
 from app.study.recorder import Recorder
@@ -141,6 +143,9 @@ def _export_record(r: ResponseOut) -> dict[str, object]:
         "paradigm": r.paradigm,
         "questionnaire": r.questionnaire,
         "answers": r.answers,
+        "scores": r.scores,
+        "version": r.version,
+        "recorded_by": r.recorded_by,
         "created_at": r.created_at,
     }
 
@@ -156,8 +161,10 @@ class StudyService:
         recorder: Recorder | None = None,
         questionnaire_dirs: Sequence[str | Path] = (),
         data_lock: DataLock | None = None,
+        require_consent: bool = True,
     ) -> None:
         self.factory = factory
+        self.require_consent = require_consent  # no trial before the participant's consent
         self.data_lock = data_lock  # held until close: recovery is this server's alone
         self.runtime = runtime
         self.recorder = recorder or Recorder(factory)
@@ -232,7 +239,13 @@ class StudyService:
         trials_per_paradigm: int,
         order: Order,
         seed: int | None,
+        questionnaires: Sequence[str] | None = None,
     ) -> SessionOut:
+        asked = (
+            None
+            if questionnaires is None
+            else forms.check_questionnaires(questionnaires, self.instruments)
+        )
         unknown = [p for p in paradigms if p not in PRESETS]
         if unknown:
             raise Invalid(
@@ -262,6 +275,7 @@ class StudyService:
                 order=order,
                 seed=seed,
                 ordinal=ordinal,
+                questionnaires=None if asked is None else json.dumps(asked),
             )
             s.add(ss)
             s.flush()
@@ -295,6 +309,9 @@ class StudyService:
                 order=ss.order,
                 seed=ss.seed,
                 ordinal=ss.ordinal,
+                questionnaires=forms.questionnaires_of(
+                    ss, self.instruments, require_consent=self.require_consent
+                ),
                 created_at=ss.created_at,
                 schedule=trials,
                 next_trial_id=next((t.id for t in trials if t.status == "pending"), None),
@@ -320,6 +337,13 @@ class StudyService:
                 if t.status != "pending":
                     raise Conflict(
                         f"trial {trial_id} is {t.status}; discard it first to run it again"
+                    )
+                if self.require_consent and not forms.has_consent(s, t.session_id):
+                    raise Conflict(
+                        f"session {t.session_id} has no consent from participant "
+                        f"{t.session.participant.code}: the participant gives it first on the "
+                        "participant form (or the experimenter records a signed paper form's "
+                        "as the consent response) before the first trial"
                     )
                 paradigm, seed = PRESETS[t.paradigm], t.seed
                 scene = self.runtime.scene
@@ -415,35 +439,79 @@ class StudyService:
 
     # responses --------------------------------------------------------------------------------
     def add_response(
-        self, session_id: int, *, paradigm: str, questionnaire: str, answers: dict[str, object]
+        self,
+        session_id: int,
+        *,
+        paradigm: str | None,
+        questionnaire: str,
+        answers: dict[str, object],
+        replace: bool = False,
+        recorded_by: str = "experimenter",
     ) -> ResponseOut:
-        """Validate against the instrument (Invalid naming each bad answer) and store."""
+        """Validate against the instrument (Invalid naming each bad answer) and store.
+
+        Bound to the session and block it is due for (Conflict while not due, or when that
+        instrument and block are answered already unless ``replace``: the old row is kept,
+        marked replaced).
+        """
         inst = self.instruments.get(questionnaire)
         if inst is None:
-            raise Invalid(
-                f"questionnaire: unknown {questionnaire!r}; "
-                f"choose from {', '.join(self.instruments)}"
-            )
-        try:
-            clean = validate_answers(inst, answers)
-        except AnswerError as exc:
-            fields = [(("answers", f), m) for f, m in exc.errors]
-            raise Invalid(str(exc), fields=fields) from None
-        with transaction(self.factory) as s:
+            msg = f"unknown {questionnaire!r}; choose from {', '.join(self.instruments)}"
+            raise Invalid(f"questionnaire: {msg}", fields=[(("questionnaire",), msg)])
+        with self._lock, transaction(self.factory) as s:
             ss = s.get(StudySession, session_id)
             if ss is None:
                 raise NotFound.for_id("session", session_id)
-            if paradigm not in json.loads(ss.paradigms):
-                raise Invalid(f"paradigm: {paradigm!r} is not part of session {session_id}")
+            standing = forms.check_due(
+                s, ss, self.instruments, questionnaire=questionnaire, paradigm=paradigm,
+                replace=replace, require_consent=self.require_consent,
+            )  # fmt: skip
+            try:
+                clean = validate_answers(inst, answers, paradigms=json.loads(ss.paradigms))
+            except AnswerError as exc:
+                fields = [(("answers", f), m) for f, m in exc.errors]
+                raise Invalid(str(exc), fields=fields) from None
+            if standing is not None:
+                standing.replaced_at = now()
             r = Response(
                 session_id=session_id,
-                paradigm=paradigm,
+                paradigm=paradigm or "",
                 questionnaire=questionnaire,
                 answers=json.dumps(clean),
+                version=inst.version,
+                recorded_by=recorded_by,
             )
             s.add(r)
             s.flush()
-            return _response_out(r)
+            return self._scored(s, session_id, [r])[0]
+
+    def _scored(self, s: Session, session_id: int, rows: list[Response]) -> list[ResponseOut]:
+        """``rows`` with their scores (the session's standing TLX weights for the weighted one)."""
+        weights = [r for r in forms.current(s, session_id) if r.questionnaire == "nasa-tlx-weights"]
+        extra = [w for w in weights if w not in rows]
+        outs = forms.scored(
+            [_response_out(r) for r in extra + rows], extra + rows, self.instruments
+        )
+        return outs[len(extra) :]
+
+    def due(self, session_id: int) -> list[DueOut]:
+        """What the session's participant answers, in order, and what is due or missing now."""
+        with self.factory() as s:
+            ss = s.get(StudySession, session_id)
+            if ss is None:
+                raise NotFound.for_id("session", session_id)
+            return forms.due(s, ss, self.instruments, require_consent=self.require_consent)
+
+    def link_token(self, session_id: int) -> str:
+        """The token of the session's participant form (kept in the database)."""
+        with transaction(self.factory) as s:
+            if s.get(StudySession, session_id) is None:
+                raise NotFound.for_id("session", session_id)
+            return forms.link_token(s, session_id)
+
+    def session_of_token(self, token: str) -> int | None:
+        with self.factory() as s:
+            return forms.session_of_token(s, token)
 
     def list_responses(
         self, session_id: int | None = None, *, notes: list[str] | None = None
@@ -455,7 +523,8 @@ class StudyService:
                 if s.get(StudySession, session_id) is None:
                     raise NotFound.for_id("session", session_id)
                 q = q.where(Response.session_id == session_id)
-            return [_response_out(r, notes) for r in s.scalars(q)]
+            rows = list(s.scalars(q.where(Response.replaced_at.is_(None))))
+            return forms.scored([_response_out(r, notes) for r in rows], rows, self.instruments)
 
     # results ----------------------------------------------------------------------------------
     def summaries(self, session_id: int | None = None) -> list[dict[str, Any]]:
@@ -519,6 +588,7 @@ def open_study(
             runtime,
             questionnaire_dirs=[extra] if extra else [],
             data_lock=data_lock,
+            require_consent=settings.require_consent,
         )
     except BaseException:
         if data_lock is not None:

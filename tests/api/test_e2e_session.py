@@ -56,6 +56,7 @@ async def test_a_session_of_all_six_paradigms(
         body = {"participant_id": pid, "trials_per_paradigm": 1, "order": "random", "seed": 2}
         session = (await c.post("/api/sessions", json=body)).json()
         assert sorted(t["paradigm"] for t in session["schedule"]) == sorted(SLUGS)
+        link = (await c.get(f"/api/sessions/{session['id']}/link")).json()
         for slot in session["schedule"]:
             assert (await c.get(f"/api/sessions/{session['id']}")).json()["next_trial_id"] == slot[
                 "id"
@@ -96,7 +97,7 @@ async def test_a_session_of_all_six_paradigms(
                     "questionnaire": "post-paradigm",
                     "answers": answers,
                 },
-                headers={"Authorization": f"Bearer {server.operator_token}"},
+                headers={"Authorization": f"Bearer {link['token']}"},  # the tablet's
             )
             assert r.status_code == 201, r.text
 

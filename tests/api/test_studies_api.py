@@ -83,19 +83,28 @@ def test_writes_need_the_experimenter_token(live_server: LiveServer) -> None:
         assert {q["id"] for q in inst} >= {"nasa-tlx", "post-paradigm"}
 
 
-def test_responses_are_validated_and_the_operator_may_post_them(live_server: LiveServer) -> None:
-    with _client(live_server) as c, _client(live_server, live_server.operator_token) as op:
+def test_responses_are_validated_and_the_participant_link_posts_them(
+    live_server: LiveServer,
+) -> None:
+    with _client(live_server) as c:
         pid = c.post("/api/participants", json={"code": "R1", "expertise": "expert"}).json()["id"]
-        sid = c.post(
-            "/api/sessions", json={"participant_id": pid, "trials_per_paradigm": 1}
-        ).json()["id"]
+        body = {"participant_id": pid, "trials_per_paradigm": 1, "paradigms": ["msae", "asme"]}
+        s = c.post("/api/sessions", json={**body, "order": "fixed"}).json()
+        sid, first = s["id"], s["schedule"][0]["id"]
         ok = {
             "paradigm": "msae",
             "questionnaire": "post-paradigm",
             "answers": dict.fromkeys(POST, 5),
         }
+        token = c.get(f"/api/sessions/{sid}/link").json()["token"]
+        with _client(live_server, live_server.operator_token) as operator:
+            r = operator.post(f"/api/sessions/{sid}/responses", json=ok)
+            assert r.status_code == 403 and "participant link" in r.text
+        op = _client(live_server, token)
         r = op.post(f"/api/sessions/{sid}/responses", json=ok)
-        assert r.status_code == 201, r.text
+        assert r.status_code == 409 and "not due yet" in r.text  # its block has not run
+        assert c.post(f"/api/trials/{first}/start").status_code == 200
+        assert c.post(f"/api/trials/{first}/stop").status_code == 200
         bad = {**ok, "answers": {**dict.fromkeys(POST, 5), "difficulty": 9}}
         r = op.post(f"/api/sessions/{sid}/responses", json=bad)
         assert r.status_code == 422
@@ -108,10 +117,18 @@ def test_responses_are_validated_and_the_operator_may_post_them(live_server: Liv
         assert locs == set(POST) - {"difficulty"}
         tlx = {"paradigm": "msae", "questionnaire": "nasa-tlx", "answers": {"effort": 50}}
         assert op.post(f"/api/sessions/{sid}/responses", json=tlx).status_code == 422
+        r = op.post(f"/api/sessions/{sid}/responses", json=ok)
+        assert r.status_code == 201, r.text
+        assert r.json()["recorded_by"] == "participant"
+        again = op.post(f"/api/sessions/{sid}/responses", json=ok)
+        assert again.status_code == 409 and "answered already" in again.text
+        forced = op.post(f"/api/sessions/{sid}/responses", json={**ok, "replace": True})
+        assert forced.status_code == 403  # only the experimenter replaces
         stored = c.get(f"/api/sessions/{sid}/responses").json()
         assert [s["answers"] for s in stored] == [dict.fromkeys(POST, 5)]
         png = c.get(f"/api/sessions/{sid}/plots/ratings.png")
         assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
+        op.close()
 
 
 def test_trial_lifecycle_recording_and_exports(live_server: LiveServer) -> None:

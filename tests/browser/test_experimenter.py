@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import httpx
@@ -13,9 +14,10 @@ if TYPE_CHECKING:
 
 
 @pytest.mark.browser
-def test_experimenter_runs_a_trial_and_the_participant_rates_it(
-    live_server: LiveServer, browser: Browser
+def test_experimenter_runs_a_trial_and_the_tablet_link_rates_it(
+    live_server_factory: Callable[..., LiveServer], browser: Browser
 ) -> None:
+    live_server = live_server_factory(require_consent=True)
     page = browser.new_page()
     page.goto(f"{live_server.url}/experimenter.html?token={live_server.experimenter_token}")
     page.fill("#participant-form [name=code]", "B01")
@@ -24,10 +26,29 @@ def test_experimenter_runs_a_trial_and_the_participant_rates_it(
     expect(page.locator("#participants tbody tr")).to_have_count(1)
     page.fill("#session-form [name=trials_per_paradigm]", "1")
     page.select_option("#session-form [name=order]", "fixed")
+    page.fill("#session-form [name=questionnaires]", "post-paradigm,nasa-tlx")
     page.click("#session-form button[type=submit]")
     rows = page.locator("#schedule tbody tr")
     expect(rows).to_have_count(6)
     expect(rows.nth(0)).to_have_class("next")
+    expect(page.locator("#missing")).to_have_text("consent")
+    expect(page.locator("#participant-qr svg")).to_have_count(1)
+    participant_url = page.locator("#participant-link").get_attribute("href")
+    assert participant_url is not None and "#token=p-" in participant_url
+    rows.nth(0).locator("[data-action=start]").click()
+    expect(page.locator("#msg")).to_contain_text("no consent")
+
+    # the tablet: another device, so a fresh context with nothing but the link (or its QR code)
+    tablet_context = browser.new_context(viewport={"width": 1024, "height": 768}, has_touch=True)
+    tablet = tablet_context.new_page()
+    tablet.goto(participant_url)
+    expect(tablet.locator("fieldset[data-questionnaire=consent]")).to_have_count(1)
+    tablet.click("button[type=submit]")
+    expect(tablet.locator(".question.invalid")).to_have_count(1)  # not agreed yet
+    tablet.check(".consent input")
+    tablet.click("button[type=submit]")
+    expect(tablet.locator("#intro")).to_contain_text("Nothing to answer")
+
     rows.nth(0).locator("[data-action=start]").click()
     expect(rows.nth(0)).to_have_class("running")
     expect(page.locator("#live-paradigm")).to_have_text("full-teleoperation")
@@ -35,17 +56,16 @@ def test_experimenter_runs_a_trial_and_the_participant_rates_it(
     page.locator("#schedule tbody tr.running [data-action=stop]").click()
     expect(rows.nth(0).locator(".status")).to_have_text("stopped")
     expect(rows.nth(1)).to_have_class("next")
+    expect(page.locator("#missing")).to_have_text(
+        "post-paradigm (full-teleoperation), nasa-tlx (full-teleoperation)"
+    )
     page.click("#plot-refresh")
     expect(page.locator("#plots img")).to_have_count(5)
     page.wait_for_function(
         "[...document.querySelectorAll('#plots img')].every(i => i.naturalWidth > 300)"
     )
-    participant_url = page.locator("#participant-link").get_attribute("href")
-    assert participant_url is not None and "paradigm=full-teleoperation" in participant_url
 
-    # the participant's tablet: operator token, big buttons, TLX sliders
-    tablet = browser.new_page(viewport={"width": 1024, "height": 768}, has_touch=True)
-    tablet.goto(f"{live_server.url}/{participant_url}&token={live_server.operator_token}")
+    tablet.click("text=Check again")
     tablet.click("button[type=submit]")
     expect(tablet.locator(".question.invalid")).to_have_count(5)  # nothing answered yet
     box = tablet.locator(".scale button").first.bounding_box()
@@ -62,27 +82,30 @@ def test_experimenter_runs_a_trial_and_the_participant_rates_it(
         slider.fill("70")
     tablet.click("button[type=submit]")
     expect(tablet.locator("#msg")).to_contain_text("Thank you")
+    expect(tablet.locator("#intro")).to_contain_text("Nothing to answer")
+    tablet_context.close()
 
     headers = live_server.experimenter_headers
-    session_id = participant_url.split("session=")[1].split("&")[0]
+    session_id = participant_url.split("session=")[1].split("#")[0]
     stored = httpx.get(
         f"{live_server.url}/api/sessions/{session_id}/responses", headers=headers
     ).json()
-    by = {r["questionnaire"]: r["answers"] for r in stored}
-    assert by["post-paradigm"] == {
+    by = {r["questionnaire"]: r for r in stored}
+    assert by["post-paradigm"]["answers"] == {
         "difficulty": 6,
         "perceived_control": 3,
         "engagement": 5,
         "interactivity": 4,
         "enjoyment": 2,
     }
-    assert set(by["nasa-tlx"].values()) == {70.0}
+    assert set(by["nasa-tlx"]["answers"].values()) == {70.0}
+    assert by["nasa-tlx"]["scores"] == {"raw": 70.0}
+    assert {r["recorded_by"] for r in stored} == {"participant"}
 
-    replay = browser.new_page()
-    trial_id = rows.nth(0).get_attribute("data-trial")
-    replay.goto(
-        f"{live_server.url}/replay.html?trial={trial_id}&token={live_server.experimenter_token}"
-    )
+    # the replay link of the schedule opens in a new tab, which has no token of its own
+    with page.context.expect_page() as opened:
+        rows.nth(0).locator("a", has_text="replay").click()
+    replay = opened.value
     expect(replay.locator("#title")).to_contain_text("full-teleoperation")
     replay.locator("#time").fill("10")
     expect(replay.locator("#readout")).to_contain_text("grasping")

@@ -6,6 +6,7 @@ from fastapi import APIRouter
 
 from app.api.routes import (
     estop,
+    forms,
     health,
     paradigm,
     participants,
@@ -25,6 +26,7 @@ ROUTERS: list[APIRouter] = [
     scene.router,
     paradigm.router,
     participants.router,
+    forms.router,
     sessions.router,
     trials.router,
     questionnaires.router,

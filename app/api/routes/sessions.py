@@ -7,7 +7,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from app.api.deps import ExperimenterDep, IdPath, OperatorDep, StudyDep
 from app.study.figures import render_figure
-from app.study.schemas import ResponseIn, ResponseOut, SessionIn, SessionOut
+from app.study.schemas import ResponseOut, SessionIn, SessionOut
 from app.study.service import StudyService
 
 router = APIRouter(prefix="/api", tags=["study"])
@@ -29,14 +29,6 @@ def list_sessions(study: StudyDep, _: ExperimenterDep) -> list[SessionOut]:
 def get_session(session_id: IdPath, study: StudyDep, _: OperatorDep) -> SessionOut:
     """Readable with the operator token too: the participant's tablet shows the schedule."""
     return study.get_session(session_id)
-
-
-@router.post("/sessions/{session_id}/responses", status_code=status.HTTP_201_CREATED)
-def add_response(
-    session_id: IdPath, body: ResponseIn, study: StudyDep, _: OperatorDep
-) -> ResponseOut:
-    """The operator token may post: the participant fills the form on a tablet."""
-    return study.add_response(session_id, **body.model_dump())
 
 
 @router.get("/sessions/{session_id}/responses")
