@@ -39,6 +39,9 @@ _HINTS = {
 }
 
 
+_Window = tuple[float, int, float | None]  # start, device steps then, the last whole second's rate
+
+
 @dataclass
 class _Stats:
     """Filled by the device thread, read once at the end."""
@@ -212,6 +215,7 @@ class Bridge:
         t_start = loop.time()
         period, k = 1.0 / self.command_hz, 0
         estop_was = False
+        window: _Window = (time.monotonic(), self.stats.steps, None)
         try:
             while not stop.is_set() and not rx.done():
                 if seconds is not None and loop.time() - t_start >= seconds:
@@ -230,12 +234,14 @@ class Bridge:
                 if estop and not estop_was:
                     await client.send({"type": "estop", "reason": "device button"})
                 estop_was = estop
+                link, window = self._link_figures(window)
                 await client.command(
                     vec,
                     device=self.mapping.protocol_device,
                     mode=self.mapping.mode,
                     gripper=grip,
                     grasped=grasp,
+                    link=link,
                 )
                 sent += 1
                 k += 1
@@ -252,6 +258,18 @@ class Bridge:
             code = str(rx.exception())
             raise CliError(f"the server closed the link ({code}): {_HINTS.get(code, '')}")
         return self._summary(first, last, sent, elapsed, sim is not None)
+
+    def _link_figures(self, window: _Window) -> tuple[dict[str, float] | None, _Window]:
+        """For the server (its Link card and the trial's record): the device rate over the last
+        whole second and the age of the state rendered last; ``None`` until a second passed."""
+        now, st = time.monotonic(), self.stats
+        start, steps, rate = window
+        if now - start >= 1.0:
+            window = (now, st.steps, (st.steps - steps) / (now - start))
+            rate = window[2]
+        if rate is None or not st.ages:
+            return None, window
+        return {"device_hz": round(rate, 1), "state_age_ms": round(st.ages[-1] * 1e3, 2)}, window
 
     def _summary(
         self, first: dict[str, Any], last: dict[str, Any], sent: int, elapsed: float, sim: bool

@@ -92,8 +92,10 @@ class ConsoleClient:
         mode: str = "rate",
         gripper: bool | None = None,
         grasped: bool | None = None,
+        link: dict[str, float] | None = None,
     ) -> int:
-        """Send one command; its ``seq`` (the state's ``seq_ack`` reaches it once applied)."""
+        """Send one command; its ``seq`` (the state's ``seq_ack`` reaches it once applied).
+        ``link``: a bridge's ``device_hz`` and ``state_age_ms``, shown and recorded."""
         self.seq += 1
         frame: dict[str, Any] = {
             "type": "command",
@@ -105,6 +107,8 @@ class ConsoleClient:
         }
         if gripper is not None or grasped is not None:
             frame["buttons"] = {"gripper": bool(gripper), "grasped": bool(grasped)}
+        if link is not None:
+            frame["link"] = link
         await self.send(frame)
         return self.seq
 

@@ -58,6 +58,14 @@ class Buttons(_Msg):
     grasped: StrictBool = False  # true while the operator asserts that an item is held
 
 
+class DeviceLink(_Msg):
+    """What a device bridge reports of its own side: the rate its device loop achieves and
+    the age of the state it renders from (optional; the console shows and records them)."""
+
+    device_hz: Finite = Field(ge=0.0, le=100_000.0)
+    state_age_ms: Finite = Field(ge=0.0, le=600_000.0)
+
+
 class Command(_Msg):
     type: Literal["command"]
     seq: StrictInt = Field(ge=0)
@@ -66,6 +74,7 @@ class Command(_Msg):
     mode: Mode
     vector: Vec3In
     buttons: Buttons | None = None
+    link: DeviceLink | None = None
 
 
 class SetParadigm(_Msg):
@@ -275,11 +284,13 @@ def state_frame(
     tick_ms: float,
     missed: int,
     law: ForceLaw = NO_LAW,
+    operator_link: dict[str, float] | None = None,
 ) -> dict[str, object]:
     """The ``state`` frame after a tick (``obs`` is what the tick saw). A dict, not text: the
     hub serialises it once per tick for every client; its key order is the wire order.
     ``law`` is the guidance law behind ``force``, which a device bridge renders at its own rate
-    (:mod:`app.control.haptics`)."""
+    (:mod:`app.control.haptics`). ``operator_link`` is the operator's bridge's latest report
+    (device rate, state age), ``None`` when it sends none."""
     par = state.paradigm
     return {
         "type": "state",
@@ -315,6 +326,7 @@ def state_frame(
         "operator": operator,
         "done": done,
         "scene_version": scene_version,
+        "operator_link": operator_link,
         "loop": {
             "rate_hz": rate_hz,
             "lateness_ms": lateness_ms,

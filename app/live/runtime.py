@@ -59,6 +59,7 @@ log = logging.getLogger("sgm.loop")
 
 SampleSink = Callable[[Sample], None]
 EventSink = Callable[[str, dict[str, object]], None]
+LINK_RECORD_S = 1.0  # a bridge's device rate and state age: recorded, and fresh, this long
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,6 +137,9 @@ class Runtime:
             None,
             -math.inf,
         )
+        # a device bridge's own figures from its commands, and when they came (None: none sent)
+        self._device_link: tuple[dict[str, float], float] | None = None
+        self._device_link_recorded = -math.inf
         self._seq_ack: int | None = None
         self._watchdog = True
         self._estop = EStopLatch()  # read by the loop at each tick, outside the command latch
@@ -251,7 +255,14 @@ class Runtime:
         cmd = OperatorCommand(
             vector=msg.vector, mode=msg.mode, device=msg.device, gripper=gripper, grasped=grasped
         )
-        self._latest = (cmd, msg.seq, self.clock())
+        now = self.clock()
+        self._latest = (cmd, msg.seq, now)
+        if msg.link is not None:
+            link = {"device_hz": msg.link.device_hz, "state_age_ms": msg.link.state_age_ms}
+            self._device_link = (link, now)
+            if now - self._device_link_recorded >= LINK_RECORD_S:  # recorded once a second
+                self._device_link_recorded = now
+                self._emit("device_link", {**link, "t": self._state.t})
 
     def connect_operator(self, *, takeover: bool) -> None:
         self.operator_connected = True
@@ -259,6 +270,7 @@ class Runtime:
 
     def disconnect_operator(self) -> None:
         self.operator_connected = False
+        self._device_link = None
         cmd, seq, _ = self._latest
         self._latest = (cmd, seq, -math.inf)  # a dropped connection is a silent operator: hold
         self._emit("connection", {"role": "operator", "connected": False, "takeover": False})
@@ -513,8 +525,16 @@ class Runtime:
             tick_ms=tick_ms,
             missed=dl.missed,
             law=law_of(self._state, out, tip=obs.tip, config=self._config),
+            operator_link=self._operator_link(now),
         )
         self._last = Published(self._state.tick, sample, frame)
+
+    def _operator_link(self, now: float) -> dict[str, float] | None:
+        """The bridge's latest report while it is fresh (one second), else ``None``."""
+        dl = self._device_link
+        if dl is None or now - dl[1] > LINK_RECORD_S:
+            return None
+        return dl[0]
 
     # -- internals ------------------------------------------------------------------------
     def _reset_locked(self, *, paradigm: Paradigm, scene: Scene | None, seed: int | None) -> None:

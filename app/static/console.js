@@ -80,6 +80,9 @@ function onState(s, link) {
   $("missed").textContent = s.loop.missed;
   $("rtt").textContent = link.rtt_ms === null ? "—" : `${fmt(link.rtt_ms)} / ${fmt(link.rtt_max_ms)}`;
   $("recv").textContent = fmt(link.recv_hz, 0);
+  const dev = s.operator_link; // a device bridge's own figures, when the operator is one
+  for (const el of document.querySelectorAll(".devlink")) el.hidden = !dev;
+  if (dev) { $("dev-hz").textContent = fmt(dev.device_hz, 0); $("dev-age").textContent = fmt(dev.state_age_ms, 1); }
   const wd = $("wd");
   wd.dataset.state = s.watchdog ? "warn" : "ok";
   wd.textContent = s.watchdog ? "holding still" : "live";

@@ -173,6 +173,9 @@ BAD_FRAMES = {
     "ping with NaN": ('{"type": "ping", "t": NaN}', "not_finite"),
     "beyond max_abs": (_cmd(vector=[1.5, 0.0, 0.0]), "out_of_range"),
     "haptic beyond 0.1 m": (_cmd(device="haptic", vector=[0.0, 0.2, 0.0]), "out_of_range"),
+    "link rate negative": (_cmd(link={"device_hz": -1.0, "state_age_ms": 1.0}), "invalid"),
+    "link age a string": (_cmd(link={"device_hz": 1000.0, "state_age_ms": "4"}), "invalid"),
+    "link with extra": (_cmd(link={"device_hz": 1.0, "state_age_ms": 1.0, "x": 1}), "invalid"),
     "oversized": (_cmd(pad="x" * 10_000), "too_large"),
     "deeply nested": ("[" * 3000 + "]" * 3000, "too_large"),
 }
@@ -192,6 +195,29 @@ async def test_bad_input_gets_an_error_and_changes_nothing(live_server, name: st
         assert after["paradigm"] == before["paradigm"]
         assert after["seq_ack"] == c.seq
     assert live_server.runtime.running
+
+
+async def test_a_bridges_device_rate_and_state_age_are_shown_and_recorded(live_server) -> None:
+    """A command's optional ``link`` reaches every client's state frame (the Link card) and is
+    recorded as a ``device_link`` event, at most once a second; without it the frames say
+    ``null``, and so they do once the bridge has gone."""
+    events: list[dict[str, object]] = []
+    live_server.runtime.event_sinks.append(
+        lambda kind, data: events.append(data) if kind == "device_link" else None
+    )
+    link = {"device_hz": 998.5, "state_age_ms": 4.25}
+    async with ConsoleClient(live_server.url, live_server.experimenter_token, role="observer") as o:
+        async with ConsoleClient(live_server.url, live_server.operator_token) as c:
+            s = await _acked(c)
+            assert s["operator_link"] is None
+            for _ in range(5):
+                s = await _acked(c, link=link)
+            assert s["operator_link"] == link
+            seen = await o.wait_state(lambda s: s["operator_link"] is not None)
+            assert seen["operator_link"] == link
+        gone = await o.wait_state(lambda s: not s["operator"])
+        assert gone["operator_link"] is None
+    assert len(events) == 1 and {k: events[0][k] for k in link} == link
 
 
 async def test_binary_frames_are_refused(live_server) -> None:

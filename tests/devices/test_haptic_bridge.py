@@ -261,9 +261,14 @@ def test_missing_sdk_and_no_server_are_one_line(free_port: Callable[[], int]) ->
 
 @pytest.mark.slow
 def test_a_whole_trial_through_the_bridge(live_server: Any) -> None:
-    """The simulated operator's device finishes the task over the socket and says so."""
+    """The simulated operator's device finishes the task over the socket and says so; the
+    server records the bridge's own figures (device rate, state age) from its commands."""
     import json
 
+    links: list[dict[str, object]] = []
+    live_server.runtime.event_sinks.append(
+        lambda kind, data: links.append(data) if kind == "device_link" else None
+    )
     p = _sgm(
         "--device",
         "simulated",
@@ -280,3 +285,5 @@ def test_a_whole_trial_through_the_bridge(live_server: Any) -> None:
     assert s["completed"] is True and s["execution_time_s"] > 0
     for key in ("device_rate_hz", "command_rate_hz", "state_age_ms", "force_error_n"):
         assert key in s
+    assert links, "no device_link event from the bridge's commands"
+    assert all(float(e["device_hz"]) > 0 and float(e["state_age_ms"]) >= 0 for e in links)  # type: ignore[arg-type]
