@@ -6,6 +6,7 @@ from __future__ import annotations
 import gc
 import logging
 import os
+import re
 import sys
 from collections.abc import AsyncIterator, MutableMapping
 from contextlib import asynccontextmanager
@@ -185,13 +186,38 @@ def create_app(
     return app
 
 
+_TOKEN_IN_URL = re.compile(r"(token=)[^&\s\"']+")
+
+
+class RedactTokens(logging.Filter):
+    """Writes ``token=...`` in a log line as ``token=***``: uvicorn logs every request's path
+    with its query (``WebSocket /ws/operator?token=...``), and a log is no place for a key."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.args, tuple):
+            record.args = tuple(
+                _TOKEN_IN_URL.sub(r"\1***", a) if isinstance(a, str) else a for a in record.args
+            )
+        if isinstance(record.msg, str):
+            record.msg = _TOKEN_IN_URL.sub(r"\1***", record.msg)
+        return True
+
+
+def redact_tokens() -> None:
+    """Put :class:`RedactTokens` on uvicorn's loggers (once; after uvicorn configured them)."""
+    for name in ("uvicorn.access", "uvicorn.error"):
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactTokens) for f in logger.filters):
+            logger.addFilter(RedactTokens())
+
+
 def server_config(app: FastAPI, settings: Settings, *, log_level: str = "info") -> uvicorn.Config:
     """How uvicorn serves the console (``sgm serve`` and the tests' live servers).
 
     No permessage-deflate: a state frame is about 1.5 kB, so compressing it for every client at
     100 Hz costs the event loop more CPU than the bytes it saves, even over a lab network.
     """
-    return uvicorn.Config(
+    config = uvicorn.Config(
         app,
         host=settings.host,
         port=settings.port,
@@ -199,3 +225,5 @@ def server_config(app: FastAPI, settings: Settings, *, log_level: str = "info") 
         ws_max_size=1 << 20,
         ws_per_message_deflate=False,
     )
+    redact_tokens()  # uvicorn.Config configured its loggers just now
+    return config

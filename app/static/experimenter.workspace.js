@@ -32,7 +32,7 @@ function showScan(result) {
     ...(result.warnings || []).map((w) => el("li", { class: "warning" }, `warning: ${w}`)));
   const bust = Date.now();
   $("scan-images-out").replaceChildren(...result.images.map((src, i) =>
-    el("img", { src: `${src}?v=${bust}`, alt: `camera ${i + 1} with detections` })));
+    authedImg(`${src}?v=${bust}`, { alt: `camera ${i + 1} with detections` })));
   say(`scene updated from ${result.cameras.length} cameras` +
     (flagged.length ? `; ${flagged.length} uncertain object(s) left where they were` : ""), flagged.length > 0);
 }
@@ -72,7 +72,15 @@ async function showStudy(list) {
   if (!study) { $("study-report").textContent = ""; $("study-plots").replaceChildren(); return; }
   $("study-report").textContent = study.has_report ? await api(`/api/studies/${name}/report.md`) : "";
   $("study-plots").replaceChildren(...study.plots.map((p) =>
-    el("img", { src: `/api/studies/${name}/${p}.png`, alt: p, title: p })));
+    authedImg(`/api/studies/${name}/${p}.png`, { alt: p, title: p })));
+}
+
+// images of the lab and its results need the token: fetched with it, shown from a blob
+function authedImg(src, attrs) {
+  const img = el("img", attrs);
+  api(src, { raw: true }).then((r) => r.blob()).then((b) => { img.src = URL.createObjectURL(b); })
+    .catch((e) => { img.alt = `${attrs.alt}: ${e.message}`; });
+  return img;
 }
 
 const guard = (fn) => async () => { try { await fn(); } catch (e) { say(e.message, true); } };

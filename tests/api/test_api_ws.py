@@ -108,7 +108,7 @@ async def test_tokens_and_roles(live_server) -> None:
         err = await o.recv_type("error")
         assert err["code"] == "read_only"
         await o.set_paradigm("msae")
-        assert (await o.recv_type("error"))["code"] == "forbidden"
+        assert (await o.recv_type("error"))["code"] == "read_only"  # observers only watch
         await _ticking(o)
     # the operator token may not switch paradigms; the experimenter's may
     async with ConsoleClient(live_server.url, live_server.operator_token) as c:

@@ -299,3 +299,39 @@ def test_fuzz_every_request_model_never_500s_nor_half_stores(
         check()
     r = httpx.delete(server.url + "/api/estop", headers=server.experimenter_headers)
     assert r.status_code == 200
+
+
+def test_tokens_never_reach_the_access_log(
+    live_server: LiveServer, caplog: pytest.LogCaptureFixture
+) -> None:
+    """uvicorn logs each path with its query; the filter writes token=*** instead."""
+    import logging
+
+    from app.api.app import RedactTokens
+
+    record = logging.LogRecord(
+        "uvicorn.access",
+        logging.INFO,
+        __file__,
+        1,
+        '%s - "%s %s HTTP/%s" %d',
+        (
+            "1.2.3.4",
+            "GET",
+            f"/ws/operator?token={live_server.operator_token}&takeover=1",
+            "1.1",
+            101,
+        ),
+        None,
+    )
+    assert RedactTokens().filter(record)
+    assert live_server.operator_token not in record.getMessage()
+    assert "token=***&takeover=1" in record.getMessage()
+    assert any(isinstance(f, RedactTokens) for f in logging.getLogger("uvicorn.access").filters)
+
+
+@pytest.mark.parametrize(
+    "path", ["/api/workspace/scan/images/0.png", "/api/replay", "/api/studies"]
+)
+def test_every_read_of_lab_data_needs_a_token(live_server: LiveServer, path: str) -> None:
+    assert httpx.get(live_server.url + path).status_code == 401

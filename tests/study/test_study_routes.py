@@ -16,6 +16,7 @@ from fastapi import FastAPI
 from app.api.deps import get_studies_dir
 from app.api.routes.studies import router
 from app.cli import main
+from app.config import Settings
 
 STUDY = """
 name = "route-study"
@@ -31,6 +32,10 @@ def free_port() -> int:
         s.bind(("127.0.0.1", 0))
         port: int = s.getsockname()[1]
         return port
+
+
+TOKEN = "e-token"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +61,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     app = FastAPI()
     app.include_router(router)
     app.dependency_overrides[get_studies_dir] = lambda: root
+    app.state.settings = Settings(experimenter_token=TOKEN, operator_token="o-token")
     port = free_port()
     srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=srv.run, daemon=True)
@@ -68,7 +74,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 
 
 def test_list_report_and_plot(server: str) -> None:
-    with httpx.Client(base_url=server) as c:
+    with httpx.Client(base_url=server, headers=AUTH) as c:
         studies = c.get("/api/studies").json()
         assert [s["name"] for s in studies] == ["route-study"]
         assert "execution-time" in studies[0]["plots"]
@@ -89,7 +95,13 @@ def test_list_report_and_plot(server: str) -> None:
     ],
 )
 def test_missing_or_escaping_paths_are_404(server: str, path: str) -> None:
-    assert httpx.get(server + path).status_code == 404
+    assert httpx.get(server + path, headers=AUTH).status_code == 404
+
+
+@pytest.mark.parametrize("path", ["/api/studies", "/api/studies/route-study/report.md"])
+def test_every_read_needs_the_experimenter_token(server: str, path: str) -> None:
+    assert httpx.get(server + path).status_code == 401
+    assert httpx.get(server + path, headers={"Authorization": "Bearer o-token"}).status_code == 403
 
 
 def test_folder_without_report_is_not_listed(tmp_path: Path) -> None:

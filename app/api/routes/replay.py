@@ -60,7 +60,8 @@ async def start_replay(
 
 
 @router.get("/replay")
-def replay_status(request: Request) -> dict[str, Any]:
+def replay_status(request: Request, _: ExperimenterDep) -> dict[str, Any]:
+    """What the 3D view replays (the experimenter's token: it names a recorded trial)."""
     return _status(_view(request))
 
 

@@ -1,16 +1,19 @@
-"""Finished studies for the console: the list, each report and its plots (read-only)."""
+"""Finished studies for the console: the list, each report and its plots (read-only, and only
+with the experimenter's token: they hold the lab's results)."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, Depends, HTTPException
 from fastapi.responses import FileResponse, PlainTextResponse
 
-from app.api.deps import StudiesDir
+from app.api.deps import StudiesDir, require_experimenter
 from app.study import reports
 
-router = APIRouter(prefix="/api/studies", tags=["studies"])
+router = APIRouter(
+    prefix="/api/studies", tags=["studies"], dependencies=[Depends(require_experimenter)]
+)
 
 
 @router.get("")
