@@ -208,7 +208,7 @@ async def test_observer_set_paradigm_is_read_only_and_frame_limit_counts_bytes(
         json.loads(await ws.recv())  # welcome
         await ws.send(json.dumps({"type": "set_paradigm", "paradigm": "msae"}))
         await ws.send(json.dumps({"type": "ping", "t": 0, "pad": "é" * 3000}))  # 6 kB, 3 k chars
-        codes = []
+        codes: list[str] = []
         while len(codes) < 2:
             msg = json.loads(await ws.recv())
             if msg["type"] == "error":
