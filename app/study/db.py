@@ -37,7 +37,6 @@ from sqlalchemy import (
     inspect,
     select,
     text,
-    update,
 )
 from sqlalchemy.orm import (
     DeclarativeBase,
@@ -180,18 +179,6 @@ class ParticipantLink(Base):
     session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), unique=True)
     token: Mapped[str] = mapped_column(String(64), unique=True)
     created_at: Mapped[datetime] = mapped_column(default=now)
-
-
-class Deletion(Base):
-    """That a participant's data was deleted (withdrawal): when, why and how much, none of it."""
-
-    __tablename__ = "deletions"
-
-    id: Mapped[int] = mapped_column(primary_key=True)
-    participant_id: Mapped[int] = mapped_column(Integer)  # no foreign key: the row is gone
-    at: Mapped[datetime] = mapped_column(default=now)
-    reason: Mapped[str] = mapped_column(Text, default="")
-    counts: Mapped[str] = mapped_column(Text, default="{}")  # JSON: rows deleted per table
 
 
 # Engine ---------------------------------------------------------------------------------------
