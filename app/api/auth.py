@@ -57,11 +57,14 @@ def reachable_host(host: str) -> str:
     return f"[{host}]" if ":" in host else host
 
 
-def console_urls(settings: Settings, *, port: int | None = None) -> dict[Role, str]:
+def console_urls(
+    settings: Settings, *, port: int | None = None, scheme: str = "http"
+) -> dict[Role, str]:
     """The two pages to open, with their tokens: the experimenter's page and the operator's
-    console, on ``port`` (the bound one; default the settings')."""
+    console, on ``port`` (the bound one; default the settings'); ``https`` when served with
+    TLS (the console then opens ``wss``)."""
     shown = reachable_host(settings.host)
-    base = f"http://{shown}:{port if port is not None else settings.port}/"
+    base = f"{scheme}://{shown}:{port if port is not None else settings.port}/"
     return {
         "experimenter": f"{base}experimenter.html?token={settings.experimenter_token}",
         "operator": f"{base}?token={settings.operator_token}",

@@ -39,6 +39,10 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--mocap-udp", default=None, help="hardware: tip stream host:port")
     p.add_argument("--base-T-mocap", default=None, help="hardware: 4x4 mocap-to-base JSON")
     p.add_argument("--mocap-scale", type=float, default=None, help="0.001 if mocap sends mm")
+    p.add_argument(
+        "--ssl-certfile", default=None, help="TLS certificate (PEM): serve https and wss"
+    )
+    p.add_argument("--ssl-keyfile", default=None, help="TLS private key (PEM), with --ssl-certfile")
     p.set_defaults(func=_serve)
 
 
@@ -77,6 +81,36 @@ def bind_console(host: str, port: int) -> socket.socket:
     return sock
 
 
+def check_tls(*, certfile: str | None, keyfile: str | None) -> bool:
+    """Whether to serve TLS; a missing or unreadable certificate or key is a one-line error
+    here, before a token is printed (uvicorn would fail only after the app's start-up)."""
+    if certfile is None and keyfile is None:
+        return False
+    if certfile is None:
+        raise CliError("--ssl-keyfile needs --ssl-certfile (the certificate)")
+    import ssl
+
+    try:
+        ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(certfile, keyfile)
+    except (OSError, ssl.SSLError) as exc:
+        what = str(getattr(exc, "strerror", None) or exc).splitlines()[0]
+        raise CliError(f"cannot use the TLS certificate {certfile}: {what}") from None
+    return True
+
+
+def network_warnings(*, host: str, tls: bool) -> list[str]:
+    """What to say at start-up about a bind beyond loopback (nothing for loopback)."""
+    if _is_loopback(host):
+        return []
+    out = [f"binding {host}: reachable from the network; the 3D view (viser) has no authentication"]
+    if not tls:
+        out.append(
+            "no TLS: the tokens and every command cross the network in clear; for remote use "
+            "give --ssl-certfile and --ssl-keyfile (docs/console.md, 'Running remotely')"
+        )
+    return out
+
+
 def _serve(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
@@ -113,6 +147,7 @@ def _serve(args: argparse.Namespace) -> int:
     ignored = [f"--{a.replace('_', '-')}" for a in _HARDWARE_OPTIONS if getattr(args, a)]
     if settings.robot != "hardware" and ignored:
         raise CliError(f"{', '.join(ignored)}: only with --robot hardware (ignored otherwise)")
+    tls = check_tls(certfile=args.ssl_certfile, keyfile=args.ssl_keyfile)
     # the order matters: the data folder first (a second server touches nothing of the
     # first's), then the port (a busy one fails before a token is printed), then the app
     try:
@@ -139,16 +174,14 @@ def _serve(args: argparse.Namespace) -> int:
         if isinstance(exc, OSError | ValueError | HardwareError):
             raise CliError(str(exc).splitlines()[0]) from None
         raise
-    if not _is_loopback(settings.host):
-        log.warning(
-            "binding %s: reachable from the network; the 3D view (viser) has no authentication",
-            settings.host,
-        )
+    for warning in network_warnings(host=settings.host, tls=tls):
+        log.warning("%s", warning)
     port = int(sock.getsockname()[1])
+    scheme = "https" if tls else "http"
 
     def announce() -> None:
         """Once the app has started: the ports as bound (viser may have moved)."""
-        urls = console_urls(settings, port=port)
+        urls = console_urls(settings, port=port, scheme=scheme)
         print("sgm console running. Open one of these in a browser:", flush=True)
         print(f"    experimenter: {urls['experimenter']}", flush=True)
         print(f"    operator:     {urls['operator']}", flush=True)
@@ -156,7 +189,10 @@ def _serve(args: argparse.Namespace) -> int:
         if viser:
             print(f"    3D view only: http://{reachable_host(settings.host)}:{viser}/", flush=True)
 
-    _announcing_server(server_config(app, settings), announce).run(sockets=[sock])
+    config = server_config(app, settings)
+    if tls:  # uvicorn.Config reads these in load(), when the server starts
+        config.ssl_certfile, config.ssl_keyfile = args.ssl_certfile, args.ssl_keyfile
+    _announcing_server(config, announce).run(sockets=[sock])
     return 0
 
 
