@@ -174,7 +174,7 @@ def create_app(
     app.state.study = study  # study storage, recorder and trial lifecycle
     app.add_exception_handler(StudyError, study_error)  # its kinds -> 404, 409, 422
     app.add_exception_handler(RequestValidationError, validation_error)  # never a 500
-    app.add_middleware(JsonGuard, settings=settings)  # NaN, 2**70, lone surrogates: 422
+    app.add_middleware(JsonGuard)  # NaN, 2**70, lone surrogates: 422
     for router in ROUTERS:
         app.include_router(router)
     app.include_router(ws.router)

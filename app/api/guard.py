@@ -5,8 +5,9 @@ and lone surrogates (``"\\ud800"``). A route that stores such a value and then f
 it (SQLite cannot hold 2**70, a lone surrogate cannot be encoded as UTF-8) leaves the row
 stored and the client a 500: the session is then unreadable. So every JSON body is read here
 first, once, and refused whole (422 naming the field, as FastAPI's own errors do) when it holds
-any of them, or 413 past :data:`MAX_JSON_BYTES`. A body without a valid token gets 401 first:
-who is asking goes before what they sent.
+any of them, or 413 past :data:`MAX_JSON_BYTES`. A body without a bearer token gets 401 first
+(who is asking goes before what they sent); a wrong token's is refused by the route's own
+check once the body is fine.
 """
 
 from __future__ import annotations
@@ -16,9 +17,6 @@ import math
 import re
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
-
-from app.api.auth import role_for
-from app.config import Settings
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -128,9 +126,8 @@ def check_json(body: bytes) -> list[dict[str, Any]]:
 class JsonGuard:
     """ASGI middleware: check every JSON request body (see the module's docstring)."""
 
-    def __init__(self, app: ASGIApp, *, settings: Settings) -> None:
+    def __init__(self, app: ASGIApp) -> None:
         self.app = app
-        self.settings = settings
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope["method"] not in ("POST", "PUT", "PATCH"):
@@ -160,7 +157,7 @@ class JsonGuard:
         if found:
             auth = headers.get(b"authorization", b"").decode("latin-1")
             token = auth[7:].strip() if auth[:7].lower() == "bearer " else None
-            if role_for(token, self.settings) is None:
+            if not token:  # a token of any kind (a participant link's too) gets the 422
                 await _answer(
                     send, 401, "send 'Authorization: Bearer <token>' (printed by sgm serve)"
                 )
