@@ -65,6 +65,11 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
         type=output_file,
         help="write the recorded samples to this CSV file (its folder must exist)",
     )
+    p.add_argument(
+        "--delay-ms", metavar="D", help="network delay each way, ms (the operator sees old states)"
+    )
+    p.add_argument("--jitter-ms", metavar="J", help="with the delay: up to J ms more, each way")
+    p.add_argument("--loss", metavar="P", help="with the delay: each message lost with P in [0, 1)")
     add_param_argument(p)
     p.add_argument("--list-params", action="store_true", help="list every parameter and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -74,6 +79,7 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
 def _simulate(args: argparse.Namespace) -> int:
     from app.control.tick import ControlConfig
     from app.core.scene import load_scene
+    from app.sim.network import from_options
     from app.sim.world import SimParams
     from app.study.samples import to_csv
     from app.study.spec import apply, parameter_paths
@@ -110,6 +116,7 @@ def _simulate(args: argparse.Namespace) -> int:
         max_time = float(run["max_time_s"]) if "max_time_s" in overrides else args.max_time
         if not (math.isfinite(rate) and rate > 0 and math.isfinite(max_time) and max_time > 0):
             raise CliError("rate_hz and max_time_s must be positive numbers")
+        network = from_options(delay_ms=args.delay_ms, jitter_ms=args.jitter_ms, loss=args.loss)
     except (ParadigmError, ValueError, OSError) as exc:
         raise CliError(str(exc).splitlines()[0]) from None
     result = run_trial(
@@ -120,6 +127,7 @@ def _simulate(args: argparse.Namespace) -> int:
         max_time_s=max_time,
         config=config,
         sim=sim,
+        network=network,
     )
     if args.samples:
         try:
@@ -137,6 +145,11 @@ def _simulate(args: argparse.Namespace) -> int:
         print("completed" if m.completed else "NOT completed", end="")
         print(f" in {m.execution_time_s:.1f} s; placement error {err} mm;", end="")
         print(f" path {m.trajectory_length_m:.2f} m; assistance {m.assistance_mean_n:.2f} N")
+        if network is not None and network.active:
+            print(
+                f"network: {network.command_delay_ms:g} ms up, {network.state_delay_ms:g} ms "
+                f"down, jitter {network.jitter_ms:g} ms, loss {network.loss:g}"
+            )
     return 0
 
 

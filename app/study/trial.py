@@ -10,8 +10,9 @@ from dataclasses import dataclass, field
 
 from app.control.paradigms import Paradigm
 from app.control.tick import ControlConfig, initial
-from app.core.messages import OperatorView
+from app.core.messages import OperatorCommand, OperatorView
 from app.operators.human import PROFILES, SimulatedOperator
+from app.sim.network import Network, NetworkSpec
 from app.sim.world import SimParams, SimWorld
 from app.study.episode import step as episode_step
 from app.study.metrics import Metrics, compute
@@ -28,10 +29,13 @@ class TrialResult:
     rate_hz: float
     metrics: Metrics
     samples: list[Sample] = field(repr=False)
+    # the channel it ran over and its counts (sent, lost per channel); None: a direct link
+    network: dict[str, object] | None = None
 
     def summary(self) -> dict[str, object]:
-        """The JSON object ``sgm simulate --json`` prints."""
-        return {
+        """The JSON object ``sgm simulate --json`` prints (``network`` only when injected, so
+        a direct trial's output is what it always was)."""
+        out: dict[str, object] = {
             "paradigm": self.paradigm.name,
             "alpha": list(self.paradigm.alpha),
             "guidance": self.paradigm.guidance,
@@ -40,6 +44,9 @@ class TrialResult:
             "rate_hz": self.rate_hz,
             **self.metrics.to_dict(),
         }
+        if self.network is not None:
+            out["network"] = self.network
+        return out
 
 
 def run_trial(
@@ -51,8 +58,14 @@ def run_trial(
     max_time_s: float = 300.0,
     config: ControlConfig | None = None,
     sim: SimParams | None = None,
+    network: NetworkSpec | None = None,
 ) -> TrialResult:
-    """Run one whole two-item trial; deterministic given its arguments."""
+    """Run one whole two-item trial; deterministic given its arguments.
+
+    With an active ``network`` the operator acts on the latest view that has come down the
+    state channel and the tick applies the latest command that has come up the command
+    channel (holding still until the first one arrives).
+    """
     if rate_hz <= 0:
         raise ValueError("rate_hz must be positive")
     cfg = config or ControlConfig()
@@ -66,6 +79,11 @@ def run_trial(
     force_device = (0.0, 0.0, 0.0)
     samples: list[Sample] = []
     completed = False
+    net: Network[OperatorCommand, OperatorView] | None = None
+    if network is not None and network.active:
+        net = Network(network, seed=seed)
+    seen: OperatorView | None = None  # delayed: the newest view the operator has
+    applied = OperatorCommand(device="keyboard")  # delayed: the newest command the tick has
     # the loop allocates a few objects per tick and frees them by reference counting; the
     # cyclic collector would only rescan the growing sample list (5-10 % of a run), so it waits
     collecting = gc.isenabled()
@@ -74,7 +92,19 @@ def run_trial(
         for k in range(int(max_time_s * rate_hz) + 1):
             t = k * dt
             view = OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force_device)
-            cmd = human.act(view, dt)
+            if net is None:
+                cmd = human.act(view, dt)
+            else:
+                net.states.send(t, view)
+                views = net.states.receive(t)
+                if views:
+                    seen = views[-1][1]
+                if seen is not None:  # before the first view arrives the operator waits
+                    net.commands.send(t, human.act(seen, dt))
+                arrived = net.commands.receive(t)
+                if arrived:
+                    applied = arrived[-1][1]
+                cmd = applied
             r = episode_step(
                 world,
                 state,
@@ -95,4 +125,13 @@ def run_trial(
         if collecting:
             gc.enable()
     metrics = compute(samples, cfg.scene, completed=completed)
-    return TrialResult(paradigm, operator, seed, rate_hz, metrics, samples)
+    echo: dict[str, object] | None = None
+    if net is not None:
+        echo = {
+            **net.spec.to_dict(),
+            "commands_sent": net.commands.sent,
+            "commands_lost": net.commands.lost,
+            "states_sent": net.states.sent,
+            "states_lost": net.states.lost,
+        }
+    return TrialResult(paradigm, operator, seed, rate_hz, metrics, samples, echo)
