@@ -64,8 +64,15 @@ class Base(DeclarativeBase):
     pass
 
 
+# SQLite otherwise hands out max(id) + 1: after a withdrawal a newcomer's session could get the
+# deleted one's id and be mistaken for it in older exports (databases made before keep reusing;
+# participant ids are guarded in the service either way)
+NEVER_REUSED = {"sqlite_autoincrement": True}
+
+
 class Participant(Base):
     __tablename__ = "participants"
+    __table_args__ = NEVER_REUSED
 
     id: Mapped[int] = mapped_column(primary_key=True)
     code: Mapped[str] = mapped_column(String(64), unique=True)
@@ -78,6 +85,7 @@ class Participant(Base):
 
 class StudySession(Base):
     __tablename__ = "sessions"
+    __table_args__ = NEVER_REUSED
 
     id: Mapped[int] = mapped_column(primary_key=True)
     participant_id: Mapped[int] = mapped_column(ForeignKey("participants.id"), index=True)
@@ -98,6 +106,7 @@ class StudySession(Base):
 
 class Trial(Base):
     __tablename__ = "trials"
+    __table_args__ = NEVER_REUSED
 
     id: Mapped[int] = mapped_column(primary_key=True)
     session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), index=True)
@@ -148,6 +157,7 @@ class SampleRow(Base):
 
 class EventRow(Base):
     __tablename__ = "events"
+    __table_args__ = NEVER_REUSED
 
     id: Mapped[int] = mapped_column(primary_key=True)
     trial_id: Mapped[int | None] = mapped_column(ForeignKey("trials.id"), index=True, nullable=True)
@@ -158,6 +168,7 @@ class EventRow(Base):
 
 class Response(Base):
     __tablename__ = "responses"
+    __table_args__ = NEVER_REUSED
 
     id: Mapped[int] = mapped_column(primary_key=True)
     session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), index=True)
@@ -168,6 +179,20 @@ class Response(Base):
     version: Mapped[str | None] = mapped_column(String(64), nullable=True)  # the instrument's
     recorded_by: Mapped[str | None] = mapped_column(String(16), nullable=True)  # role
     replaced_at: Mapped[datetime | None] = mapped_column(nullable=True)  # kept, superseded
+
+
+class Withdrawal(Base):
+    """That participant id N withdrew at time T: the only trace left of a deleted participant.
+
+    No code, notes or answers; the id stays taken so no later participant is mistaken for
+    them, and it keeps the Latin-square rows of the participants after them where they were.
+    """
+
+    __tablename__ = "withdrawals"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    participant_id: Mapped[int] = mapped_column(Integer, unique=True)
+    withdrawn_at: Mapped[datetime] = mapped_column(default=now)
 
 
 class ParticipantLink(Base):
@@ -190,6 +215,8 @@ def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
     cur.execute("PRAGMA synchronous=NORMAL")
     cur.execute("PRAGMA foreign_keys=ON")
     cur.execute("PRAGMA busy_timeout=5000")
+    # a deleted row (a withdrawn participant's) is overwritten with zeros, not left in a free page
+    cur.execute("PRAGMA secure_delete=ON")
     cur.close()
 
 
@@ -336,6 +363,32 @@ def iter_samples(session: Session, trial_id: int, *, chunk: int = 2000) -> Itera
 def delete_recording(session: Session, trial_id: int) -> None:
     session.execute(delete(SAMPLES).where(SAMPLES.c.trial_id == trial_id))
     session.execute(delete(EventRow).where(EventRow.trial_id == trial_id))
+
+
+def delete_participant_data(session: Session, participant_id: int) -> None:
+    """Every row of the participant: samples, events, responses, links, trials, sessions, them.
+
+    Bulk deletes in child-to-parent order (the foreign keys hold at each step).
+    """
+    sessions = select(StudySession.id).where(StudySession.participant_id == participant_id)
+    trials = select(Trial.id).where(Trial.session_id.in_(sessions))
+    session.execute(delete(SAMPLES).where(SAMPLES.c.trial_id.in_(trials)))
+    session.execute(delete(EventRow).where(EventRow.trial_id.in_(trials)))
+    session.execute(delete(Response).where(Response.session_id.in_(sessions)))
+    session.execute(delete(ParticipantLink).where(ParticipantLink.session_id.in_(sessions)))
+    session.execute(delete(Trial).where(Trial.session_id.in_(sessions)))
+    session.execute(delete(StudySession).where(StudySession.participant_id == participant_id))
+    session.execute(delete(Participant).where(Participant.id == participant_id))
+
+
+def checkpoint(session: Session) -> bool:
+    """SQLite: copy the WAL into the database file and empty it, so deleted rows live on in
+    neither file. False when a reader kept it from finishing (the next checkpoint does it);
+    True, doing nothing, on other databases."""
+    if session.get_bind().dialect.name != "sqlite":
+        return True
+    busy = session.execute(text("PRAGMA wal_checkpoint(TRUNCATE)")).scalar()
+    return not busy
 
 
 def recover_interrupted(factory: sessionmaker[Session]) -> list[int]:

@@ -1,4 +1,5 @@
-"""Session exports: one CSV per trial, a summary CSV of the metrics and the responses, zipped.
+"""Session and study exports: one CSV per trial, a summary CSV of the metrics, the responses
+and the recorded events, zipped (a study zip holds one folder per session).
 
 Pure functions over plain data (the routes load it from the database), so the same files come
 out whatever the storage.
@@ -10,8 +11,9 @@ import csv
 import io
 import json
 import zipfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import IO
 
 from app.study.samples import Sample, to_csv
 
@@ -130,29 +132,85 @@ def scores_csv(responses: Sequence[Mapping[str, object]]) -> str:
     return _csv(rows, ("response_id", "paradigm", "questionnaire", "score", "value"))
 
 
+EVENT_COLUMNS = ("event_id", "trial_id", "at", "kind", "data")
+
+
+def events_csv(events: Sequence[Mapping[str, object]]) -> str:
+    """One row per recorded event (button, watchdog, paradigm, connection, estop, device_link,
+    task_done): when (UTC), of which trial, and its data as one JSON object."""
+    rows = [
+        {
+            "event_id": e["id"],
+            "trial_id": e["trial_id"],
+            "at": e["at"],
+            "kind": e["kind"],
+            "data": json.dumps(e["data"], sort_keys=True, default=str),
+        }
+        for e in events
+    ]
+    return _csv(rows, EVENT_COLUMNS)
+
+
+@dataclass(frozen=True, slots=True)
+class SessionExport:
+    """Everything one session's files are made of, loaded from the database."""
+
+    session: Mapping[str, object]
+    trials: Sequence[TrialExport]
+    responses: Sequence[Mapping[str, object]]
+    events: Sequence[Mapping[str, object]] = ()
+    notes: Sequence[str] = ()
+
+
+def write_session(z: zipfile.ZipFile, ex: SessionExport, *, prefix: str = "") -> None:
+    """The session's files into ``z`` under ``prefix``: session.json, summary.csv,
+    responses.csv/.json, scores.csv, events.csv, trials/*.csv, and NOTES.txt when ``notes``
+    says what had to be escaped or skipped to export it."""
+    z.writestr(prefix + "session.json", json.dumps(ex.session, indent=2, default=str))
+    rows = summary_rows(ex.session, ex.trials)
+    header = list(SUMMARY_COLUMNS) + [
+        k for k in (rows[0] if rows else {}) if k.startswith("placement_error_item")
+    ]
+    z.writestr(prefix + "summary.csv", _csv(rows, header))
+    z.writestr(prefix + "responses.csv", responses_csv(ex.responses))
+    z.writestr(prefix + "scores.csv", scores_csv(ex.responses))
+    z.writestr(prefix + "responses.json", json.dumps(list(ex.responses), indent=2, default=str))
+    z.writestr(prefix + "events.csv", events_csv(ex.events))
+    if ex.notes:
+        z.writestr(prefix + "NOTES.txt", "".join(f"{n}\n" for n in ex.notes))
+    for t in ex.trials:
+        if t.samples:
+            z.writestr(prefix + t.filename, to_csv(t.samples, t.n_items))
+
+
 def session_zip(
     session: Mapping[str, object],
     trials: Sequence[TrialExport],
     responses: Sequence[Mapping[str, object]],
     *,
+    events: Sequence[Mapping[str, object]] = (),
     notes: Sequence[str] = (),
 ) -> bytes:
-    """One session as a zip: session.json, summary.csv, responses.csv/.json, trials/*.csv,
-    and NOTES.txt when ``notes`` says what had to be escaped or skipped to export it."""
+    """One session as a zip (the files of :func:`write_session`)."""
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
-        z.writestr("session.json", json.dumps(session, indent=2, default=str))
-        rows = summary_rows(session, trials)
-        header = list(SUMMARY_COLUMNS) + [
-            k for k in (rows[0] if rows else {}) if k.startswith("placement_error_item")
-        ]
-        z.writestr("summary.csv", _csv(rows, header))
-        z.writestr("responses.csv", responses_csv(responses))
-        z.writestr("scores.csv", scores_csv(responses))
-        z.writestr("responses.json", json.dumps(list(responses), indent=2, default=str))
-        if notes:
-            z.writestr("NOTES.txt", "".join(f"{n}\n" for n in notes))
-        for t in trials:
-            if t.samples:
-                z.writestr(t.filename, to_csv(t.samples, t.n_items))
+        write_session(z, SessionExport(session, trials, responses, events, notes))
     return buf.getvalue()
+
+
+def write_study_zip(
+    out: IO[bytes],
+    sessions: Iterable[SessionExport],
+    *,
+    withdrawals: Sequence[Mapping[str, object]] = (),
+) -> int:
+    """Every session into one zip written to ``out``: ``session_<id>/`` holds that session's
+    files, ``withdrawals.csv`` the withdrawn participant ids and when. ``sessions`` is
+    consumed one at a time, so only one session's samples are in memory. Returns how many."""
+    n = 0
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for ex in sessions:
+            write_session(z, ex, prefix=f"session_{ex.session['id']}/")
+            n += 1
+        z.writestr("withdrawals.csv", _csv(list(withdrawals), ("participant_id", "withdrawn_at")))
+    return n

@@ -113,6 +113,24 @@ class ResponseOut(BaseModel):
     created_at: datetime
 
 
+class EventOut(BaseModel):
+    """A recorded runtime event: ``kind`` (button, watchdog, paradigm, connection, estop,
+    device_link, task_done) and its data as the runtime emitted it (``t``: trial time, s)."""
+
+    id: int
+    trial_id: int | None
+    at: datetime = Field(description="when it was recorded (UTC)")
+    kind: str
+    data: dict[str, Any]
+
+
+class WithdrawalOut(BaseModel):
+    """What is kept of a withdrawn participant: the id and the time, nothing else."""
+
+    participant_id: int
+    withdrawn_at: datetime
+
+
 @dataclass(frozen=True, slots=True)
 class TrialRecording:
     """A trial's recorded samples and what the file exports need of the trial (not an API body)."""

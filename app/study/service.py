@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import IO, Any, Protocol
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
@@ -33,6 +34,9 @@ from app.study.db import (
     Response,
     StudySession,
     Trial,
+    Withdrawal,
+    checkpoint,
+    delete_participant_data,
     delete_recording,
     load_samples,
     make_engine,
@@ -42,7 +46,7 @@ from app.study.db import (
     transaction,
 )
 from app.study.errors import Conflict, Invalid, NotFound
-from app.study.export import TrialExport, session_zip
+from app.study.export import SessionExport, TrialExport, session_zip, write_study_zip
 from app.study.forms import DueOut
 from app.study.metrics import compute
 from app.study.questionnaires import AnswerError, Instrument, load_all, validate_answers
@@ -50,12 +54,14 @@ from app.study.recorder import Recorder
 from app.study.samples import Sample
 from app.study.schedule import Order, schedule
 from app.study.schemas import (
+    EventOut,
     ParticipantOut,
     ResponseOut,
     SessionOut,
     TrialBrief,
     TrialOut,
     TrialRecording,
+    WithdrawalOut,
 )
 
 log = logging.getLogger("sgm.study")
@@ -133,6 +139,28 @@ def _response_out(r: Response, notes: list[str] | None = None) -> ResponseOut:
         answers=answers,
         created_at=r.created_at,
     )
+
+
+def _plain(value: object) -> object:
+    """``value`` as JSON can hold it: a NaN or infinity (json.dumps writes them) as text."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _event_out(e: EventRow) -> EventOut:
+    """The stored event; data that is not a JSON object is kept as ``{"raw": text}``."""
+    try:
+        data = _plain(json.loads(e.data))
+    except (ValueError, RecursionError):
+        data = None
+    if not isinstance(data, dict):
+        data = {"raw": e.data}
+    return EventOut(id=e.id, trial_id=e.trial_id, at=e.at, kind=e.kind, data=data)
 
 
 def _export_record(r: ResponseOut) -> dict[str, object]:
@@ -220,9 +248,53 @@ class StudyService:
                     "choose another code"
                 )
             p = Participant(code=code, expertise=expertise, notes=notes)
+            if s.get_bind().dialect.name == "sqlite":
+                # SQLite hands out max(id) + 1, which would give a withdrawn id to a newcomer
+                # (PostgreSQL's sequence never goes back)
+                last = s.scalar(select(func.max(Participant.id))) or 0
+                gone = s.scalar(select(func.max(Withdrawal.participant_id))) or 0
+                p.id = max(last, gone) + 1
             s.add(p)
             s.flush()
             return _participant_out(p)
+
+    def withdraw_participant(self, participant_id: int) -> WithdrawalOut:
+        """Delete every row of a participant who withdrew: sessions, trials, samples, events,
+        answers, form links. What stays is a :class:`~app.study.db.Withdrawal` row (the id and
+        the time, no code and no answers). Conflict while one of their trials runs."""
+        with self._lock, transaction(self.factory) as s:
+            if s.get(Participant, participant_id) is None:
+                raise NotFound.for_id("participant", participant_id)
+            sessions = select(StudySession.id).where(StudySession.participant_id == participant_id)
+            theirs = set(s.scalars(select(Trial.id).where(Trial.session_id.in_(sessions))))
+            recording = {self.recorder.trial_id, self.recorder.paused_trial}
+            running = {t for t in theirs if t in recording}
+            running |= set(
+                s.scalars(select(Trial.id).where(Trial.id.in_(theirs), Trial.status == "running"))
+            )
+            if running:
+                raise Conflict(
+                    f"trial {min(running)} of participant {participant_id} is running; stop or "
+                    "abort it before deleting the participant"
+                )
+            delete_participant_data(s, participant_id)
+            w = Withdrawal(participant_id=participant_id)
+            s.add(w)
+            s.flush()
+            out = WithdrawalOut(participant_id=participant_id, withdrawn_at=w.withdrawn_at)
+        with self.factory() as s:
+            if not checkpoint(s):
+                log.warning("participant %d: the WAL checkpoint waits for a reader", participant_id)
+        log.info("participant %d withdrawn: their data is deleted", participant_id)
+        return out
+
+    def list_withdrawals(self) -> list[WithdrawalOut]:
+        with self.factory() as s:
+            rows = s.scalars(select(Withdrawal).order_by(Withdrawal.participant_id))
+            return [
+                WithdrawalOut(participant_id=w.participant_id, withdrawn_at=w.withdrawn_at)
+                for w in rows
+            ]
 
     def list_participants(self) -> list[ParticipantOut]:
         with self.factory() as s:
@@ -254,9 +326,13 @@ class StudyService:
         with transaction(self.factory) as s:
             if s.get(Participant, participant_id) is None:
                 raise NotFound.for_id("participant", participant_id)
-            # Latin-square row: the participant's 0-based position in the study
+            # Latin-square row: the participant's 0-based position in the study, withdrawn
+            # participants counted, so a withdrawal does not move the rows of those after
             ordinal = int(
                 s.scalar(select(func.count()).where(Participant.id < participant_id)) or 0
+            ) + int(
+                s.scalar(select(func.count()).where(Withdrawal.participant_id < participant_id))
+                or 0
             )
             try:
                 slots = schedule(
@@ -437,6 +513,27 @@ class StudyService:
                 samples=load_samples(s, trial_id),
             )
 
+    def trial_events(self, trial_id: int) -> list[EventOut]:
+        """The trial's recorded events in the order they happened (written so far, if running)."""
+        if self.recorder.trial_id == trial_id:
+            self.recorder.flush()
+        with self.factory() as s:
+            if s.get(Trial, trial_id) is None:
+                raise NotFound.for_id("trial", trial_id)
+            q = select(EventRow).where(EventRow.trial_id == trial_id).order_by(EventRow.id)
+            return [_event_out(e) for e in s.scalars(q)]
+
+    def session_events(self, session_id: int) -> list[EventOut]:
+        """The recorded events of every trial of the session, in the order they happened."""
+        if self.recorder.trial_id is not None:
+            self.recorder.flush()
+        with self.factory() as s:
+            if s.get(StudySession, session_id) is None:
+                raise NotFound.for_id("session", session_id)
+            trials = select(Trial.id).where(Trial.session_id == session_id)
+            q = select(EventRow).where(EventRow.trial_id.in_(trials)).order_by(EventRow.id)
+            return [_event_out(e) for e in s.scalars(q)]
+
     # responses --------------------------------------------------------------------------------
     def add_response(
         self,
@@ -556,6 +653,26 @@ class StudyService:
         return out
 
     def export_session(self, session_id: int) -> bytes:
+        ex = self._session_export(session_id)
+        return session_zip(ex.session, ex.trials, ex.responses, events=ex.events, notes=ex.notes)
+
+    def export_study(self, out: IO[bytes]) -> int:
+        """Every session into one zip written to ``out`` (blocking: run it off the event loop),
+        one session in memory at a time; returns the number of sessions."""
+        with self.factory() as s:
+            ids = list(s.scalars(select(StudySession.id).order_by(StudySession.id)))
+
+        def sessions() -> Iterator[SessionExport]:
+            for i in ids:
+                try:
+                    yield self._session_export(i)
+                except NotFound:  # withdrawn while the export ran
+                    continue
+
+        withdrawals = [w.model_dump() for w in self.list_withdrawals()]
+        return write_study_zip(out, sessions(), withdrawals=withdrawals)
+
+    def _session_export(self, session_id: int) -> SessionExport:
         ss = self.get_session(session_id)
         trials = []
         for t in ss.schedule:
@@ -569,7 +686,8 @@ class StudyService:
             )  # fmt: skip
         notes: list[str] = []
         responses = [_export_record(r) for r in self.list_responses(session_id, notes=notes)]
-        return session_zip(ss.model_dump(), trials, responses, notes=notes)
+        events = [e.model_dump() for e in self.session_events(session_id)]
+        return SessionExport(ss.model_dump(), trials, responses, events, notes)
 
 
 def open_study(

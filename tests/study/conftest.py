@@ -109,7 +109,10 @@ def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
     engine = make_engine(url)
     with engine.begin() as c:
         c.execute(
-            text("TRUNCATE samples, events, responses, trials, sessions, participants CASCADE")
+            text(
+                "TRUNCATE samples, events, responses, trials, sessions, participants, "
+                "withdrawals CASCADE"
+            )
         )
     engine.dispose()
     yield url

@@ -1,11 +1,11 @@
-"""Participants of a study: a code (no names), expert or naive, free notes."""
+"""Participants of a study: a code (no names), expert or naive, free notes; withdrawal."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter, status
 
-from app.api.deps import ExperimenterDep, StudyDep
-from app.study.schemas import ParticipantIn, ParticipantOut
+from app.api.deps import ExperimenterDep, IdPath, StudyDep
+from app.study.schemas import ParticipantIn, ParticipantOut, WithdrawalOut
 
 router = APIRouter(prefix="/api", tags=["study"])
 
@@ -18,3 +18,17 @@ def create_participant(body: ParticipantIn, study: StudyDep, _: ExperimenterDep)
 @router.get("/participants")
 def list_participants(study: StudyDep, _: ExperimenterDep) -> list[ParticipantOut]:
     return study.list_participants()
+
+
+@router.delete("/participants/{participant_id}")
+def withdraw_participant(
+    participant_id: IdPath, study: StudyDep, _: ExperimenterDep
+) -> WithdrawalOut:
+    """Delete a withdrawn participant's data (sessions, trials, samples, events, answers);
+    only the id and the time are kept. 409 while one of their trials runs."""
+    return study.withdraw_participant(participant_id)
+
+
+@router.get("/withdrawals")
+def list_withdrawals(study: StudyDep, _: ExperimenterDep) -> list[WithdrawalOut]:
+    return study.list_withdrawals()

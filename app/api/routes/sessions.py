@@ -1,13 +1,19 @@
-"""Sessions: a participant's counterbalanced schedule, its export, responses and plots."""
+"""Sessions: a participant's counterbalanced schedule, its export, responses, events, plots;
+the whole study's export."""
 
 from __future__ import annotations
 
+import tempfile
+from collections.abc import Iterator
+from typing import IO
+
 from fastapi import APIRouter, Response, status
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
 
 from app.api.deps import ExperimenterDep, IdPath, OperatorDep, StudyDep
 from app.study.figures import render_figure
-from app.study.schemas import ResponseOut, SessionIn, SessionOut
+from app.study.schemas import EventOut, ResponseOut, SessionIn, SessionOut
 from app.study.service import StudyService
 
 router = APIRouter(prefix="/api", tags=["study"])
@@ -46,6 +52,50 @@ async def export_session(session_id: IdPath, study: StudyDep, _: ExperimenterDep
         data,
         media_type="application/zip",
         headers={"Content-Disposition": f'attachment; filename="session_{session_id}.zip"'},
+    )
+
+
+@router.get("/sessions/{session_id}/events")
+def list_events(session_id: IdPath, study: StudyDep, _: ExperimenterDep) -> list[EventOut]:
+    """The recorded events of every trial of the session, in order."""
+    return study.session_events(session_id)
+
+
+SPOOL = 32 * 1024 * 1024  # a study zip past this goes to a temporary file, not memory
+CHUNK = 1024 * 1024
+
+
+def _chunks(f: IO[bytes]) -> Iterator[bytes]:
+    """The finished zip in chunks; the temporary file goes when the last one is sent."""
+    try:
+        f.seek(0)
+        while block := f.read(CHUNK):
+            yield block
+    finally:
+        f.close()
+
+
+@router.get(
+    "/study/export",
+    responses={200: {"content": {"application/zip": {}}, "description": "every session"}},
+)
+async def export_study(study: StudyDep, _: ExperimenterDep) -> StreamingResponse:
+    """Built in the thread pool into a temporary file (never on the event loop, never whole
+    in memory past 32 MiB), then streamed from it in 1 MiB chunks."""
+    f = tempfile.SpooledTemporaryFile(max_size=SPOOL)  # noqa: SIM115 (_chunks closes it)
+    try:
+        await run_in_threadpool(study.export_study, f)
+    except BaseException:
+        f.close()
+        raise
+    size = f.tell()
+    return StreamingResponse(
+        _chunks(f),
+        media_type="application/zip",
+        headers={
+            "Content-Disposition": 'attachment; filename="study.zip"',
+            "Content-Length": str(size),
+        },
     )
 
 

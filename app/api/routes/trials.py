@@ -8,7 +8,7 @@ from fastapi.concurrency import run_in_threadpool
 from app.api.deps import ExperimenterDep, IdPath, OperatorDep, StudyDep
 from app.study.mcap_export import write_mcap
 from app.study.samples import to_csv
-from app.study.schemas import TrialOut
+from app.study.schemas import EventOut, TrialOut
 
 router = APIRouter(prefix="/api/trials", tags=["study"])
 
@@ -41,6 +41,12 @@ def discard(trial_id: IdPath, study: StudyDep, _: ExperimenterDep) -> TrialOut:
 def get_trial(trial_id: IdPath, study: StudyDep, _: OperatorDep) -> TrialOut:
     """Status and metrics (``sgm simulate --json`` keys), live while the trial runs."""
     return study.get_trial(trial_id)
+
+
+@router.get("/{trial_id}/events")
+def events(trial_id: IdPath, study: StudyDep, _: ExperimenterDep) -> list[EventOut]:
+    """The trial's recorded events (buttons, watchdog, paradigm, connections, e-stops...)."""
+    return study.trial_events(trial_id)
 
 
 @router.get("/{trial_id}/samples.csv", responses={200: {"content": {"text/csv": {}}}})
