@@ -43,6 +43,15 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "--ssl-certfile", default=None, help="TLS certificate (PEM): serve https and wss"
     )
     p.add_argument("--ssl-keyfile", default=None, help="TLS private key (PEM), with --ssl-certfile")
+    p.add_argument(
+        "--delay-ms",
+        metavar="D",
+        help="inject D ms of delay each way (PUT /api/network changes it)",
+    )
+    p.add_argument("--jitter-ms", metavar="J", help="with --delay-ms: up to J ms more, each way")
+    p.add_argument(
+        "--loss", metavar="P", help="with --delay-ms: each message lost with P in [0, 1)"
+    )
     p.set_defaults(func=_serve)
 
 
@@ -148,6 +157,12 @@ def _serve(args: argparse.Namespace) -> int:
     if settings.robot != "hardware" and ignored:
         raise CliError(f"{', '.join(ignored)}: only with --robot hardware (ignored otherwise)")
     tls = check_tls(certfile=args.ssl_certfile, keyfile=args.ssl_keyfile)
+    from app.sim.network import ChannelError, from_options
+
+    try:
+        network = from_options(delay_ms=args.delay_ms, jitter_ms=args.jitter_ms, loss=args.loss)
+    except ChannelError as exc:
+        raise CliError(str(exc)) from None
     # the order matters: the data folder first (a second server touches nothing of the
     # first's), then the port (a busy one fails before a token is printed), then the app
     try:
@@ -176,6 +191,9 @@ def _serve(args: argparse.Namespace) -> int:
         raise
     for warning in network_warnings(host=settings.host, tls=tls):
         log.warning("%s", warning)
+    if network is not None and network.active:
+        app.state.runtime.set_network(network)
+        log.warning("network injection on: %s (GET /api/network)", network.to_dict())
     port = int(sock.getsockname()[1])
     scheme = "https" if tls else "http"
 

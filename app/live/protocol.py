@@ -285,14 +285,16 @@ def state_frame(
     missed: int,
     law: ForceLaw = NO_LAW,
     operator_link: dict[str, float] | None = None,
+    network: dict[str, float | bool] | None = None,
 ) -> dict[str, object]:
     """The ``state`` frame after a tick (``obs`` is what the tick saw). A dict, not text: the
     hub serialises it once per tick for every client; its key order is the wire order.
     ``law`` is the guidance law behind ``force``, which a device bridge renders at its own rate
     (:mod:`app.control.haptics`). ``operator_link`` is the operator's bridge's latest report
-    (device rate, state age), ``None`` when it sends none."""
+    (device rate, state age), ``None`` when it sends none. ``network`` is the injected channel
+    while injection is on (the key is absent otherwise)."""
     par = state.paradigm
-    return {
+    frame: dict[str, object] = {
         "type": "state",
         "protocol": PROTOCOL_VERSION,
         "tick": state.tick,
@@ -334,6 +336,9 @@ def state_frame(
             "missed": missed,
         },
     }
+    if network is not None:
+        frame["network"] = network
+    return frame
 
 
 def _finite3(p: Vec3) -> list[float | None]:

@@ -50,6 +50,7 @@ from app.live.timing import (
     use_realtime,
     wait_until,
 )
+from app.sim.network import Network, NetworkSpec
 from app.sim.world import SimParams
 from app.study import episode
 from app.study.samples import Sample, record
@@ -146,6 +147,10 @@ class Runtime:
         self._released_at = -math.inf  # a command older than the last clear is never applied
         self._buttons = (False, False)
         self.scene_version = 0
+        # injected delay (docs/console.md, "Network injection"): None is the direct link
+        self._network_spec = NetworkSpec()
+        self._network: Network[Command, Published] | None = None
+        self._shown: Published  # what the clients see: ``_last`` after the state channel
         self._obs: Observation
         self._state: ControllerState
         self._done = False
@@ -174,12 +179,41 @@ class Runtime:
         return self._state
 
     def snapshot(self) -> dict[str, object]:
-        """The latest state: exactly what the ``state`` frame carries (see docs/protocol.md)."""
+        """The latest state: exactly what the ``state`` frame carries (see docs/protocol.md), as
+        it is now: the REST replies (a reset's, /api/health) are the experimenter's, never
+        delayed by network injection."""
         return self._last.frame
 
     def latest(self) -> Published:
-        """The latest tick: its number, its recorded sample and its ``state`` frame."""
-        return self._last
+        """The latest tick: its number, its recorded sample and its ``state`` frame; under
+        network injection the one the state channel has delivered (the 3D view is a client
+        too). The recorder's sample sinks always get every tick as it happens."""
+        return self._shown
+
+    @property
+    def network(self) -> NetworkSpec:
+        return self._network_spec
+
+    def network_status(self) -> dict[str, object]:
+        """The spec in force and what the channels have carried since it was set."""
+        net = self._network
+        counts: dict[str, int] = {}
+        if net is not None:
+            for name, ch in (("commands", net.commands), ("states", net.states)):
+                counts |= {f"{name}_sent": ch.sent, f"{name}_lost": ch.lost}
+                counts[f"{name}_in_flight"] = ch.in_flight
+        return {**self._network_spec.to_dict(), **counts}
+
+    def set_network(self, spec: NetworkSpec) -> None:
+        """Inject (or, with an inactive spec, stop injecting) delay, jitter and loss between
+        the clients and the loop. The emergency stop never goes through it, and the watchdog
+        times commands by when they arrive, so a delayed link holds like a silent one."""
+        with self._lock:
+            self._network_spec = spec
+            active = spec.active
+            self._network = Network(spec, seed=self.settings.seed) if active else None
+            self._shown = self._last
+        self._emit("network", {**spec.to_dict(), "t": self._state.t})
 
     @property
     def estop(self) -> EStop:
@@ -189,7 +223,7 @@ class Runtime:
         return self.deadlines.stats()
 
     def _frame(self) -> tuple[int, str]:
-        pub = self._last
+        pub = self._shown  # under network injection, as late as the state channel has it
         if self._cache[0] != pub.tick:
             self._cache = (pub.tick, json.dumps(pub.frame))
         return self._cache
@@ -204,6 +238,8 @@ class Runtime:
         """
         with self._lock:
             self._reset_locked(paradigm=paradigm, scene=scene, seed=seed)
+        if self._network_spec.active:  # a trial starts with a reset: its record says so
+            self._emit("network", {**self._network_spec.to_dict(), "t": self._state.t})
         self.hub.broadcast_control(reset_frame(scene_version=self.scene_version))
 
     def set_paradigm(self, p: Paradigm) -> None:
@@ -231,6 +267,9 @@ class Runtime:
         before, cleared = self._estop.clear()
         if cleared:
             self._released_at = self.clock()
+            net = self._network
+            if net is not None:  # commands sent before the clear stay unapplied, late or not
+                net.commands.clear()
             self._tell_backend(on=False)
             self._emit(
                 "estop", {"on": False, "reason": before.reason, "by": by, "t": self._state.t}
@@ -248,14 +287,21 @@ class Runtime:
 
     # -- operator slot (called by the WebSocket handlers) ---------------------------------
     def submit(self, msg: Command) -> None:
-        """Latest command wins; applied at the next tick (O(1), no lock needed)."""
+        """Latest command wins; applied at the next tick (O(1), no lock needed). Under network
+        injection it goes up the command channel and counts as heard when it arrives."""
+        net = self._network
+        if net is not None:
+            net.commands.send(self.clock(), msg)
+            return
+        self._heard(msg, self.clock())
+
+    def _heard(self, msg: Command, now: float) -> None:
         gripper, grasped = self._latest[0].gripper, self._latest[0].grasped
         if msg.buttons is not None:
             gripper, grasped = msg.buttons.gripper, msg.buttons.grasped
         cmd = OperatorCommand(
             vector=msg.vector, mode=msg.mode, device=msg.device, gripper=gripper, grasped=grasped
         )
-        now = self.clock()
         self._latest = (cmd, msg.seq, now)
         if msg.link is not None:
             link = {"device_hz": msg.link.device_hz, "state_age_ms": msg.link.state_age_ms}
@@ -265,6 +311,7 @@ class Runtime:
                 self._emit("device_link", {**link, "t": self._state.t})
 
     def connect_operator(self, *, takeover: bool) -> None:
+        self._drop_in_flight()
         self.operator_connected = True
         self._emit("connection", {"role": "operator", "connected": True, "takeover": takeover})
 
@@ -273,7 +320,13 @@ class Runtime:
         self._device_link = None
         cmd, seq, _ = self._latest
         self._latest = (cmd, seq, -math.inf)  # a dropped connection is a silent operator: hold
+        self._drop_in_flight()  # and what it sent last never arrives after it went
         self._emit("connection", {"role": "operator", "connected": False, "takeover": False})
+
+    def _drop_in_flight(self) -> None:
+        net = self._network
+        if net is not None:
+            net.commands.clear()
 
     # -- the loop -------------------------------------------------------------------------
     def start(self) -> None:
@@ -438,6 +491,10 @@ class Runtime:
             self._step_locked(now, lateness_s)
 
     def _step_locked(self, now: float, lateness_s: float) -> None:
+        net = self._network
+        if net is not None:  # what has come up the command channel by now, in order
+            for arrival, msg in net.commands.receive(now):
+                self._heard(msg, arrival)
         obs, state = self._obs, self._state
         cmd, seq, at = self._latest
         estop = self._estop.state.on
@@ -526,8 +583,17 @@ class Runtime:
             missed=dl.missed,
             law=law_of(self._state, out, tip=obs.tip, config=self._config),
             operator_link=self._operator_link(now),
+            network=self._network_spec.to_dict() if self._network is not None else None,
         )
         self._last = Published(self._state.tick, sample, frame)
+        net = self._network
+        if net is None:
+            self._shown = self._last
+            return
+        net.states.send(now, self._last)
+        arrived = net.states.receive(now)
+        if arrived:
+            self._shown = arrived[-1][1]
 
     def _operator_link(self, now: float) -> dict[str, float] | None:
         """The bridge's latest report while it is fresh (one second), else ``None``."""

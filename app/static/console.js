@@ -86,6 +86,9 @@ function onState(s, link) {
   const wd = $("wd");
   wd.dataset.state = s.watchdog ? "warn" : "ok";
   wd.textContent = s.watchdog ? "holding still" : "live";
+  const net = s.network; // present only while the server injects delay (docs/console.md)
+  $("net").hidden = !net;
+  if (net) $("net").textContent = `delay ${fmt(net.command_delay_ms, 0)}↑ ${fmt(net.state_delay_ms, 0)}↓ ms${net.jitter_ms ? ` ±${fmt(net.jitter_ms, 0)}` : ""}${net.loss ? ` · loss ${fmt(net.loss * 100, 1)} %` : ""}`;
   showEstop(Boolean(s.estop));
   if (ui.role === "observer") setButtons(s.gripper, s.grasped, false);
   if (document.activeElement !== $("preset")) $("preset").value = s.paradigm in (ui.welcome?.paradigms || {}) ? s.paradigm : "";

@@ -70,11 +70,13 @@ def _announced(proc: subprocess.Popen[str]) -> list[str]:
     raise AssertionError(f"no URLs: {out}")
 
 
-def test_serve_with_tls_speaks_https_and_wss(tmp_path: Path, cert: tuple[Path, Path]) -> None:
+def test_serve_with_tls_speaks_https_and_wss_and_injects_delay(
+    tmp_path: Path, cert: tuple[Path, Path]
+) -> None:
     crt, key = cert
     port = _port()
     cmd = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    cmd += ["--ssl-certfile", str(crt), "--ssl-keyfile", str(key)]
+    cmd += ["--ssl-certfile", str(crt), "--ssl-keyfile", str(key), "--delay-ms", "20"]
     proc = subprocess.Popen(
         cmd,
         env=_env(f"sqlite:///{tmp_path / 'sgm.sqlite'}"),
@@ -91,6 +93,9 @@ def test_serve_with_tls_speaks_https_and_wss(tmp_path: Path, cert: tuple[Path, P
         ctx = ssl.create_default_context(cafile=str(crt))
         r = httpx.get(f"{base}api/health", verify=ctx, timeout=30)
         assert r.status_code == 200
+        auth = {"Authorization": f"Bearer {TOKEN_O}"}
+        net = httpx.get(f"{base}api/network", headers=auth, verify=ctx, timeout=30).json()
+        assert net["active"] is True and net["command_delay_ms"] == net["state_delay_ms"] == 20
         with pytest.raises(httpx.HTTPError):  # plain http on the TLS port is no console
             httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=30)
 
