@@ -4,6 +4,8 @@ and still meet the watchdog, and an emergency stop that never waits for the chan
 
 from __future__ import annotations
 
+import json
+
 import httpx
 
 from app.client import ConsoleClient
@@ -91,3 +93,30 @@ async def test_a_delayed_command_is_applied_once_it_arrives(live_server) -> None
         assert s["seq_ack"] is not None and s["seq_ack"] <= seq
     status = live_server.runtime.network_status()
     assert status["commands_sent"] >= 1 and status["states_sent"] >= 1
+
+
+def test_a_trial_records_its_channel_and_keeps_it(live_server) -> None:  # type: ignore[no-untyped-def]
+    ex = _auth(live_server.experimenter_token)
+    spec = {"command_delay_ms": 50, "state_delay_ms": 50, "jitter_ms": 0, "loss": 0}
+    with httpx.Client(base_url=live_server.url, headers=ex, timeout=30) as c:
+        assert c.put("/api/network", json=spec).status_code == 200
+        pid = c.post("/api/participants", json={"code": "NW1", "expertise": "naive"}).json()["id"]
+        session = c.post(
+            "/api/sessions",
+            json={"participant_id": pid, "paradigms": ["msae"], "trials_per_paradigm": 1},
+        ).json()
+        trial = session["schedule"][0]["id"]
+        assert c.post(f"/api/trials/{trial}/start").status_code == 200
+        r = c.put("/api/network", json={})  # a running trial keeps the channel it began with
+        assert r.status_code == 409, r.text
+        assert c.post(f"/api/trials/{trial}/stop").status_code == 200
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(live_server.database_url)
+    with engine.connect() as conn:
+        rows = conn.execute(
+            text("SELECT data FROM events WHERE kind = 'network' AND trial_id = :t"), {"t": trial}
+        ).all()
+    engine.dispose()
+    events = [json.loads(r[0]) for r in rows]
+    assert [(e["command_delay_ms"], e["active"]) for e in events] == [(50.0, True)]
