@@ -11,9 +11,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import ssl
 import time
+from collections import deque
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Literal
 from urllib.parse import urlencode, urlsplit, urlunsplit
@@ -35,6 +37,51 @@ def ws_url(base: str, role: Role, token: str, **query: str) -> str:
     return urlunsplit((scheme, parts.netloc, f"/ws/{role}", q, ""))
 
 
+@dataclass
+class ClockSync:
+    """The offset between this machine's clock and the server's, NTP-style, from ping/pong.
+
+    A sample is a ping's send time, the server's time in its pong and the pong's arrival (both
+    ends in seconds of their own monotonic clocks): offset = server_t - (sent + received) / 2,
+    exact when the way there and back take as long, and off by at most half the round trip in
+    any case. The sample with the shortest round trip among the last ``window`` wins: queueing
+    only ever lengthens a trip, so the shortest is the least lopsided. With the offset, a state
+    frame's ``server_t`` gives the downlink delay and the tick that acknowledges a command the
+    uplink delay, apart, where the round trip alone cannot.
+    """
+
+    window: int = 16
+    samples: deque[tuple[float, float]] = field(default_factory=deque)  # (rtt, offset), s
+
+    def add(self, *, sent: float, server_t: float, received: float) -> None:
+        rtt = received - sent
+        if rtt < 0:  # not a pong of this clock's pings
+            return
+        self.samples.append((rtt, server_t - (sent + received) / 2.0))
+        while len(self.samples) > self.window:
+            self.samples.popleft()
+
+    @property
+    def offset_s(self) -> float | None:
+        """Server clock minus this clock (s), or None before the first pong."""
+        return min(self.samples)[1] if self.samples else None
+
+    @property
+    def error_bound_s(self) -> float | None:
+        """How far the offset can be from the truth at most: half the best round trip."""
+        return min(self.samples)[0] / 2.0 if self.samples else None
+
+    def downlink_s(self, *, server_t: float, received: float) -> float | None:
+        """A frame stamped ``server_t`` on the server, received at ``received`` here."""
+        off = self.offset_s
+        return None if off is None else received - (server_t - off)
+
+    def uplink_s(self, *, sent: float, server_t: float) -> float | None:
+        """A message sent at ``sent`` here, taken in by the server at ``server_t``."""
+        off = self.offset_s
+        return None if off is None else (server_t - off) - sent
+
+
 class ConsoleClient:
     """One connection: ``async with ConsoleClient(url, token) as c: await c.command(...)``."""
 
@@ -46,7 +93,10 @@ class ConsoleClient:
         role: Role = "operator",
         takeover: bool = False,
         hz: float | None = None,
+        ssl_context: ssl.SSLContext | None = None,
     ) -> None:
+        """``ssl_context``: for ``https``/``wss`` with a certificate the system does not trust
+        (``ssl.create_default_context(cafile="cert.pem")``)."""
         query: dict[str, str] = {}
         if takeover:
             query["takeover"] = "1"
@@ -56,6 +106,12 @@ class ConsoleClient:
         self.ws: ClientConnection | None = None
         self.welcome: dict[str, Any] = {}
         self.seq = 0
+        self.ssl_context = ssl_context
+        self.clock = ClockSync()
+        self._sent: dict[int, float] = {}  # seq -> send time, until a state acknowledges it
+        self._acked = -1
+        self.uplink_s: float | None = None  # the newest figures (s), once the clock is synced
+        self.downlink_s: float | None = None
 
     async def __aenter__(self) -> ConsoleClient:
         await self.connect()
@@ -68,7 +124,8 @@ class ConsoleClient:
 
     async def connect(self) -> dict[str, Any]:
         """Open the socket and return the ``welcome`` (or raise with the server's error)."""
-        self.ws = await websockets.connect(self.url, max_size=1 << 20)
+        kw: dict[str, Any] = {"ssl": self.ssl_context} if self.ssl_context is not None else {}
+        self.ws = await websockets.connect(self.url, max_size=1 << 20, **kw)
         first = json.loads(await self.ws.recv())
         if first.get("type") != "welcome":
             await self.close()
@@ -97,10 +154,14 @@ class ConsoleClient:
         """Send one command; its ``seq`` (the state's ``seq_ack`` reaches it once applied).
         ``link``: a bridge's ``device_hz`` and ``state_age_ms``, shown and recorded."""
         self.seq += 1
+        now = time.monotonic()
+        self._sent[self.seq] = now
+        if len(self._sent) > 500:  # never acknowledged (lost, or sent while held)
+            del self._sent[next(iter(self._sent))]
         frame: dict[str, Any] = {
             "type": "command",
             "seq": self.seq,
-            "t": time.monotonic(),
+            "t": now,
             "device": device,
             "mode": mode,
             "vector": list(vector),
@@ -131,11 +192,43 @@ class ConsoleClient:
     async def ping(self) -> None:
         await self.send({"type": "ping", "t": time.monotonic()})
 
+    async def sync_clock(self, *, pings: int = 8, timeout: float = 5.0) -> float:
+        """Ping ``pings`` times (one at a time) and return the clock offset (server - here)."""
+        for _ in range(pings):
+            await self.ping()
+            await self.recv_type("pong", timeout=timeout)
+        off = self.clock.offset_s
+        assert off is not None
+        return off
+
     async def recv(self, timeout: float | None = 5.0) -> dict[str, Any]:
+        """The next frame; pongs feed :attr:`clock`, state frames the one-way delays."""
         assert self.ws is not None, "connect first"
         raw = await asyncio.wait_for(self.ws.recv(), timeout)
+        received = time.monotonic()
         msg: dict[str, Any] = json.loads(raw)
+        kind = msg.get("type")
+        if kind == "pong" and isinstance(msg.get("t"), float | int):
+            self.clock.add(sent=msg["t"], server_t=msg["server_t"], received=received)
+        elif kind == "state":
+            self._one_way(msg, received)
         return msg
+
+    def _one_way(self, state: dict[str, Any], received: float) -> None:
+        server_t = float(state["server_t"])
+        down = self.clock.downlink_s(server_t=server_t, received=received)
+        if down is not None:
+            self.downlink_s = down
+        ack = state.get("seq_ack")
+        if isinstance(ack, int) and ack > self._acked:
+            self._acked = ack
+            sent = self._sent.pop(ack, None)
+            for seq in [q for q in self._sent if q < ack]:
+                del self._sent[seq]
+            if sent is not None:
+                up = self.clock.uplink_s(sent=sent, server_t=server_t)
+                if up is not None:
+                    self.uplink_s = up
 
     async def recv_type(self, kind: str, *, timeout: float = 5.0) -> dict[str, Any]:
         """The next frame of one type (others are skipped)."""

@@ -79,6 +79,7 @@ function onState(s, link) {
   $("late").textContent = fmt(s.loop.lateness_ms, 2);
   $("missed").textContent = s.loop.missed;
   $("rtt").textContent = link.rtt_ms === null ? "—" : `${fmt(link.rtt_ms)} / ${fmt(link.rtt_max_ms)}`;
+  $("updown").textContent = link.uplink_ms == null ? "—" : `${fmt(link.uplink_ms)} / ${fmt(link.downlink_ms)}`;
   $("recv").textContent = fmt(link.recv_hz, 0);
   const dev = s.operator_link; // a device bridge's own figures, when the operator is one
   for (const el of document.querySelectorAll(".devlink")) el.hidden = !dev;

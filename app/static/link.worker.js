@@ -2,6 +2,9 @@
 // round trip and the command rate the server receives. The page (console.js) posts input
 // changes here; the 3D view, layout or a busy page can delay the page, never this clock.
 //
+// The clock offset to the server (ping/pong, NTP-style) splits the round trip into uplink and
+// downlink delay.
+//
 // page -> worker: open {url, origin, token} · input {device, mode, vector, buttons, now?}
 //   · send {frame} (e.g. set_paradigm) · estop {reason} · takeover · ready (next state, please)
 //   · alive (heartbeat)
@@ -13,13 +16,33 @@ const PERIOD_MS = 1000 / SEND_HZ;
 const STATE_MS = 33; // the page needs ~30 state frames/s for its readouts and the rumble
 const STALE_PAGE_MS = 5000; // a page silent this long (hung): send a zero vector, keep the link
 const ESTOP_CONFIRM_MS = 500; // no state with estop after a WS stop this long: POST it too
+const PING_MS = 500; // clock samples: NTP-style offset from ping/pong, the best of the last 16
+const CLOCK_SAMPLES = 16;
 
 const link = {
   ws: null, url: "", origin: "", token: "", role: null, takeover: false, connected: false,
   backoff: 500, seq: 0, input: null, pageAt: performance.now(),
   sent: new Map(), acked: -1, rtts: [], arrivals: [], pageReady: true, latest: null, postedAt: 0,
   estopWanted: null, sends: [],
+  clock: [], ups: [], downs: [], // [rtt, offset] of recent pongs; [now, ms] of one-way delays
 };
+
+// server clock minus this one (ms): the pong with the shortest round trip among the recent ones
+// (queueing only lengthens a trip, so the shortest is the least lopsided); off by at most half
+// that round trip. With it a state's server_t gives the downlink delay, and the tick that
+// acknowledges a command the uplink delay: apart, where the round trip alone cannot.
+function bestPong() {
+  let best = null;
+  for (const c of link.clock) if (best === null || c[0] < best[0]) best = c;
+  return best;
+}
+const clockOffset = () => bestPong()?.[1] ?? null;
+
+function median(xs) {
+  if (!xs.length) return null;
+  const v = xs.map((x) => x[1]).sort((a, b) => a - b);
+  return v[Math.floor(v.length / 2)];
+}
 
 function post(msg) { self.postMessage(msg); }
 function conn(state, text) { post({ type: "conn", state, text }); }
@@ -54,12 +77,24 @@ function connect(role = "operator") {
 function onFrame(msg) {
   if (msg.type === "welcome") {
     link.role = msg.role; link.connected = true; link.backoff = 500; link.takeover = false;
-    link.acked = -1; link.arrivals = [];
+    link.acked = -1; link.arrivals = []; link.clock = []; link.ups = []; link.downs = [];
+    send({ type: "ping", t: performance.now() }); // a first clock sample at once
     conn("ok", msg.role === "operator" ? "driving" : "observing");
   }
-  if (msg.type !== "state") { post({ type: "frame", msg }); return; }
   const now = performance.now();
+  if (msg.type === "pong") { // the server's time between our send and now (ms; server_t in s)
+    const rtt = now - msg.t;
+    if (rtt >= 0) link.clock.push([rtt, msg.server_t * 1000 - (msg.t + now) / 2]);
+    while (link.clock.length > CLOCK_SAMPLES) link.clock.shift();
+    return;
+  }
+  if (msg.type !== "state") { post({ type: "frame", msg }); return; }
+  const offset = clockOffset();
+  const tickHere = offset === null ? null : msg.server_t * 1000 - offset; // the tick, our clock
+  if (tickHere !== null) link.downs.push([now, now - tickHere]);
   if (msg.seq_ack !== null && msg.seq_ack > link.acked) {
+    const sentAt = link.sent.get(msg.seq_ack);
+    if (sentAt !== undefined && tickHere !== null) link.ups.push([now, tickHere - sentAt]);
     // round trip: a command's send until the first state that acknowledges it
     for (const [seq, t] of link.sent) {
       if (seq > msg.seq_ack) break;
@@ -72,6 +107,7 @@ function onFrame(msg) {
   if (msg.seq_ack !== null) link.arrivals.push([msg.server_t, msg.seq_ack]);
   while (link.arrivals.length > 2 && msg.server_t - link.arrivals[0][0] > 1.0) link.arrivals.shift();
   while (link.rtts.length && now - link.rtts[0][0] > 1000) link.rtts.shift();
+  for (const xs of [link.ups, link.downs]) while (xs.length && now - xs[0][0] > 1000) xs.shift();
   if (msg.estop) link.estopWanted = null;
   link.latest = msg;
   flushState(now);
@@ -84,6 +120,10 @@ function linkStats() {
   return {
     rtt_ms: r.length ? r[Math.floor(r.length / 2)] : null,
     rtt_max_ms: r.length ? r.at(-1) : null,
+    uplink_ms: median(link.ups), // a command's send until the tick that applies it
+    downlink_ms: median(link.downs), // a tick until its state frame is here
+    clock_offset_ms: clockOffset(),
+    clock_error_ms: link.clock.length ? bestPong()[0] / 2 : null, // the offset's bound
     recv_hz: span > 0.2 ? (a.at(-1)[1] - a[0][1]) / span : link.role === "operator" ? 0 : null,
     sent_hz: link.sends.length, // in the last second
     send_gap_ms: link.sends.length > 1 ? Math.max(...link.sends.slice(1).map((t, i) => t - link.sends[i])) : null,
@@ -159,6 +199,7 @@ self.onmessage = (ev) => {
     case "open":
       link.url = m.url; link.origin = m.origin; link.token = m.token;
       connect("operator"); clock();
+      setInterval(() => { if (link.connected) send({ type: "ping", t: performance.now() }); }, PING_MS);
       break;
     case "input":
       link.input = m;

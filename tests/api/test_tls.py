@@ -18,6 +18,7 @@ import pytest
 import websockets
 
 from app.api.cli import check_tls, network_warnings
+from app.client import ConsoleClient
 from app.core.cliargs import CliError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -103,7 +104,10 @@ def test_serve_with_tls_speaks_https_and_wss_and_injects_delay(
             url = f"wss://127.0.0.1:{port}/ws/operator?token={TOKEN_O}"
             async with websockets.connect(url, ssl=ctx, open_timeout=30) as ws:
                 frame: dict[str, object] = json.loads(await ws.recv())
-                return frame
+            async with ConsoleClient(base, TOKEN_O, ssl_context=ctx, takeover=True) as c:
+                assert c.url.startswith("wss://")  # the reference client follows https
+                await c.sync_clock(pings=2, timeout=30)
+            return frame
 
         assert asyncio.run(welcome())["type"] == "welcome"
     finally:
