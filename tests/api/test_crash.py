@@ -35,6 +35,7 @@ def _serve(db: str, port: int, log: Path) -> subprocess.Popen[bytes]:
         "SGM_EXPERIMENTER_TOKEN": TOKEN_E,
         "SGM_OPERATOR_TOKEN": TOKEN_O,
         "SGM_VISER_PORT": "0",
+        "SGM_REQUIRE_CONSENT": "0",  # this test is about the recording, not the consent form
     }
     cmd = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
     proc = subprocess.Popen(cmd, env=env, stdout=log.open("ab"), stderr=subprocess.STDOUT)

@@ -35,6 +35,7 @@ def _env(db: str, **extra: str) -> dict[str, str]:
         "SGM_EXPERIMENTER_TOKEN": TOKEN_E,
         "SGM_OPERATOR_TOKEN": TOKEN_O,
         "SGM_VISER_PORT": "0",
+        "SGM_REQUIRE_CONSENT": "0",  # trials start without a consent form here
         **extra,
     }
 

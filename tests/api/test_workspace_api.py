@@ -24,7 +24,9 @@ def test_simulated_scan_sets_the_scene(live_server) -> None:  # type: ignore[no-
     after = Scene.model_validate(httpx.get(f"{live_server.url}/api/scene").json())
     for a, b in zip((*after.items, *after.targets), (*before.items, *before.targets), strict=True):
         assert math.dist(a.xy, b.xy) < 0.003 and a.xy != b.xy  # scanned, so not bit-identical
-    img = httpx.get(f"{live_server.url}{body['images'][0]}")
+    img = httpx.get(
+        f"{live_server.url}{body['images'][0]}", headers=live_server.experimenter_headers
+    )
     assert img.status_code == 200 and img.content[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -23,6 +23,8 @@ def test_replay_page_shows_the_trial_in_the_3d_view(
         c.post(f"/api/trials/{trial}/stop")
     page = browser.new_page(viewport={"width": 1300, "height": 1200})
     page.goto(f"{server.url}/replay.html?trial={trial}&token={server.experimenter_token}")
+    # the page wires its buttons once the trial and its samples are loaded (the title says so)
+    expect(page.locator("#title")).to_contain_text(f"trial {trial}")
     page.click("#show3d")
     expect(page.locator("#view3d-card")).to_be_visible()
     view = server.app.state.scene_view

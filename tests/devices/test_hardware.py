@@ -45,8 +45,11 @@ class Rig:
             base_T_mocap=BASE_T_MOCAP,
             scale=0.001,  # the tracker speaks millimetres
             mocap_noise_m=0.0003,
-        ).start()
+        )
+        # before it starts: switched off after, the lines it sent meanwhile could still be
+        # queued on the pty when a test resets (a busy machine queues more than the reset drains)
         self.mcu.telemetry_enabled = telemetry
+        self.mcu.start()
         self.robot = HardwareRobot(
             serial_url=self.mcu.port, tip_source=self.tips, reset_timeout_s=reset_timeout_s
         )

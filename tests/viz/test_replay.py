@@ -16,7 +16,12 @@ def _recorded_trial(c: httpx.Client) -> int:
     body = {"participant_id": pid, "paradigms": ["mostly-autonomous"], "trials_per_paradigm": 1}
     trial = c.post("/api/sessions", json=body).json()["schedule"][0]["id"]
     assert c.post(f"/api/trials/{trial}/start").status_code == 200
-    time.sleep(1.5)  # the autonomous command moves the tip: 150 recorded ticks
+    # the autonomous command moves the tip: at least 1.5 s of trial time (150 recorded ticks),
+    # however slowly a loaded machine ticks
+    deadline = time.monotonic() + 60
+    while c.get(f"/api/trials/{trial}").json()["metrics"]["execution_time_s"] < 1.5:
+        assert time.monotonic() < deadline, "the trial did not reach 1.5 s"
+        time.sleep(0.05)
     assert c.post(f"/api/trials/{trial}/stop").status_code == 200
     return int(trial)
 
