@@ -26,7 +26,8 @@ def _client(server: LiveServer, token: str | None = None) -> httpx.Client:
 
 
 def _wait_samples(c: httpx.Client, trial_id: int, n: int) -> None:
-    for _ in range(400):
+    deadline = time.monotonic() + 60  # a bound on the wait (a loaded machine), not on speed
+    while time.monotonic() < deadline:
         text = c.get(f"/api/trials/{trial_id}/samples.csv").text
         if text.count("\n") > n:
             return
