@@ -24,27 +24,32 @@ async def test_the_warm_up_request_walks_every_router_and_changes_nothing() -> N
         assert version is not None, route
 
 
-def test_while_serving_every_thread_runs_at_server_nice() -> None:
-    """In a child process (the test process keeps its priority): the lifespan sets every
-    thread, the control loop's and viser's included, to ``server_nice`` and says so in
-    /api/health. Raising the value, as here, needs no privilege; lowering it needs CAP_SYS_NICE."""
+def test_while_serving_the_server_threads_run_at_server_nice(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The lifespan sets ``server_nice`` for the whole process (``use_nice``, tested on real
+    threads in tests/live/test_timing.py), says what it got in /api/health, and goes back to
+    the value it found at shutdown. Recorded here, not applied: this process keeps its priority."""
     import os
-    import subprocess
-    import sys
 
-    if not os.path.isdir("/proc/self/task") or os.getpriority(os.PRIO_PROCESS, 0) > 7:
-        pytest.skip("no nice values here, or this process runs above nice 7 already")
-    script = """
-import os
-from fastapi.testclient import TestClient
-from app.api.app import create_app
-from app.config import Settings
-with TestClient(create_app(Settings(database_url="sqlite://", viser_port=0, server_nice=7))) as c:
-    said = c.get("/api/health").json()["loop"]["server_priority"]
-    nices = {os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir("/proc/self/task")}
-print(said.replace(" ", "_"), sorted(nices))
-"""
-    out = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
-    ).stdout.split(maxsplit=1)
-    assert out == ["nice_7", "[7]\n"], out
+    from fastapi.testclient import TestClient
+
+    from app.api import app as app_module
+
+    calls: list[int] = []
+
+    def fake_use_nice(nice: int) -> str:
+        calls.append(nice)
+        return f"nice {nice}"
+
+    monkeypatch.setattr(app_module, "use_nice", fake_use_nice)
+    monkeypatch.setattr(os, "getpriority", lambda which, who: 3)
+    settings = Settings(viser_port=0, database_url="sqlite://", server_nice=-10)
+    with TestClient(create_app(settings)) as c:
+        assert c.get("/api/health").json()["loop"]["server_priority"] == "nice -10"
+        assert calls == [-10]
+    assert calls == [-10, 3]  # back to what it found
+    off = Settings(viser_port=0, database_url="sqlite://", server_nice=0)
+    with TestClient(create_app(off)) as c:
+        assert "unchanged" in c.get("/api/health").json()["loop"]["server_priority"]
+    assert calls == [-10, 3]
