@@ -220,7 +220,8 @@ class ConsoleClient:
         if down is not None:
             self.downlink_s = down
         ack = state.get("seq_ack")
-        if isinstance(ack, int) and ack > self._acked:
+        # beyond our own seq it is another connection's (a frame from before ours, delayed)
+        if isinstance(ack, int) and self._acked < ack <= self.seq:
             self._acked = ack
             sent = self._sent.pop(ack, None)
             for seq in [q for q in self._sent if q < ack]:

@@ -312,6 +312,11 @@ class Runtime:
 
     def connect_operator(self, *, takeover: bool) -> None:
         self._drop_in_flight()
+        # a new connection numbers its commands afresh: the last one's seq would hide its first
+        # acknowledgements (and its round trip) until its own seq caught up
+        self._seq_ack = None
+        cmd, _, _ = self._latest  # nor does its last command stand for the new operator (hold)
+        self._latest = (cmd, None, -math.inf)
         self.operator_connected = True
         self._emit("connection", {"role": "operator", "connected": True, "takeover": takeover})
 

@@ -92,7 +92,8 @@ function onFrame(msg) {
   const offset = clockOffset();
   const tickHere = offset === null ? null : msg.server_t * 1000 - offset; // the tick, our clock
   if (tickHere !== null) link.downs.push([now, now - tickHere]);
-  if (msg.seq_ack !== null && msg.seq_ack > link.acked) {
+  // an ack beyond our own seq is another connection's (a frame from before ours, delayed)
+  if (msg.seq_ack !== null && msg.seq_ack > link.acked && msg.seq_ack <= link.seq) {
     const sentAt = link.sent.get(msg.seq_ack);
     if (sentAt !== undefined && tickHere !== null) link.ups.push([now, tickHere - sentAt]);
     // round trip: a command's send until the first state that acknowledges it

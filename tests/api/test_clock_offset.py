@@ -46,3 +46,16 @@ async def test_one_way_delays_over_an_injected_link(live_server) -> None:  # typ
         # no frame can beat the injected delay; the offset's error is all that can shave it
         assert c.uplink_s >= 0.120 - bound
         assert c.downlink_s >= 0.060 - bound
+
+
+async def test_a_new_connection_is_acknowledged_from_its_own_first_seq(live_server) -> None:  # type: ignore[no-untyped-def]
+    async with ConsoleClient(live_server.url, live_server.operator_token) as c:
+        for _ in range(30):
+            seq = await c.command((0.0, 0.0, 0.01), device="keyboard")
+        await c.wait_state(lambda m: m["seq_ack"] == seq, timeout=30)
+    async with ConsoleClient(live_server.url, live_server.operator_token) as c:
+        await c.sync_clock(pings=2, timeout=30)
+        first = await c.command((0.0, 0.0, 0.01), device="keyboard")
+        s = await c.wait_state(lambda m: m["seq_ack"] is not None, timeout=30)
+        assert s["seq_ack"] == first == 1  # not the last connection's 30
+        assert c.uplink_s is not None
