@@ -17,8 +17,10 @@ if TYPE_CHECKING:
 
 pytestmark = pytest.mark.browser
 
-BLOCK_S = 3.0  # the page's main thread is held this long
-BLOCK_WATCHDOG_MS = 1500  # half of it: a pump on the main thread fires it, the worker does not
+BLOCK_S = 5.0  # the page's main thread is held this long
+# under it: a pump on the main thread fires it, the worker does not; 3 s, as a loaded machine
+# running the suite beside Chromium's software WebGL stalled a process for over 1.5 s
+BLOCK_WATCHDOG_MS = 3000
 
 
 class Recorder:
@@ -77,12 +79,12 @@ def _wait(cond: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
 def test_commands_keep_coming_while_the_page_main_thread_is_blocked(
     browser: Browser, live_server_factory: Callable[..., LiveServer], free_port: Callable[[], int]
 ) -> None:
-    """A held key keeps driving while a 3 s busy loop holds the page's main thread (with the
+    """A held key keeps driving while a 5 s busy loop holds the page's main thread (with the
     3D view shown): the worker's clock goes on sending, the tip goes on moving, and the
     watchdog never fires. A pump on that thread (the console's former setInterval) sends
-    nothing for those 3 s, so the watchdog fires. The window is 1.5 s here, not 250 ms, so
-    that only the page can fire it: a shared 2-core machine stalls a process for a few hundred
-    ms now and then, and that is not what this test is about."""
+    nothing for those 5 s, so the watchdog fires. The window is 3 s here, not 250 ms, so
+    that only the page can fire it: a shared 2-core machine running the suite stalls a process
+    for a second or more now and then, and that is not what this test is about."""
     server = live_server_factory(viser_port=free_port(), watchdog_ms=BLOCK_WATCHDOG_MS)
     rec = Recorder(server)
     page, errors = _open(browser, server, server.operator_token)
@@ -117,7 +119,7 @@ def test_a_click_in_the_3d_view_does_not_take_the_keyboard(
     rec = Recorder(server)
     page, errors = _open(browser, server, server.operator_token)
     frame = page.frame_locator("#viser")
-    frame.locator("canvas").first.wait_for()
+    frame.locator("canvas").first.wait_for(timeout=90_000)  # a bound: software WebGL, loaded
     box = page.locator("#viser").bounding_box()
     assert box is not None
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
