@@ -32,9 +32,11 @@ def test_the_pill_and_the_one_way_delays(
     link = page.evaluate("window.sgm.link")
     assert link["clock_offset_ms"] is not None
     assert page.locator("#updown").inner_text() != "—"
-    # no frame beats the injected delay; the offset's error (half the best ping) is all that
-    # can shave it (pings are not delayed: they measure the link itself)
-    bound = link["clock_error_ms"]
+    # no frame beats the injected delay; the offset's error (half the best ping) and the
+    # worker's own time stamps can shave it (pings are not delayed: they measure the link
+    # itself). A loaded machine stamped 2 ms late beyond the offset's bound, so one tick
+    # period (10 ms) of slack: without the injection the uplink reads under 10 ms
+    bound = link["clock_error_ms"] + 10.0
     assert link["uplink_ms"] >= 80.0 - bound and link["downlink_ms"] >= 40.0 - bound
     page.screenshot(path=str(tmp_path / "console-network.png"))
     server.runtime.set_network(NetworkSpec())

@@ -40,5 +40,10 @@ def test_replay_page_shows_the_trial_in_the_3d_view(
         time.sleep(0.05)
     assert view.replay.index == 80
     page.click("#live3d")
-    expect(page.locator("#view3d-card")).to_be_hidden()
+    # the server lets go of the replay first, then the page hides the card (bounds on the
+    # waits: a loaded machine took over 30 s for the two)
+    deadline = time.monotonic() + 90
+    while view.replay is not None and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert view.replay is None
+    expect(page.locator("#view3d-card")).to_be_hidden(timeout=90_000)
