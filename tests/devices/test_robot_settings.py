@@ -25,8 +25,14 @@ def test_the_console_serves_the_hardware_backend(live_server_factory, free_port)
     port = free_port()
     mcu = FakeMcu(mocap_to=("127.0.0.1", port)).start()
     try:
+        # staleness limits far above a loaded machine's stalls (one run saw the tip 122 ms
+        # old): this test is about the wiring, the limits are tested in test_hardware.py
         server = live_server_factory(
-            robot="hardware", serial_url=mcu.port, mocap_udp=f"127.0.0.1:{port}"
+            robot="hardware",
+            serial_url=mcu.port,
+            mocap_udp=f"127.0.0.1:{port}",
+            tip_stale_ms=5000.0,
+            telemetry_stale_ms=5000.0,
         )
         health = httpx.get(f"{server.url}/api/health").json()
         robot = health["robot"]
