@@ -172,6 +172,10 @@ def test_rumble_plays_the_guidance_force_and_the_toggle_silences_it(
     page.click("#rumble")
     assert page.locator("#rumble").get_attribute("aria-pressed") == "false"
     page.wait_for_function("window.__rumble.some(c => c.kind === 'reset')")
+    # a state already on its way when the button was clicked may still land: count from ten
+    # frames later (a loaded run saw one effect played after the reset)
+    tick = live_server.runtime.snapshot()["tick"]
+    page.wait_for_function(f"window.sgm.state.tick > {tick} + 10")
     n = page.evaluate("window.__rumble.length")
     tick = live_server.runtime.snapshot()["tick"]
     page.wait_for_function(f"window.sgm.state.tick > {tick} + 50")
