@@ -25,7 +25,7 @@ from typing import Any
 from app.client import ConsoleClient, view_from_state
 from app.control.haptics import law_from_dict
 from app.control.mapping import DeviceMapping
-from app.core.cliargs import CliError
+from app.core.cliargs import CliError, positive
 from app.core.vectors import ZERO, Vec3
 from app.devices.haptic import DEVICES, DeviceError, HapticDevice, device_class
 from app.devices.haptic.mapping import BridgeMapping, button, load_mapping, to_protocol
@@ -378,11 +378,11 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--url", default="http://127.0.0.1:8000", help="the console's address")
     p.add_argument("--token", default=None, help="operator (or experimenter) token")
     p.add_argument("--takeover", action="store_true", help="replace a connected operator")
-    p.add_argument("--rate", type=_positive, default=1000.0, help="device loop, Hz (1000)")
-    p.add_argument("--command-rate", type=_positive, default=100.0, help="commands, Hz (100)")
+    p.add_argument("--rate", type=positive, default=1000.0, help="device loop, Hz (1000)")
+    p.add_argument("--command-rate", type=positive, default=100.0, help="commands, Hz (100)")
     p.add_argument("--mode", choices=("position", "rate"), default=None)
     p.add_argument("--mapping", metavar="FILE", help="mapping JSON (default: the device's)")
-    p.add_argument("--seconds", type=_positive, default=None, help="stop after S seconds")
+    p.add_argument("--seconds", type=positive, default=None, help="stop after S seconds")
     p.add_argument("--keep-going", action="store_true", help="do not stop when the task is done")
     p.add_argument("--no-passivity", action="store_true", help="render without the controller")
     p.add_argument("--operator", default="expert", choices=("expert", "naive"))
@@ -390,16 +390,6 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--calibrate", action="store_true", help="print live readings, no server")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_main)
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
 
 
 def _main(args: argparse.Namespace) -> int:

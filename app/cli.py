@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, ParadigmError, blended, preset
-from app.core.cliargs import CliError, add_param_argument, output_file
+from app.core.cliargs import CliError, add_param_argument, output_file, positive
 
 # modules that add their own subcommands with ``add_parser(subparsers)``
 _PLUGINS = (
@@ -37,16 +37,6 @@ def _floats(text: str) -> list[float]:
     return values
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
-
-
 def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     p = sub.add_parser("simulate", help="run one headless two-item trial with a simulated operator")
     p.add_argument("--paradigm", default=None, help=f"one of: {', '.join(SLUGS)}")
@@ -56,8 +46,8 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument("--operator", default="expert", choices=("expert", "naive"))
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rate", type=_positive, default=100.0, help="control rate, Hz")
-    p.add_argument("--max-time", type=_positive, default=300.0, help="give up after S seconds")
+    p.add_argument("--rate", type=positive, default=100.0, help="control rate, Hz")
+    p.add_argument("--max-time", type=positive, default=300.0, help="give up after S seconds")
     p.add_argument("--scene", help="scene file (JSON); default: the paper's layout")
     p.add_argument(
         "--samples",
