@@ -118,7 +118,8 @@ class Deadlines:
         return (len(self.stamps) - 1) / span if span > 0 else math.nan
 
     def stats(self) -> TimingStats:
-        lat = [x * 1e3 for x in self.lateness]
+        # list() copies in one step (C, under the GIL): the loop thread appends meanwhile
+        lat = [x * 1e3 for x in list(self.lateness)]
         return TimingStats(
             rate_hz=self.rate_hz,
             period_ms=self.period * 1e3,
