@@ -1,8 +1,8 @@
-"""``sgm study tune | compare | run FILE``: the paper's studies, and any lab's own, headless.
+"""``sgm study tune | compare | delay | run FILE``: the paper's studies, and any lab's own.
 
-``tune`` and ``compare`` are the shipped study files (app/data/studies) with a few options
-overridden; ``run`` takes any study file. All three run through the same engine (cached, a local
-process pool or a Dask cluster) and the same analysis, and write the same folder.
+``tune``, ``compare`` and ``delay`` are the shipped study files (app/data/studies) with a few
+options overridden; ``run`` takes any study file. All run through the same engine (cached, a
+local process pool or a Dask cluster) and the same analysis, and write the same folder.
 """
 
 from __future__ import annotations
@@ -60,6 +60,14 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     _common(compare)
     compare.set_defaults(func=_compare)
 
+    delay = cmds.add_parser("delay", help="the six paradigms against the network delay")
+    delay.add_argument(
+        "--reps", type=_workers, default=None, help="seeds per cell (10; at least 1)"
+    )
+    delay.add_argument("--operators", default=None, help="comma-separated (expert,naive)")
+    _common(delay)
+    delay.set_defaults(func=_delay)
+
     run = cmds.add_parser("run", help="run a study file (TOML; see docs/studies.md)")
     run.add_argument("file", help="the study file")
     _common(run)
@@ -82,6 +90,11 @@ def _tune(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     ops = [o.strip() for o in args.operators.split(",") if o.strip()] if args.operators else None
     return _execute(args, lambda: _with(builtin("compare"), reps=args.trials, operators=ops))
+
+
+def _delay(args: argparse.Namespace) -> int:
+    ops = [o.strip() for o in args.operators.split(",") if o.strip()] if args.operators else None
+    return _execute(args, lambda: _with(builtin("delay"), reps=args.reps, operators=ops))
 
 
 def _run_file(args: argparse.Namespace) -> int:
@@ -129,8 +142,22 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
     print(f"{outcome.executed} runs executed, {outcome.cached} from the cache")
     for f in result.findings:
         print(f"  [{'holds' if f['holds'] else 'does not hold'}] {f['claim']}")
+    if result.sweep is not None:
+        _print_sweep(result.sweep, unit=spec.factors[0].unit)
     if result.recommendation:
         rec = ", ".join(f"{r['label']} {r['level']}" for r in result.recommendation.values())
         print(f"  recommended: {rec}")
     print(f"report: {out / 'report.md'}")
     return 0
+
+
+def _print_sweep(found: dict[str, Any], *, unit: str) -> None:
+    from app.study.sweep import verdict
+
+    u = f" {unit}" if unit else ""
+    for m, p in found["least_degraded"].items():
+        print(f"  least degraded on {m}: {p}")
+    for a in found["advantage"]:
+        print(f"  {a['paradigm']} vs {found['baseline']} on {a['metric']}: ", end="")
+        print(verdict(a, found["levels"], u))
+    print(f"  incomplete runs: {len(found['incomplete'])}")

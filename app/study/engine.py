@@ -26,7 +26,7 @@ from app.control.tick import ControlConfig
 from app.core.vectors import Vec3
 from app.sim.world import SimParams
 from app.study.design import plan
-from app.study.spec import StudySpec, Value, apply
+from app.study.spec import StudySpec, Value, apply, split_network
 
 Record = dict[str, Any]
 CACHE_VERSION = 3  # bump when a change to the simulator or metrics invalidates cached runs
@@ -81,7 +81,8 @@ def execute(run: RunSpec) -> Record:
     """Run one trial (top-level so that process pools and Dask can pickle it)."""
     from app.study.trial import run_trial
 
-    config, sim, fields = apply(ControlConfig(), SimParams(), dict(run.params))
+    params, network = split_network(dict(run.params))
+    config, sim, fields = apply(ControlConfig(), SimParams(), params)
     result = run_trial(
         blended(list(run.alpha), run.guidance),
         operator=run.operator,
@@ -90,6 +91,7 @@ def execute(run: RunSpec) -> Record:
         max_time_s=float(fields["max_time_s"]),
         config=config,
         sim=sim,
+        network=network,
     )
     return {"key": run.key(), "run": asdict(run), "summary": result.summary()}
 

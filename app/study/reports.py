@@ -23,7 +23,7 @@ from typing import Any
 
 import pandas as pd
 
-from app.study import anova, findings, plots
+from app.study import anova, findings, plots, sweep
 from app.study.spec import StudySpec
 
 LABELS = {
@@ -45,6 +45,7 @@ class StudyResult:
     recommendation: dict[str, Any] = field(default_factory=dict)
     summary: pd.DataFrame | None = None
     findings: list[dict[str, Any]] = field(default_factory=list)
+    sweep: dict[str, Any] | None = None  # analysis = "sweep": app.study.sweep.analyse
 
     def to_json(self) -> dict[str, Any]:
         """The object ``--json`` prints."""
@@ -65,6 +66,8 @@ class StudyResult:
         }
         if self.summary is not None:
             out["summary"] = _records(self.summary)
+        if self.sweep is not None:
+            out["sweep"] = self.sweep
         return out
 
 
@@ -147,6 +150,15 @@ def analyse(spec: StudySpec, records: Sequence[dict[str, Any]]) -> StudyResult:
         result.recommendation = recommend(spec, result.anova, frame)
         if spec.claims == "paper-tuning":
             result.findings = findings.tuning(result.anova, frame, alpha=spec.alpha_level)
+    elif spec.analysis == "sweep":
+        result.sweep = sweep.analyse(
+            frame,
+            factor=spec.factors[0].name,
+            metrics=spec.metrics,
+            baseline=spec.baseline,
+            alpha=spec.alpha_level,
+        )
+        result.summary = pd.DataFrame(result.sweep["means"])
     else:
         result.summary = summary_table(frame, spec.metrics)
         if spec.claims == "paper-comparison":
@@ -186,6 +198,11 @@ def plot_files(result: StudyResult) -> dict[str, bytes]:
                 out[f"interactions-{m}.png"] = plots.interactions(
                     frame, metric=m, factors=names, labels=labels
                 )
+        return out
+    if spec.analysis == "sweep":
+        f = spec.factors[0].name
+        for m in spec.metrics:
+            out[f"{m}-vs-{f}.png"] = sweep.figure(frame, factor=f, metric=m, labels=labels)
         return out
     title = spec.name
     out["placement-error.png"] = plots.render("placement-error", frame, title=title)
@@ -272,7 +289,11 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
         for r in result.recommendation.values():
             lines.append(f"| {r['label']} | {r['level']} | {_fmt(r['value'])} |")
         lines.append("")
-    if result.summary is not None and len(result.summary):
+    if result.sweep is not None:
+        f = spec.factors[0]
+        labels = {**LABELS, f.name: f.label}
+        lines += sweep.markdown(result.sweep, labels=labels, unit=f.unit)
+    elif result.summary is not None and len(result.summary):
         s = result.summary
         lines += ["## Summary (mean / median / IQR)", ""]
         metrics = [m for m in spec.metrics if f"{m}_mean" in s.columns]

@@ -4,8 +4,10 @@ A study file is TOML. It names the paradigms (presets or explicit per-axis alpha
 operators, the factors (a dotted parameter path and its levels), the repetitions, the metrics and
 the analysis. Parameter paths reach any field of ``ControlConfig`` (``aan.k_max``,
 ``gains.epsilon``, ``mappings.haptic.f_max``), of ``SimParams`` under ``sim.``
-(``sim.tracker.noise_m``) and the run's own ``rate_hz`` and ``max_time_s``. pydantic validates the
-parsed file, so a mistake names its field; an unknown path lists the valid ones.
+(``sim.tracker.noise_m``), the run's own ``rate_hz`` and ``max_time_s``, and the channel between
+operator and robot under ``network.`` (``network.delay_ms`` each way, ``network.jitter_ms``,
+``network.loss``: app/sim/network.py). pydantic validates the parsed file, so a mistake names its
+field; an unknown path lists the valid ones.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, Paradigm, ParadigmError, blended, preset
 from app.control.tick import ControlConfig
 from app.core.vectors import Vec3
+from app.sim.network import ChannelError, NetworkSpec
 from app.sim.world import SimParams
 
 Value = float | int | bool | str
@@ -32,6 +35,16 @@ METRICS: tuple[str, ...] = (
     "placement_error_mean_mm",
 )
 RUN_FIELDS: dict[str, Value] = {"rate_hz": 100.0, "max_time_s": 300.0}
+# the channel of a headless run (study files only: ``--param`` on serve/simulate does not take
+# them, those commands have --delay-ms). ``delay_ms`` sets both directions; a one-way path given
+# with it overrides its direction.
+NETWORK_FIELDS: dict[str, Value] = {
+    "network.delay_ms": 0.0,
+    "network.command_delay_ms": 0.0,
+    "network.state_delay_ms": 0.0,
+    "network.jitter_ms": 0.0,
+    "network.loss": 0.0,
+}
 STUDIES_DIR = Path(__file__).resolve().parent.parent / "data" / "studies"
 
 
@@ -56,6 +69,55 @@ def parameter_paths() -> dict[str, Value]:
     paths.update(_walk(ControlConfig(), ""))
     paths.update(_walk(SimParams(), "sim."))
     return paths
+
+
+def study_paths() -> dict[str, Value]:
+    """What a study file may set: :func:`parameter_paths` and the channel's paths."""
+    return {**parameter_paths(), **NETWORK_FIELDS}
+
+
+def network_spec(overrides: dict[str, Value]) -> NetworkSpec | None:
+    """The channel the ``network.*`` paths of ``overrides`` describe (None: none given).
+
+    A value out of range is a :class:`StudyError` naming its path.
+    """
+    given = {k: float(v) for k, v in overrides.items() if k in NETWORK_FIELDS}
+    if not given:
+        return None
+    both = given.get("network.delay_ms", 0.0)
+    fields = {
+        "command_delay_ms": given.get("network.command_delay_ms", both),
+        "state_delay_ms": given.get("network.state_delay_ms", both),
+        "jitter_ms": given.get("network.jitter_ms", 0.0),
+        "loss": given.get("network.loss", 0.0),
+    }
+    try:
+        return NetworkSpec(**fields)
+    except ChannelError as exc:
+        path = f"network.{exc.field}"
+        if path not in given:  # the direction came from network.delay_ms
+            path = "network.delay_ms"
+        raise StudyError(f"{path}: {str(exc).split(': ', 1)[1]}") from None
+
+
+def split_network(
+    overrides: dict[str, Value],
+) -> tuple[dict[str, Value], NetworkSpec | None]:
+    """``overrides`` without the ``network.*`` paths (for :func:`apply`), and their channel."""
+    rest = {k: v for k, v in overrides.items() if k not in NETWORK_FIELDS}
+    return rest, network_spec(overrides)
+
+
+def _check_study_value(path: str, value: Value, default: Value) -> Value:
+    """:func:`_check_value`, and for a channel path its range (delay and jitter >= 0 and at
+    most 10 s, loss in [0, 1))."""
+    value = _check_value(path, value, default)
+    if path in NETWORK_FIELDS:
+        try:
+            network_spec({path: value})
+        except StudyError as exc:
+            raise ValueError(str(exc)) from None
+    return value
 
 
 def _set(obj: Any, parts: list[str], value: Value) -> Any:
@@ -148,10 +210,10 @@ class Factor(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> Factor:
-        valid = parameter_paths()
+        valid = study_paths()
         if self.path not in valid:
             raise ValueError(unknown_path(self.path, valid))
-        levels = [_check_value(self.path, v, valid[self.path]) for v in self.levels]
+        levels = [_check_study_value(self.path, v, valid[self.path]) for v in self.levels]
         if len(set(levels)) != len(levels):
             raise ValueError(f"{self.path}: levels must be distinct")
         object.__setattr__(self, "levels", levels)
@@ -179,9 +241,11 @@ class StudySpec(BaseModel):
     factors: list[Factor] = []
     fixed: dict[str, Value] = {}  # parameters set for every run
     metrics: Annotated[list[str], Field(min_length=1)] = list(METRICS[:4])
-    analysis: Literal["none", "anova", "compare"] = "none"
+    analysis: Literal["none", "anova", "compare", "sweep"] = "none"
     claims: Literal["none", "paper-tuning", "paper-comparison"] = "none"
     alpha_level: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.05
+    # analysis = "sweep": the paradigms along the one numeric factor, against this paradigm
+    baseline: str = "full-teleoperation"
 
     @field_validator("paradigms")
     @classmethod
@@ -202,12 +266,12 @@ class StudySpec(BaseModel):
     @field_validator("fixed")
     @classmethod
     def _fixed(cls, v: dict[str, Value]) -> dict[str, Value]:
-        valid = parameter_paths()
+        valid = study_paths()
         out: dict[str, Value] = {}
         for path, value in v.items():
             if path not in valid:
                 raise ValueError(unknown_path(path, valid))
-            out[path] = _check_value(path, value, valid[path])
+            out[path] = _check_study_value(path, value, valid[path])
         return out
 
     @model_validator(mode="after")
@@ -226,7 +290,24 @@ class StudySpec(BaseModel):
                 raise ValueError(f"analysis = 'anova' needs two levels per factor: {bad}")
             if self.reps < 2 and len(self.factors) > 1:
                 raise ValueError("analysis = 'anova' needs reps >= 2 for an error term")
+        if self.analysis == "sweep":
+            self._check_sweep()
         return self
+
+    def _check_sweep(self) -> None:
+        if len(self.factors) != 1:
+            raise ValueError("analysis = 'sweep' needs exactly one factor (the swept one)")
+        f = self.factors[0]
+        if len(f.levels) < 2 or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in f.levels
+        ):
+            raise ValueError(f"analysis = 'sweep' needs two or more numeric levels: {f.name}")
+        if self.seeding != "paired":
+            raise ValueError("analysis = 'sweep' needs seeding = 'paired' (its tests pair runs)")
+        if self.baseline not in self.paradigms:
+            raise ValueError(
+                f"baseline {self.baseline!r} must be one of the study's paradigms (by name)"
+            )
 
     def paradigm_objects(self) -> list[Paradigm]:
         out: list[Paradigm] = []
