@@ -20,6 +20,7 @@ from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 from fastapi.staticfiles import StaticFiles
 
+from app.api import view as view_proxy
 from app.api import ws
 from app.api.auth import with_tokens
 from app.api.errors import study_error, validation_error
@@ -141,7 +142,7 @@ def create_app(
         if settings.viser_port:
             from app.viz.scene import SceneView
 
-            view = SceneView(rt, host=settings.host, port=settings.viser_port, hz=settings.viz_hz)
+            view = SceneView(rt, port=settings.viser_port, hz=settings.viz_hz)  # on loopback
             view.start()
         await anyio.to_thread.run_sync(_warm)  # the worker threads that serve sync routes
         app.state.scene_view = view
@@ -178,6 +179,7 @@ def create_app(
     for router in ROUTERS:
         app.include_router(router)
     app.include_router(ws.router)
+    app.include_router(view_proxy.router)  # the 3D view under /view/, behind the tokens
     static = Path(settings.static_dir) if settings.static_dir else static_dir()
     if static.is_dir():
         app.mount("/", StaticFiles(directory=static, html=True), name="static")
@@ -186,7 +188,7 @@ def create_app(
     return app
 
 
-_TOKEN_IN_URL = re.compile(r"(token=)[^&\s\"']+")
+_TOKEN_IN_URL = re.compile(r"(token=|/view/)[^&\s\"'/?]+")  # a token, or a view key
 
 
 class RedactTokens(logging.Filter):

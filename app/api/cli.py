@@ -177,6 +177,7 @@ def _serve(args: argparse.Namespace) -> int:
         from app.api.app import create_app, server_config  # the heavy imports, once bound
         from app.api.auth import console_urls, reachable_host
         from app.api.deps import viser_port_of
+        from app.api.view import view_path
 
         app = create_app(settings, data_lock=lock)  # releases the lock if it fails
     except BaseException as exc:
@@ -203,9 +204,9 @@ def _serve(args: argparse.Namespace) -> int:
         print("sgm console running. Open one of these in a browser:", flush=True)
         print(f"    experimenter: {urls['experimenter']}", flush=True)
         print(f"    operator:     {urls['operator']}", flush=True)
-        viser = viser_port_of(app)
-        if viser:
-            print(f"    3D view only: http://{reachable_host(settings.host)}:{viser}/", flush=True)
+        if viser_port_of(app):  # the view is on the console's port, behind the tokens
+            view = f"{scheme}://{reachable_host(settings.host)}:{port}"
+            print(f"    3D view only: {view}{view_path(settings.operator_token)}", flush=True)
 
     config = server_config(app, settings)
     if tls:  # uvicorn.Config reads these in load(), when the server starts

@@ -17,6 +17,7 @@ from starlette.websockets import WebSocketState
 
 from app.api.auth import Role, role_for
 from app.api.deps import viser_port_of
+from app.api.view import view_path
 from app.config import Settings
 from app.live import protocol as proto
 from app.live.broadcast import Subscriber
@@ -157,6 +158,15 @@ async def _serve(
             await sender
 
 
+def _view_path(ws: WebSocket, settings: Settings, access: Role) -> str | None:
+    """The 3D view's page for this socket's token (None while the view is off)."""
+    if viser_port_of(ws.app) is None:
+        return None
+    return view_path(
+        settings.experimenter_token if access == "experimenter" else settings.operator_token
+    )
+
+
 def _welcome(
     ws: WebSocket,
     runtime: Runtime,
@@ -176,6 +186,7 @@ def _welcome(
         mappings=runtime.config.mappings,
         can_set_paradigm=can,
         viser_port=viser_port_of(ws.app),  # the port viser bound, not the one asked for
+        view_path=_view_path(ws, settings, access),
         max_frame_bytes=settings.max_frame_bytes,
         max_msgs_per_s=settings.max_msgs_per_s,
         paradigm=runtime.paradigm,

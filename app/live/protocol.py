@@ -240,6 +240,7 @@ def welcome_frame(
     can_set_paradigm: bool,
     viser_port: int | None,
     max_frame_bytes: int,
+    view_path: str | None = None,
     max_msgs_per_s: float,
     paradigm: Paradigm,
 ) -> str:
@@ -258,7 +259,8 @@ def welcome_frame(
             "guidance_modes": list(GUIDANCE_MODES),
             "paradigm": paradigm_dict(paradigm),
             "can_set_paradigm": can_set_paradigm,
-            "viser_port": viser_port,
+            "viser_port": viser_port,  # viser's own, on loopback: open view_path instead
+            "view_path": view_path,
             "limits": {"max_frame_bytes": max_frame_bytes, "max_msgs_per_s": max_msgs_per_s},
         }
     )

@@ -113,10 +113,13 @@ function showEstop(on) {
 // page's keys. (From the same site, only a port apart, it would share this page's main thread.)
 const OTHER_LOOPBACK = { "127.0.0.1": "localhost", localhost: "127.0.0.1" };
 
+// The view is served on this page's own port under /view/<key>/ (the welcome names the page for
+// this token): viser itself listens on loopback only, behind the console's token check.
 function setupView(w) {
-  if (!w.viser_port) { $("viser").hidden = true; $("noview").hidden = false; return; }
+  if (!w.view_path) { $("viser").hidden = true; $("noview").hidden = false; return; }
   const host = OTHER_LOOPBACK[location.hostname] || location.hostname;
-  const src = `${location.protocol}//${host}:${w.viser_port}/`;
+  const port = location.port ? `:${location.port}` : "";
+  const src = `${location.protocol}//${host}${port}${w.view_path}`;
   if ($("viser").src !== src) $("viser").src = src;
   $("viser").hidden = false; $("noview").hidden = true;
 }

@@ -63,11 +63,12 @@ function seek3d() {
 
 async function show3d() {
   const health = await api("/api/health");
-  if (!health.viser_port) throw new Error("the 3D view is off (sgm serve --viser-port 0)");
+  if (!health.view) throw new Error("the 3D view is off (sgm serve --viser-port 0)");
+  const view = await api("/api/view");  // the view's page for this token, on this port
   await api(`/api/trials/${trialId}/replay`, { method: "POST" });
   replay3d = true;
   const frame = $("view3d");
-  if (!frame.src) frame.src = `${location.protocol}//${location.hostname}:${health.viser_port}/`;
+  if (!frame.src) frame.src = view.path;
   $("view3d-card").hidden = false;
   seek3d();
 }

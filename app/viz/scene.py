@@ -4,8 +4,9 @@ assistance vector, redrawn from the runtime's latest sample at up to 60 Hz in th
 Live and replay draw the same thing, a recorded :class:`~app.study.samples.Sample`: the
 runtime's latest, or the replay's at the seek time.
 
-viser runs its own web server on its own port and has no authentication: it is bound to the
-console's host and shows the scene read-only; every control stays in the console's panel.
+viser runs its own web server and has no authentication, so it listens on loopback only
+(``VISER_HOST``) and browsers reach it through the console's port, behind the token check
+(``app/api/view.py``). Its share tunnel (a public URL through viser's relay) is switched off.
 World frame: z up with the robot base 0.76 m above the floor, i.e. the base frame (z down)
 rotated by pi about x: ``world = (x, -y, 0.76 - z)``.
 """
@@ -19,6 +20,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +37,7 @@ log = logging.getLogger("sgm.viz")
 BASE_HEIGHT = 0.76  # m above the floor
 FORCE_SCALE = 0.03  # m of arrow per newton
 BLUE = (30, 110, 255)
+VISER_HOST = "127.0.0.1"  # never another interface: the console's /view/ proxy is the door
 
 
 def to_world(p: Sequence[float | None]) -> Vec3:
@@ -89,12 +92,30 @@ def frame_geometry(s: Sample) -> dict[str, Any]:
     }
 
 
+def _uuid(handle: Any) -> str:
+    """A GUI element's id on the wire (viser 1.1 keeps it in the handle's ``_impl``)."""
+    return str(handle._impl.uuid)
+
+
+def _no_share_tunnel(server: viser.ViserServer) -> None:
+    """No share URL, whoever asks: viser's handler for a client's ``ShareUrlRequest`` calls
+    ``server.request_share_url``, which would open a public tunnel to the lab's scene through
+    viser's relay. Both it and the panel's share button are switched off here."""
+
+    def refuse(*_: Any, **__: Any) -> None:
+        log.warning("3D view: a share URL was requested and refused (the tunnel is off)")
+
+    server.request_share_url = refuse  # type: ignore[method-assign]
+    server.disconnect_share_url = refuse  # type: ignore[method-assign]
+    server.gui.configure_theme(show_share_button=False)
+
+
 class SceneView:
     """Owns the viser server and the update task."""
 
-    def __init__(self, runtime: Runtime, *, host: str, port: int, hz: float = 60.0) -> None:
+    def __init__(self, runtime: Runtime, *, port: int, hz: float = 60.0) -> None:
         self.runtime = runtime
-        self.host, self.port, self.period = host, port, 1.0 / hz
+        self.host, self.port, self.period = VISER_HOST, port, 1.0 / hz
         self.server: viser.ViserServer | None = None
         self._task: asyncio.Task[None] | None = None
         self._tick = -1
@@ -102,6 +123,8 @@ class SceneView:
         self.frames = 0
         self._h: dict[str, Any] = {}
         self.replay: Replay | None = None
+        self._viewer_controls: set[str] = set()
+        self._shared_controls: set[str] = set()
 
     def start(self) -> None:
         asked = self.port
@@ -109,6 +132,7 @@ class SceneView:
         self.port = self.server.get_port()  # viser takes the next free port when one is busy
         if asked and self.port != asked:
             log.warning("3D view: port %d is busy, viser serves on %d instead", asked, self.port)
+        _no_share_tunnel(self.server)
         self.server.scene.set_up_direction("+z")
         self._build_static()
         self._build_gui()
@@ -139,6 +163,23 @@ class SceneView:
             except Exception:
                 log.exception("3D view update failed; retrying in a second")
                 await asyncio.sleep(1.0)
+
+    @property
+    def client_dir(self) -> Path:
+        """viser's built browser client (one ``index.html``), the files its own port serves."""
+        return Path(viser.__file__).resolve().parent / "client" / "build"
+
+    def viewer_controls(self) -> frozenset[str]:
+        """The GUI elements any viewer may press: each acts on that viewer's own camera only.
+
+        Every other control (the replay's slider and button) changes what everybody sees, so
+        the console's proxy passes it on only for the experimenter's token.
+        """
+        return frozenset(self._viewer_controls)
+
+    def shared_controls(self) -> frozenset[str]:
+        """The GUI elements that change shared state (the replay's): experimenter only."""
+        return frozenset(self._shared_controls)
 
     # -- scene ----------------------------------------------------------------------------
     def _build_static(self) -> None:
@@ -240,12 +281,14 @@ class SceneView:
                             client.camera.look_at = preset.look_at
 
                 button.on_click(on_click)
+                self._viewer_controls.add(_uuid(button))
         self._h["readout"] = gui.add_markdown("…")
         with gui.add_folder("Replay", visible=False) as folder:
             self._h["replay_folder"] = folder
             slider = gui.add_slider("time [s]", min=0.0, max=1.0, step=0.01, initial_value=0.0)
             live = gui.add_button("Back to live")
         self._h["replay_slider"] = slider
+        self._shared_controls.update((_uuid(slider), _uuid(live)))
 
         def on_seek(_: Any) -> None:
             if self.replay is not None:

@@ -9,6 +9,8 @@ from typing import Any
 
 import pytest
 
+from app.api.view import view_path
+
 pytestmark = pytest.mark.browser
 
 
@@ -61,7 +63,10 @@ def test_drive_switch_and_look(
     # readouts are live
     page.wait_for_function("document.getElementById('rtt').textContent !== '—'")
     assert page.locator("#phase").inner_text() in ("grasping", "placing")
-    assert page.locator("#viser").get_attribute("src").endswith(f":{server.settings.viser_port}/")
+    # the view on the console's own port, behind the token (viser is on loopback only), from
+    # the other name of the loopback
+    src = f"http://localhost:{server.settings.port}{view_path(server.experimenter_token)}"
+    assert page.locator("#viser").get_attribute("src") == src
     page.wait_for_timeout(1500)  # let the embedded 3D view draw before the screenshot
     page.screenshot(path=str(tmp_path / "console.png"))
     page.keyboard.press("?")

@@ -49,7 +49,7 @@ def test_live_and_replay_draw_the_same_sample() -> None:
 async def test_viser_serves_and_updates(free_port) -> None:
     rt = Runtime(settings=Settings(experimenter_token="e", operator_token="o"))
     port = free_port()
-    view = SceneView(rt, host="127.0.0.1", port=port, hz=60)
+    view = SceneView(rt, port=port, hz=60)
     view.start()
     try:
         r = httpx.get(f"http://127.0.0.1:{port}/", timeout=5)

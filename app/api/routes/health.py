@@ -35,6 +35,9 @@ def health(runtime: RuntimeDep, request: Request) -> dict[str, object]:
         "estop": runtime.estop.to_dict(),
         "observers": max(0, len(runtime.hub.subscribers) - int(runtime.operator_connected)),
         "sink_errors": runtime.sink_errors,
-        "viser_port": viser_port_of(request.app),  # as bound: 8081 when 8080 was busy
+        # viser's port as bound (8081 when 8080 was busy), on loopback only; browsers open the
+        # view on this port under /view/<key>/ (GET /api/view with a token gives the page)
+        "viser_port": viser_port_of(request.app),
+        "view": None if viser_port_of(request.app) is None else "/view/",
         "robot": runtime.world.status(),
     }
