@@ -97,6 +97,13 @@ class Settings(BaseSettings):
     questionnaire_dir: str | None = Field(
         default=None, description="extra questionnaire files (JSON) besides the built-in ones"
     )
+    work_processes: int = Field(
+        default=1,
+        ge=0,
+        le=8,
+        description="worker processes for exports, CSV/MCAP, replays, plots and scans (off the "
+        "control loop's GIL; lowest CPU priority); 0: the server's own threads",
+    )
     require_consent: bool = Field(
         default=True,
         description="no trial of a session before its participant's consent is recorded",

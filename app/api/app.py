@@ -20,8 +20,8 @@ from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 from fastapi.staticfiles import StaticFiles
 
+from app.api import offload, ws
 from app.api import view as view_proxy
-from app.api import ws
 from app.api.auth import with_tokens
 from app.api.errors import study_error, validation_error
 from app.api.guard import JsonGuard
@@ -29,6 +29,7 @@ from app.api.routes import ROUTERS
 from app.config import Settings
 from app.live.runtime import Runtime
 from app.live.timing import use_nice
+from app.study.builds import Database
 from app.study.db import DataLock, lock_data
 from app.study.errors import StudyError
 from app.study.service import open_study
@@ -145,6 +146,7 @@ def create_app(
             view = SceneView(rt, port=settings.viser_port, hz=settings.viz_hz)  # on loopback
             view.start()
         await anyio.to_thread.run_sync(_warm)  # the worker threads that serve sync routes
+        app.state.offload.start()  # exports, replays, plots, scans: processes made on first use
         app.state.scene_view = view
         await _warm_routes(app)
         # the start-up heap (viser, FastAPI, numpy...) is long-lived: a full collection of it
@@ -158,6 +160,7 @@ def create_app(
             if view is not None:
                 await view.stop()
             await rt.stop()
+            await anyio.to_thread.run_sync(app.state.offload.shutdown)
             rt.world.close()
             gc.unfreeze()
             sys.setswitchinterval(switch)
@@ -173,6 +176,9 @@ def create_app(
     app.state.settings = settings
     app.state.runtime = rt
     app.state.study = study  # study storage, recorder and trial lifecycle
+    extra = (settings.questionnaire_dir,) if settings.questionnaire_dir else ()
+    db = Database(settings.database_url, extra)
+    offload.install(app, db, study, processes=settings.work_processes)  # app.state.offload
     app.add_exception_handler(StudyError, study_error)  # its kinds -> 404, 409, 422
     app.add_exception_handler(RequestValidationError, validation_error)  # never a 500
     app.add_middleware(JsonGuard)  # NaN, 2**70, lone surrogates: 422

@@ -1,8 +1,9 @@
 """Upload limits, checked before anything is decoded: bytes, files, and the pixel count an image
 header declares (a 62 kB PNG can declare 8000x8000, 3.9 GB once decoded).
 
-Documented in docs/studies-api.md ("Workspace scan"); past a limit the answer is 413 (too many
-bytes or files) or 422 (an image that declares too many pixels, or that is no PNG or JPEG).
+Documented in docs/studies-api.md ("Endpoints"); past a limit the answer is 413 (too many
+bytes or files) or 422 (an image that declares too many pixels, or that is no PNG or JPEG),
+each naming the limit.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import struct
 MAX_CAMERAS = 8
 MAX_IMAGE_BYTES = 16 << 20  # one colour or depth image
 MAX_CAMERA_FILE_BYTES = 64 << 10  # one camera file (JSON intrinsics and pose)
+MAX_FILES = 3 * MAX_CAMERAS  # a camera file, an image and a depth image per camera
+# the whole multipart body (FastAPI's max_body_size on the route: 413 past it)
 MAX_UPLOAD_BYTES = MAX_CAMERAS * (2 * MAX_IMAGE_BYTES + MAX_CAMERA_FILE_BYTES) + (1 << 20)
 MAX_PIXELS = 4096 * 4096  # 16.8 MP per image; a 4K camera frame is 8.3 MP
 

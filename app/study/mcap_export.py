@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import json
 from collections.abc import Iterable
+from typing import IO
 
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
@@ -29,7 +30,20 @@ def write_mcap(
 ) -> bytes:
     """The MCAP bytes of one trial's samples."""
     buf = io.BytesIO()
-    w = Writer(buf, compression=CompressionType.ZSTD)
+    write_mcap_to(buf, samples, start_ns=start_ns, metadata=metadata)
+    return buf.getvalue()
+
+
+def write_mcap_to(
+    out: IO[bytes],
+    samples: Iterable[Sample],
+    *,
+    start_ns: int = 0,
+    metadata: dict[str, str] | None = None,
+) -> None:
+    """One trial's samples as MCAP written to ``out`` (a file: a long trial never sits whole
+    in memory)."""
+    w = Writer(out, compression=CompressionType.ZSTD)
     w.start(profile="", library="sgm-console")
     schema = json.dumps(SCHEMA.json_schema(SCHEMA_NAME)).encode()
     schema_id = w.register_schema(name=SCHEMA_NAME, encoding="jsonschema", data=schema)
@@ -41,7 +55,6 @@ def write_mcap(
         data = json.dumps(SCHEMA.to_json(s)).encode()
         w.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=seq)
     w.finish()
-    return buf.getvalue()
 
 
 def read_mcap(data: bytes) -> list[Sample]:

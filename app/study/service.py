@@ -190,14 +190,21 @@ class StudyService:
         questionnaire_dirs: Sequence[str | Path] = (),
         data_lock: DataLock | None = None,
         require_consent: bool = True,
+        read_only: bool = False,
     ) -> None:
+        """``read_only``: a reader for another process (an export worker, app.study.builds)
+        beside the server that owns the database: no recovery, no recorder, no runtime."""
         self.factory = factory
+        self.read_only = read_only
         self.require_consent = require_consent  # no trial before the participant's consent
         self.data_lock = data_lock  # held until close: recovery is this server's alone
         self.runtime = runtime
         self.recorder = recorder or Recorder(factory)
         self.instruments: dict[str, Instrument] = load_all(questionnaire_dirs)
         self._lock = threading.RLock()
+        if read_only:
+            self.recovered: list[int] = []
+            return
         self.recovered = recover_interrupted(factory)
         if self.recovered:
             log.warning(
@@ -209,11 +216,16 @@ class StudyService:
 
     @property
     def running_trial_id(self) -> int | None:
-        """The trial being recorded now, if any."""
+        """The trial being recorded now, if any (a reader: the one the database says runs)."""
+        if self.read_only:
+            with self.factory() as s:
+                return s.scalar(select(Trial.id).where(Trial.status == "running").limit(1))
         return self.recorder.trial_id
 
     def close(self) -> None:
         """On shutdown: a running trial ends as ``interrupted``; everything queued is written."""
+        if self.read_only:
+            return
         running = self.recorder.trial_id
         if running is not None:
             self._finish(running, "interrupted")

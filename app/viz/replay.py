@@ -7,8 +7,10 @@ operator) and the scene returns to live when the replay ends.
 from __future__ import annotations
 
 import bisect
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from app.study.packed import sample_times
 from app.study.samples import Sample
 
 
@@ -17,14 +19,14 @@ class Replay:
     """A recorded trial and the sample on show."""
 
     trial_id: int
-    samples: list[Sample]
+    samples: Sequence[Sample]  # a PackedSamples when loaded by the console (decoded one by one)
     index: int = 0
     _times: list[float] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         if not self.samples:
             raise ValueError(f"trial {self.trial_id} has no recorded samples to replay")
-        self._times = [s.t for s in self.samples]
+        self._times = sample_times(self.samples)
 
     @property
     def duration(self) -> float:

@@ -9,7 +9,9 @@ from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.api.deps import ExperimenterDep, IdPath, StudyDep
+from app.api.offload import OffloadDep
 from app.core.fields import Real
+from app.study import builds
 from app.viz.replay import Replay
 
 if TYPE_CHECKING:  # viser is imported only when the 3D view runs
@@ -46,13 +48,16 @@ def _status(view: SceneView) -> dict[str, Any]:
 
 @router.post("/trials/{trial_id}/replay")
 async def start_replay(
-    trial_id: IdPath, request: Request, study: StudyDep, _: ExperimenterDep
+    trial_id: IdPath, request: Request, study: StudyDep, work: OffloadDep, _: ExperimenterDep
 ) -> dict[str, Any]:
-    """Show this trial's recording in the 3D view, from its start."""
+    """Show this trial's recording in the 3D view, from its start (loaded in a worker
+    process, packed: see app.study.packed)."""
     view = _view(request)
-    rec = await run_in_threadpool(study.trial_samples, trial_id)
+    if study.running_trial_id == trial_id:
+        await run_in_threadpool(study.recorder.flush)
+    samples = await work.run(builds.replay_samples, work.db, trial_id)
     try:
-        replay = Replay(trial_id, rec.samples)
+        replay = Replay(trial_id, samples)
     except ValueError as exc:
         raise HTTPException(409, str(exc)) from None
     view.start_replay(replay)

@@ -3,16 +3,13 @@ the whole study's export."""
 
 from __future__ import annotations
 
-import tempfile
-from collections.abc import Iterator
-from typing import IO
-
 from fastapi import APIRouter, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from app.api.deps import ExperimenterDep, IdPath, OperatorDep, StudyDep
-from app.study.figures import render_figure
+from app.api.offload import Offload, OffloadDep, stream
+from app.study import builds
 from app.study.schemas import EventOut, ResponseOut, SessionIn, SessionOut
 from app.study.service import StudyService
 
@@ -46,13 +43,13 @@ def list_responses(session_id: IdPath, study: StudyDep, _: ExperimenterDep) -> l
     "/sessions/{session_id}/export",
     responses={200: {"content": {"application/zip": {}}, "description": "the session as a zip"}},
 )
-async def export_session(session_id: IdPath, study: StudyDep, _: ExperimenterDep) -> Response:
-    data = await run_in_threadpool(study.export_session, session_id)
-    return Response(
-        data,
-        media_type="application/zip",
-        headers={"Content-Disposition": f'attachment; filename="session_{session_id}.zip"'},
-    )
+async def export_session(
+    session_id: IdPath, study: StudyDep, work: OffloadDep, _: ExperimenterDep
+) -> StreamingResponse:
+    """Built in a worker process into a temporary file, then streamed (app.api.offload)."""
+    await _flushed(study)
+    f = await work.to_file(builds.session_zip, session_id, suffix=".zip")
+    return stream(f, media_type="application/zip", filename=f"session_{session_id}.zip")
 
 
 @router.get("/sessions/{session_id}/events")
@@ -61,58 +58,39 @@ def list_events(session_id: IdPath, study: StudyDep, _: ExperimenterDep) -> list
     return study.session_events(session_id)
 
 
-SPOOL = 32 * 1024 * 1024  # a study zip past this goes to a temporary file, not memory
-CHUNK = 1024 * 1024
-
-
-def _chunks(f: IO[bytes]) -> Iterator[bytes]:
-    """The finished zip in chunks; the temporary file goes when the last one is sent."""
-    try:
-        f.seek(0)
-        while block := f.read(CHUNK):
-            yield block
-    finally:
-        f.close()
+async def _flushed(study: StudyService) -> None:
+    """A running trial's queued samples written first, so a worker reads them too."""
+    if study.running_trial_id is not None:
+        await run_in_threadpool(study.recorder.flush)
 
 
 @router.get(
     "/study/export",
     responses={200: {"content": {"application/zip": {}}, "description": "every session"}},
 )
-async def export_study(study: StudyDep, _: ExperimenterDep) -> StreamingResponse:
-    """Built in the thread pool into a temporary file (never on the event loop, never whole
-    in memory past 32 MiB), then streamed from it in 1 MiB chunks."""
-    f = tempfile.SpooledTemporaryFile(max_size=SPOOL)  # noqa: SIM115 (_chunks closes it)
-    try:
-        await run_in_threadpool(study.export_study, f)
-    except BaseException:
-        f.close()
-        raise
-    size = f.tell()
-    return StreamingResponse(
-        _chunks(f),
-        media_type="application/zip",
-        headers={
-            "Content-Disposition": 'attachment; filename="study.zip"',
-            "Content-Length": str(size),
-        },
-    )
+async def export_study(study: StudyDep, work: OffloadDep, _: ExperimenterDep) -> StreamingResponse:
+    """Built in a worker process into a temporary file (one session in memory at a time),
+    then streamed from it in 1 MiB chunks."""
+    await _flushed(study)
+    f = await work.to_file(builds.study_zip, suffix=".zip")
+    return stream(f, media_type="application/zip", filename="study.zip")
 
 
-async def png(study: StudyService, kind: str, session_id: int | None) -> Response:
-    data = await run_in_threadpool(render_figure, study, kind, session_id)
+async def png(work: Offload, kind: str, session_id: int | None) -> Response:
+    """Drawn in a worker process (matplotlib holds the interpreter while it draws)."""
+    data = await work.run(builds.figure, work.db, kind, session_id)
     return Response(data, media_type="image/png", headers={"Cache-Control": "no-store"})
 
 
 @router.get("/sessions/{session_id}/plots/{kind}.png", responses={200: PNG})
 async def session_plot(
-    session_id: IdPath, kind: str, study: StudyDep, _: ExperimenterDep
+    session_id: IdPath, kind: str, work: OffloadDep, _: ExperimenterDep
 ) -> Response:
     """placement-error, execution-time, error-vs-time, assistance or ratings, for one session."""
-    return await png(study, kind, session_id)
+    return await png(work, kind, session_id)
 
 
 @router.get("/study/plots/{kind}.png", responses={200: PNG})
-async def study_plot(kind: str, study: StudyDep, _: ExperimenterDep) -> Response:
+async def study_plot(kind: str, work: OffloadDep, _: ExperimenterDep) -> Response:
     """The same figures over every session of the study (aborted trials left out)."""
-    return await png(study, kind, None)
+    return await png(work, kind, None)

@@ -1,14 +1,20 @@
-"""Trials: start (reset + record), stop, abort, discard; status, metrics and recordings."""
+"""Trials: start (reset + record), stop, abort, discard; status, metrics and recordings.
+
+The recordings (CSV, MCAP) are built in a worker process into a temporary file and streamed
+from it (app.api.offload): a 10-minute trial never holds the control loop or the event loop.
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
 
 from app.api.deps import ExperimenterDep, IdPath, OperatorDep, StudyDep
-from app.study.mcap_export import write_mcap
-from app.study.samples import to_csv
+from app.api.offload import OffloadDep, stream
+from app.study import builds
 from app.study.schemas import EventOut, TrialOut
+from app.study.service import StudyService
 
 router = APIRouter(prefix="/api/trials", tags=["study"])
 
@@ -49,29 +55,28 @@ def events(trial_id: IdPath, study: StudyDep, _: ExperimenterDep) -> list[EventO
     return study.trial_events(trial_id)
 
 
+async def flushed(study: StudyService, trial_id: int) -> None:
+    """The running trial's queued samples written first, so a worker reads them too."""
+    if study.running_trial_id == trial_id:
+        await run_in_threadpool(study.recorder.flush)
+
+
 @router.get("/{trial_id}/samples.csv", responses={200: {"content": {"text/csv": {}}}})
-async def samples_csv(trial_id: IdPath, study: StudyDep, _: ExperimenterDep) -> Response:
-    rec = await run_in_threadpool(study.trial_samples, trial_id)
-    return Response(
-        to_csv(rec.samples, rec.n_items),
-        media_type="text/csv",
-        headers={"Content-Disposition": f'inline; filename="trial_{trial_id}.csv"'},
-    )
+async def samples_csv(
+    trial_id: IdPath, study: StudyDep, work: OffloadDep, _: ExperimenterDep
+) -> StreamingResponse:
+    await flushed(study, trial_id)
+    f = await work.to_file(builds.trial_csv, trial_id, suffix=".csv")
+    return stream(f, media_type="text/csv", filename=f"trial_{trial_id}.csv", disposition="inline")
 
 
 @router.get(
     "/{trial_id}/recording.mcap",
     responses={200: {"content": {"application/octet-stream": {}}, "description": "for Foxglove"}},
 )
-async def recording_mcap(trial_id: IdPath, study: StudyDep, _: ExperimenterDep) -> Response:
-    rec = await run_in_threadpool(study.trial_samples, trial_id)
-    start_ns = int(rec.started_at.timestamp() * 1e9) if rec.started_at else 0
-    meta = {"trial_id": str(trial_id), "paradigm": rec.paradigm, "status": rec.status}
-    data = await run_in_threadpool(
-        lambda: write_mcap(rec.samples, start_ns=start_ns, metadata=meta)
-    )
-    return Response(
-        data,
-        media_type="application/octet-stream",
-        headers={"Content-Disposition": f'attachment; filename="trial_{trial_id}.mcap"'},
-    )
+async def recording_mcap(
+    trial_id: IdPath, study: StudyDep, work: OffloadDep, _: ExperimenterDep
+) -> StreamingResponse:
+    await flushed(study, trial_id)
+    f = await work.to_file(builds.trial_mcap, trial_id, suffix=".mcap")
+    return stream(f, media_type="application/octet-stream", filename=f"trial_{trial_id}.mcap")

@@ -8,13 +8,18 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, File, HTTPException, Query, Request, Response, UploadFile
+from fastapi import APIRouter, HTTPException, Query, Request, Response
+from starlette.datastructures import FormData, UploadFile
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep
+from app.api.offload import OffloadDep
 from app.api.uploads import (
     MAX_CAMERA_FILE_BYTES,
     MAX_CAMERAS,
+    MAX_FILES,
     MAX_IMAGE_BYTES,
+    MAX_UPLOAD_BYTES,
     UploadRejected,
     check_image,
 )
@@ -22,14 +27,8 @@ from app.core.fields import SEED_MAX
 from app.live.runtime import Runtime
 from app.study.service import StudyService
 from app.vision.errors import VisionError
-from app.vision.scan import (
-    CameraInput,
-    ScanResult,
-    annotate,
-    apply_to_scene,
-    locate,
-    scan_simulated,
-)
+from app.vision.scan import apply_to_scene
+from app.vision.scan_jobs import ScanDone, scan_rig, scan_uploads
 
 router = APIRouter(prefix="/api/workspace", tags=["workspace"])
 
@@ -40,21 +39,17 @@ def _refuse_during_trial(study: StudyService) -> None:
         raise HTTPException(409, f"trial {running} is running; stop or abort it before scanning")
 
 
-def _apply(
-    request: Request, runtime: Runtime, result: ScanResult, images: list[bytes]
-) -> dict[str, Any]:
+def _apply(request: Request, runtime: Runtime, done: ScanDone) -> dict[str, Any]:
     try:
-        scene = apply_to_scene(runtime.scene, result)
+        scene = apply_to_scene(runtime.scene, done.result)
     except ValueError as exc:  # a located object outside the workspace
         raise HTTPException(422, f"the scan put an object outside the workspace: {exc}") from None
     runtime.reset(paradigm=runtime.paradigm, scene=scene)
-    request.app.state.scan_images = [
-        annotate(img, result, camera=i) for i, img in enumerate(images)
-    ]
+    request.app.state.scan_images = done.images
     return {
-        **result.to_json(),
+        **done.result.to_json(),
         "scene": scene.model_dump(),
-        "images": [f"/api/workspace/scan/images/{i}.png" for i in range(len(images))],
+        "images": [f"/api/workspace/scan/images/{i}.png" for i in range(len(done.images))],
     }
 
 
@@ -66,65 +61,101 @@ async def _read(f: UploadFile, limit: int, name: str) -> bytes:
     return data
 
 
-@router.post("/scan")
+def _files(form: FormData, key: str) -> list[UploadFile]:
+    values = form.getlist(key)
+    for i, v in enumerate(values):
+        if not isinstance(v, UploadFile):
+            raise UploadRejected(f"{key}[{i}]: send a file, not a text field", status=422)
+    return [v for v in values if isinstance(v, UploadFile)]
+
+
+SCAN_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "required": ["cameras", "images"],
+                    "properties": {
+                        k: {"type": "array", "items": {"type": "string", "format": "binary"}}
+                        for k in ("cameras", "images", "depths")
+                    },
+                }
+            }
+        },
+    }
+}
+
+
+@router.post("/scan", max_body_size=MAX_UPLOAD_BYTES, openapi_extra=SCAN_BODY)
 async def scan(
     request: Request,
     runtime: RuntimeDep,
     study: StudyDep,
+    work: OffloadDep,
     _: ExperimenterDep,
-    cameras: Annotated[list[UploadFile], File(description="one camera file (JSON) per camera")],
-    images: Annotated[list[UploadFile], File(description="the colour image of each camera")],
-    depths: Annotated[list[UploadFile] | None, File(description="aligned depth PNGs")] = None,
 ) -> dict[str, Any]:
-    """Locate the objects in real images and move the scene's items and targets there."""
+    """Locate the objects in real images and move the scene's items and targets there.
+
+    Multipart ``cameras`` (one camera file, JSON, per camera), ``images`` (the colour image of
+    each) and optional ``depths`` (aligned depth PNGs). The limits (app.api.uploads) are
+    checked before anything is decoded; the decoding and locating run in a worker process.
+    """
     _refuse_during_trial(study)
-    if len(cameras) != len(images) or (depths and len(depths) != len(cameras)):
-        raise HTTPException(422, "send one image (and, if any, one depth) per camera file")
-    if len(cameras) > MAX_CAMERAS:
-        raise HTTPException(413, f"{len(cameras)} cameras; the limit is {MAX_CAMERAS}")
     try:
-        cams = [
-            await _read(f, MAX_CAMERA_FILE_BYTES, f"cameras[{i}]") for i, f in enumerate(cameras)
-        ]
-        raw = [await _read(f, MAX_IMAGE_BYTES, f"images[{i}]") for i, f in enumerate(images)]
-        deps = [await _read(f, MAX_IMAGE_BYTES, f"depths[{i}]") for i, f in enumerate(depths or [])]
+        async with request.form(
+            max_files=MAX_FILES, max_fields=MAX_FILES, max_part_size=MAX_CAMERA_FILE_BYTES
+        ) as form:
+            cameras, images = _files(form, "cameras"), _files(form, "images")
+            depths = _files(form, "depths")
+            if not cameras or not images:
+                raise HTTPException(422, "send cameras and images: one of each per camera")
+            if len(cameras) != len(images) or (depths and len(depths) != len(cameras)):
+                raise HTTPException(422, "send one image (and, if any, one depth) per camera file")
+            if len(cameras) > MAX_CAMERAS:
+                raise HTTPException(413, f"{len(cameras)} cameras; the limit is {MAX_CAMERAS}")
+            cams = [
+                await _read(f, MAX_CAMERA_FILE_BYTES, f"cameras[{i}]")
+                for i, f in enumerate(cameras)
+            ]
+            raw = [await _read(f, MAX_IMAGE_BYTES, f"images[{i}]") for i, f in enumerate(images)]
+            deps = [await _read(f, MAX_IMAGE_BYTES, f"depths[{i}]") for i, f in enumerate(depths)]
+            names = [f.filename or f"camera {i + 1}" for i, f in enumerate(images)]
         for i, data in enumerate(raw):
             check_image(data, name=f"images[{i}]")
         for i, data in enumerate(deps):
             check_image(data, name=f"depths[{i}]")
     except UploadRejected as exc:
         raise HTTPException(exc.status, str(exc)) from None
+    except StarletteHTTPException as exc:  # Starlette's 400 for a multipart limit
+        if exc.status_code == 400 and str(exc.detail).startswith("Too many"):
+            raise HTTPException(413, f"{exc.detail} (cameras, images and depths)") from None
+        raise
     try:
-        inputs = [
-            CameraInput.from_bytes(
-                cams[i],
-                raw[i],
-                deps[i] if deps else None,
-                name=images[i].filename or f"camera {i + 1}",
-            )
-            for i in range(len(cams))
-        ]
-        result = locate(inputs)
+        done = await work.run(scan_uploads, cams, raw, deps or None, names)
     except VisionError as exc:
         raise HTTPException(422, str(exc)) from None
-    return _apply(request, runtime, result, raw)
+    return _apply(request, runtime, done)
 
 
 @router.post("/scan/simulated")
-def scan_sim(
+async def scan_sim(
     request: Request,
     runtime: RuntimeDep,
     study: StudyDep,
+    work: OffloadDep,
     _: ExperimenterDep,
     seed: Annotated[int, Query(ge=0, le=SEED_MAX)] = 0,
 ) -> dict[str, Any]:
-    """Render the simulator's four cameras of the current scene and scan them."""
+    """Render the simulator's four cameras of the current scene and scan them (in a worker
+    process: rendering and locating hold the interpreter for about a second)."""
     _refuse_during_trial(study)
     try:
-        result, views = scan_simulated(runtime.scene, seed=seed)
+        done = await work.run(scan_rig, runtime.scene, seed)
     except VisionError as exc:
         raise HTTPException(422, str(exc)) from None
-    return _apply(request, runtime, result, [v.image_png() for v in views])
+    return _apply(request, runtime, done)
 
 
 @router.get("/scan/images/{index}.png")

@@ -1,0 +1,140 @@
+"""Heavy requests in worker processes, and their files streamed back.
+
+CSV, MCAP and export builds, replay loads, plots and scans build or decode millions of Python
+objects. In the server's process, even in a thread, that holds the GIL the control thread and
+the event loop need (an issue measured 5.8 s without state frames for one CSV), and the
+garbage collector scans it all again and again. So they run in a ``spawn`` process pool made
+in the app's lifespan (``Settings.work_processes`` workers, at the lowest CPU priority, see
+:mod:`app.api.worker_priority`), on functions of :mod:`app.study.builds` and
+:mod:`app.vision.scan_jobs` that take only ids and paths and open the database read-only
+themselves. A build writes a temporary file; the route streams it in 1 MiB chunks (read in a
+thread) and the file, unlinked as soon as it is open, goes with the last one.
+
+Without a pool (``work_processes`` 0, an in-memory SQLite no other process can open, or an app
+whose lifespan has not run, as in a plain TestClient) the same functions run in the thread
+pool on the server's own study service, as before.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import logging
+import multiprocessing
+import os
+import tempfile
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import IO, Annotated, ParamSpec, TypeVar
+
+from fastapi import Depends, FastAPI, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
+
+from app.api.worker_priority import lower_priority
+from app.study import builds
+from app.study.builds import Database
+from app.study.service import StudyService
+
+log = logging.getLogger("sgm.offload")
+
+P = ParamSpec("P")
+R = TypeVar("R")
+CHUNK = 1024 * 1024
+
+
+class Offload:
+    """The worker pool of one app (``app.state.offload``)."""
+
+    def __init__(self, db: Database, study: StudyService, *, processes: int) -> None:
+        self.db = db
+        self.processes = processes if db.shareable else 0
+        self._pool: ProcessPoolExecutor | None = None
+        builds.serve_locally(db, study)  # the thread fallback reads through the server's
+
+    @property
+    def in_processes(self) -> bool:
+        """Whether jobs run in worker processes now (not in the server's threads)."""
+        return self._pool is not None
+
+    def start(self) -> None:
+        """Make the pool; its workers start on first use (spawned, so they share nothing)."""
+        if self.processes and self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.processes,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=lower_priority,
+            )
+
+    def shutdown(self) -> None:
+        """Stop the workers (a job still running is waited for; queued ones are dropped)."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    async def run(self, fn: Callable[P, R], *args: P.args, **kwargs: P.kwargs) -> R:
+        """``fn(*args, **kwargs)`` in a worker process (or the thread pool, see the module)."""
+        pool = self._pool
+        if pool is None:
+            return await run_in_threadpool(fn, *args, **kwargs)
+        call = functools.partial(fn, *args, **kwargs)
+        try:
+            return await asyncio.get_running_loop().run_in_executor(pool, call)
+        except BrokenProcessPool:  # a worker died (killed, out of memory): a new pool
+            log.error("a build worker died; starting a new pool")
+            if self._pool is pool:
+                self._pool = None
+                pool.shutdown(wait=False, cancel_futures=True)
+                self.start()
+            raise HTTPException(503, "the build worker died; try again") from None
+
+    async def to_file(self, fn: Callable[..., int], *args: object, suffix: str) -> IO[bytes]:
+        """Run ``fn(db, *args, path)`` (which writes ``path``) and return the file, open at
+        its start and already unlinked: it lives as long as the handle."""
+        fd, path = tempfile.mkstemp(prefix="sgm-build-", suffix=suffix)
+        os.close(fd)
+        try:
+            await self.run(fn, self.db, *args, path)
+            f = open(path, "rb")  # noqa: SIM115 (closed by stream())
+        finally:
+            os.unlink(path)
+        return f
+
+
+def get_offload(request: Request) -> Offload:
+    offload: Offload = request.app.state.offload
+    return offload
+
+
+OffloadDep = Annotated[Offload, Depends(get_offload)]
+
+
+def install(app: FastAPI, db: Database, study: StudyService, *, processes: int) -> Offload:
+    """Give ``app`` its :class:`Offload` (started and stopped by the lifespan)."""
+    offload = Offload(db, study, processes=processes)
+    app.state.offload = offload
+    return offload
+
+
+def _chunks(f: IO[bytes]) -> Iterator[bytes]:
+    try:
+        while block := f.read(CHUNK):
+            yield block
+    finally:
+        f.close()
+
+
+def stream(
+    f: IO[bytes], *, media_type: str, filename: str, disposition: str = "attachment"
+) -> StreamingResponse:
+    """Stream a built file in chunks (each read in a thread), with its length."""
+    size = os.fstat(f.fileno()).st_size
+    return StreamingResponse(
+        _chunks(f),
+        media_type=media_type,
+        headers={
+            "Content-Disposition": f'{disposition}; filename="{filename}"',
+            "Content-Length": str(size),
+        },
+    )

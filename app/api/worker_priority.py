@@ -1,0 +1,23 @@
+"""The first thing a build worker process does: step behind the server on the CPUs.
+
+Kept apart (it imports nothing of the app) so that a new worker lowers its priority before it
+imports SQLAlchemy, numpy or OpenCV: a spawned process starts at its parent thread's nice
+value, the server's (-10), and those imports are a second of CPU.
+"""
+
+from __future__ import annotations
+
+import os
+
+WORKER_NICE = 19  # the lowest priority: builds wait for the control loop and the event loop
+
+
+def lower_priority(nice: int = WORKER_NICE) -> None:
+    """This process at ``nice`` and the normal (not real-time) scheduler; lowering is always
+    allowed, so this never fails for want of a privilege."""
+    if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    if hasattr(os, "getpriority"):
+        current = os.getpriority(os.PRIO_PROCESS, 0)
+        if current < nice:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
