@@ -18,7 +18,7 @@ import contextlib
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -97,6 +97,30 @@ def _uuid(handle: Any) -> str:
     return str(handle._impl.uuid)
 
 
+@contextlib.contextmanager
+def _browsers_refused() -> Iterator[None]:
+    """viser's own socket refuses every browser (a request with any ``Origin``).
+
+    On loopback it is still open to the pages of any site in a browser on this machine (a page
+    may open a socket to any address); the console's proxy sends no ``Origin``. viser 1.1 has
+    no option for it, so while the server starts (its constructor returns once it has bound)
+    its call of websockets' ``serve`` gets ``origins=[None]``.
+    """
+    import websockets.asyncio.server as ws_server
+
+    serve = ws_server.serve
+
+    def guarded(*args: Any, **kwargs: Any) -> Any:
+        kwargs.setdefault("origins", [None])
+        return serve(*args, **kwargs)
+
+    ws_server.serve = guarded  # type: ignore[assignment,misc]
+    try:
+        yield
+    finally:
+        ws_server.serve = serve  # type: ignore[misc]
+
+
 def _no_share_tunnel(server: viser.ViserServer) -> None:
     """No share URL, whoever asks: viser's handler for a client's ``ShareUrlRequest`` calls
     ``server.request_share_url``, which would open a public tunnel to the lab's scene through
@@ -128,7 +152,8 @@ class SceneView:
 
     def start(self) -> None:
         asked = self.port
-        self.server = viser.ViserServer(host=self.host, port=asked, verbose=False)
+        with _browsers_refused():
+            self.server = viser.ViserServer(host=self.host, port=asked, verbose=False)
         self.port = self.server.get_port()  # viser takes the next free port when one is busy
         if asked and self.port != asked:
             log.warning("3D view: port %d is busy, viser serves on %d instead", asked, self.port)

@@ -172,8 +172,19 @@ def test_an_operator_watches_the_replay_the_experimenter_moves_it(viewed: LiveSe
 def test_viser_listens_on_loopback_only(viewed: LiveServer) -> None:
     view = viewed.app.state.scene_view
     assert view.host == "127.0.0.1"
-    with socket.create_connection(("127.0.0.1", view.port), timeout=WAIT_S):
-        pass  # the console's proxy reaches it
+    raw = f"ws://127.0.0.1:{view.port}"
+
+    async def raw_socket(origin: str | None) -> int:
+        try:
+            async with websockets.connect(raw, subprotocols=[SUBPROTOCOL], origin=origin):  # type: ignore[arg-type]
+                return 101
+        except websockets.InvalidStatus as err:
+            return err.response.status_code
+
+    assert asyncio.run(raw_socket(None)) == 101  # the console's proxy sends no Origin
+    # a page of any site in a browser on this machine, even viser's own page: refused
+    assert asyncio.run(raw_socket(f"http://127.0.0.1:{view.port}")) == 403
+    assert asyncio.run(raw_socket("http://evil.example")) == 403
     addr = reachable_host("0.0.0.0")  # this machine's address on its default route
     if addr.startswith("127."):
         pytest.skip("this machine has no address beyond loopback")
