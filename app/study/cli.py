@@ -17,21 +17,32 @@ from typing import Any
 from app.study.spec import StudyError, StudySpec, builtin, load_study
 
 
-def _workers(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
-    return n
+def _at_least(low: int) -> Any:
+    """An argparse type: a whole number >= ``low`` (the one-line error says the minimum)."""
+
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if n < low:
+            raise argparse.ArgumentTypeError(f"must be at least {low}, got {n}")
+        return n
+
+    parse.__name__ = f"at_least_{low}"
+    return parse
+
+
+_workers = _at_least(1)
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=None, help="study seed (default: the file's)")
+    p.add_argument(
+        "--seed", type=int, default=None, help="study seed, any integer (default: the file's)"
+    )
     where = p.add_mutually_exclusive_group()
     where.add_argument(
-        "--workers", type=_workers, default=None, help="local processes (default: CPU count)"
+        "--workers", type=_workers, default=None, help="local processes, at least 1 (CPU count)"
     )
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a Dask cluster")
     p.add_argument(
@@ -49,13 +60,17 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     cmds = study.add_subparsers(dest="study_command", required=True, metavar="STUDY")
 
     tune = cmds.add_parser("tune", help="the paper's 2^6 x reps tuning of assist-as-needed")
-    tune.add_argument("--reps", type=_workers, default=None, help="repetitions per cell (3)")
+    tune.add_argument(  # the ANOVA needs an error term: two repetitions at least
+        "--reps", type=_at_least(2), default=None, help="repetitions per cell (3; at least 2)"
+    )
     tune.add_argument("--operator", choices=("expert", "naive"), default=None, help="(naive)")
     _common(tune)
     tune.set_defaults(func=_tune)
 
     compare = cmds.add_parser("compare", help="the paper's six-paradigm comparison")
-    compare.add_argument("--trials", type=_workers, default=None, help="trials per cell (5)")
+    compare.add_argument(
+        "--trials", type=_workers, default=None, help="trials per cell (5; at least 1)"
+    )
     compare.add_argument("--operators", default=None, help="comma-separated (expert,naive)")
     _common(compare)
     compare.set_defaults(func=_compare)
@@ -155,8 +170,9 @@ def _print_sweep(found: dict[str, Any], *, unit: str) -> None:
     from app.study.sweep import verdict
 
     u = f" {unit}" if unit else ""
-    for m, p in found["least_degraded"].items():
-        print(f"  least degraded on {m}: {p}")
+    for op, by_metric in found["least_degraded"].items():
+        for m, p in by_metric.items():
+            print(f"  least degraded on {m} ({op}): {p}")
     for a in found["advantage"]:
         print(f"  {a['paradigm']} vs {found['baseline']} on {a['metric']}: ", end="")
         print(verdict(a, found["levels"], u))

@@ -13,6 +13,7 @@ field; an unknown path lists the valid ones.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
@@ -109,9 +110,11 @@ def split_network(
 
 
 def _check_study_value(path: str, value: Value, default: Value) -> Value:
-    """:func:`_check_value`, and for a channel path its range (delay and jitter >= 0 and at
-    most 10 s, loss in [0, 1))."""
+    """:func:`_check_value`, and the ranges a run needs: ``rate_hz`` and ``max_time_s`` > 0, a
+    channel's delay and jitter >= 0 and at most 10 s, its loss in [0, 1)."""
     value = _check_value(path, value, default)
+    if path in RUN_FIELDS and not (math.isfinite(float(value)) and float(value) > 0):
+        raise ValueError(f"{path}: must be a finite number > 0, got {value}")
     if path in NETWORK_FIELDS:
         try:
             network_spec({path: value})

@@ -14,6 +14,7 @@ dropped: their execution time is the limit, a lower bound on what they would hav
 from __future__ import annotations
 
 import io
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -70,28 +71,30 @@ def analyse(
                 means.append(row)
 
     degradation: list[dict[str, Any]] = []
-    for m in compared:
-        for p in paradigms:
-            at = frame[frame["paradigm"] == p]
-            a0, a1 = _mean(at[at[factor] == lo], m), _mean(at[at[factor] == hi], m)
-            test = PairedTest(
-                m, {"paradigm": p, factor: hi}, {"paradigm": p, factor: lo}, "greater",
-                ("operator", "seed"),
-            )  # fmt: skip
-            test.run(frame)
-            degradation.append(
-                {
-                    "metric": m,
-                    "paradigm": p,
-                    "at_low": _f(a0),
-                    "at_high": _f(a1),
-                    "change": _f(a1 - a0),
-                    "change_pct": _f(100.0 * (a1 - a0) / a0) if a0 else None,
-                    "n": test.n,
-                    "p": _f(test.p),
-                    "significant": bool(test.p < alpha),
-                }
-            )
+    groups = [*_operators(frame), "all"] if len(_operators(frame)) > 1 else ["all"]
+    for m, op, p in itertools.product(compared, groups, paradigms):
+        sub = frame if op == "all" else frame[frame["operator"] == op]
+        at = sub[sub["paradigm"] == p]
+        a0, a1 = _mean(at[at[factor] == lo], m), _mean(at[at[factor] == hi], m)
+        test = PairedTest(
+            m, {"paradigm": p, factor: hi}, {"paradigm": p, factor: lo}, "greater",
+            ("operator", "seed"),
+        )  # fmt: skip
+        test.run(sub)
+        degradation.append(
+            {
+                "metric": m,
+                "operator": op,
+                "paradigm": p,
+                "at_low": _f(a0),
+                "at_high": _f(a1),
+                "change": _f(a1 - a0),
+                "change_pct": _f(100.0 * (a1 - a0) / a0) if a0 else None,
+                "n": test.n,
+                "p": _f(test.p),
+                "significant": bool(test.p < alpha),
+            }
+        )
 
     advantage: list[dict[str, Any]] = []
     for m in compared:
@@ -138,10 +141,16 @@ def analyse(
         }
         for r in failed.to_dict("records")
     ]
-    least: dict[str, str | None] = {}
-    for m in compared:
-        rows = [d for d in degradation if d["metric"] == m and d["change"] is not None]
-        least[m] = min(rows, key=lambda d: d["change"])["paradigm"] if rows else None
+    least: dict[str, dict[str, str | None]] = {}  # operator (or "all") -> metric -> paradigm
+    for op in groups:
+        least[op] = {}
+        for m in compared:
+            rows = [
+                d
+                for d in degradation
+                if d["metric"] == m and d["operator"] == op and d["change"] is not None
+            ]
+            least[op][m] = min(rows, key=lambda d: d["change"])["paradigm"] if rows else None
     return {
         "factor": factor,
         "levels": levels,
@@ -207,21 +216,25 @@ def markdown(sweep: dict[str, Any], *, labels: Mapping[str, str], unit: str) -> 
     u = f" {unit}" if unit else ""
     lines = ["## Findings along " + labels.get(factor, factor), ""]
     lines += [
-        f"Degradation: mean at {lv[-1]:g}{u} minus mean at {lv[0]:g}{u}, both operators pooled "
-        "(p: one-sided paired t-test that it grows, pairs of operator and seed).",
+        f"Degradation: mean at {lv[-1]:g}{u} minus mean at {lv[0]:g}{u}, per operator and "
+        "pooled ('all') (p: one-sided paired t-test that it grows, pairs of operator and seed).",
         "",
-        "| metric | paradigm | at " + f"{lv[0]:g}{u} | at {lv[-1]:g}{u} | change | change % | p |",
-        "|---|---|---|---|---|---|---|",
+        "| metric | operator | paradigm | at "
+        + f"{lv[0]:g}{u} | at {lv[-1]:g}{u} | change | change % | p |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for d in sweep["degradation"]:
         p = "–" if d["p"] is None else ("< 0.001" if d["p"] < 0.001 else f"{d['p']:.3f}")
         lines.append(
-            f"| {labels.get(d['metric'], d['metric'])} | {d['paradigm']} | {_n(d['at_low'])} | "
-            f"{_n(d['at_high'])} | {_n(d['change'])} | {_n(d['change_pct'], 0)} | {p} |"
+            f"| {labels.get(d['metric'], d['metric'])} | {d['operator']} | {d['paradigm']} | "
+            f"{_n(d['at_low'])} | {_n(d['at_high'])} | {_n(d['change'])} | "
+            f"{_n(d['change_pct'], 0)} | {p} |"
         )
     lines.append("")
-    for m, p in sweep["least_degraded"].items():
-        lines.append(f"- Least degraded on {labels.get(m, m)}: **{p}**.")
+    for op, by_metric in sweep["least_degraded"].items():
+        who = "both operators" if op == "all" else f"the {op} operator"
+        for m, p in by_metric.items():
+            lines.append(f"- Least degraded on {labels.get(m, m)}, {who}: **{p}**.")
     lines += [
         "",
         f"Advantage over {base}: at each level, a one-sided paired t-test (uncorrected, "

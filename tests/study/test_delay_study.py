@@ -73,7 +73,7 @@ def test_a_small_delay_study_runs_resumes_plots_and_finds(
     }
     sweep = data["sweep"]
     assert sweep["factor"] == "delay" and sweep["levels"] == [0.0, 200.0]
-    assert set(sweep["least_degraded"]) == {"execution_time_s", "placement_error_mean_mm"}
+    assert set(sweep["least_degraded"]["all"]) == {"execution_time_s", "placement_error_mean_mm"}
     assert {a["paradigm"] for a in sweep["advantage"]} == {"mostly-autonomous"}
     assert all(a["outcome"] in ("none", "kept", "lost") for a in sweep["advantage"])
     # every run that did not finish in the 25 s is listed, and only those
