@@ -20,8 +20,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import pandas as pd
-import statsmodels.formula.api as smf
-from statsmodels.stats.anova import anova_lm
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +65,10 @@ def fit(
         return []
     rhs = " + ".join(names.values())
     formula = f"y ~ ({rhs})**2" if interactions and len(factors) > 1 else f"y ~ {rhs}"
+    # statsmodels takes seconds to import: a server that never fits a model does not pay for it
+    import statsmodels.formula.api as smf
+    from statsmodels.stats.anova import anova_lm
+
     with warnings.catch_warnings():
         # a metric with no variance (e.g. zero assistance everywhere) gives NaN F: that is data
         warnings.simplefilter("ignore")

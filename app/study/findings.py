@@ -17,8 +17,6 @@ from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
-from scipy import stats
-from statsmodels.stats.multitest import multipletests
 
 from app.control.paradigms import SLUGS
 from app.study.anova import Term, cell_means
@@ -26,6 +24,13 @@ from app.study.anova import Term, cell_means
 Finding = dict[str, Any]
 T, L, H, P = "execution_time_s", "trajectory_length_m", "assistance_mean_n", "precision_m"
 ERR = "placement_error_mean_mm"
+
+
+def _holm(ps: Sequence[float]) -> list[float]:
+    """Holm-adjusted p-values; statsmodels is imported here, not by every server start."""
+    from statsmodels.stats.multitest import multipletests
+
+    return [float(p) for p in multipletests(list(ps), method="holm")[1]]
 
 
 def _clean(x: float) -> float | None:
@@ -127,7 +132,7 @@ def tuning(terms: Sequence[Term], frame: pd.DataFrame, *, alpha: float = 0.05) -
     mains = [t for t in terms if t.metric == P and ":" not in t.term]
     inter = [t for t in terms if t.metric == P and ":" in t.term]
     ps = [t.p if math.isfinite(t.p) else 1.0 for t in mains]
-    holm = list(multipletests(ps, method="holm")[1]) if ps else []
+    holm = _holm(ps) if ps else []
     parts = [
         {
             "metric": P,
@@ -167,6 +172,8 @@ class PairedTest:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def run(self, frame: pd.DataFrame) -> None:
+        from scipy import stats  # seconds to import: only a study that tests pays for it
+
         def side(sel: dict[str, str]) -> pd.Series:
             rows = frame
             for k, v in sel.items():
@@ -274,7 +281,7 @@ def comparison(frame: pd.DataFrame, *, alpha: float = 0.05) -> list[Finding]:
         t.run(frame)
     ps = [t.p if math.isfinite(t.p) else 1.0 for t in tests]
     if ps:
-        adjusted = multipletests(ps, method="holm")[1]
+        adjusted = _holm(ps)
         for t, q in zip(tests, adjusted, strict=True):
             t.p_holm = float(q)
     out: list[Finding] = []

@@ -10,22 +10,20 @@ paradigm, questionnaire, item, value). Paradigms are laid out in :data:`SLUGS` o
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
 
 from app.control.paradigms import SLUGS
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 COLUMNS: tuple[str, ...] = (
     "paradigm",
@@ -52,8 +50,28 @@ SHORT = {
     "asme": "ASME",
     "mostly-autonomous": "Mostly\nautonomous",
 }
-_TAB10: Sequence[Any] = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
-COLORS = dict(zip(SLUGS, _TAB10, strict=False))
+
+
+# matplotlib takes seconds to import: it is imported on the first figure, not by every module (the
+# server's routes among them) that imports this one. Figures are drawn on a bare ``Figure`` with
+# no pyplot, so no GUI backend is ever chosen.
+def figure(**options: Any) -> Figure:
+    """A new matplotlib figure (``Figure(**options)``)."""
+    from matplotlib.figure import Figure
+
+    return Figure(**options)
+
+
+def _palette(name: str) -> Sequence[Any]:
+    from matplotlib import colormaps
+
+    return colormaps[name].colors  # type: ignore[attr-defined]
+
+
+@functools.cache
+def colors() -> dict[str, Any]:
+    """One colour per paradigm, the same in every figure."""
+    return dict(zip(SLUGS, _palette("tab10"), strict=False))
 
 
 def _num(v: object) -> float:
@@ -119,7 +137,7 @@ def _label(p: str) -> str:
 def _boxes(ax: Axes, frame: pd.DataFrame, metric: str, ylabel: str) -> None:
     paradigms, operators = _paradigms(frame), _operators(frame)
     width = 0.8 / max(1, len(operators))
-    hatch_colors = plt.get_cmap("Set2").colors  # type: ignore[attr-defined]
+    hatch_colors = _palette("Set2")
     for j, op in enumerate(operators):
         data, pos = [], []
         for i, p in enumerate(paradigms):
@@ -177,7 +195,7 @@ def _error_vs_time(frame: pd.DataFrame, fig: Figure) -> None:
                 ax.scatter(
                     x[ok],
                     y[ok],
-                    color=COLORS.get(p, "gray"),
+                    color=colors().get(p, "gray"),
                     marker=markers[k],
                     alpha=0.8,
                     label=f"{p}, item {k}" if op == operators[0] else None,
@@ -209,7 +227,7 @@ def _assistance(frame: pd.DataFrame, fig: Figure) -> None:
             means.append(float(v.mean()) if len(v) else math.nan)
             sds.append(float(v.std(ddof=1)) if len(v) > 1 else 0.0)
         x = np.arange(len(operators)) + (j - (len(paradigms) - 1) / 2) * width
-        ax.bar(x, means, width * 0.9, yerr=sds, capsize=4, color=COLORS[p], label=p)
+        ax.bar(x, means, width * 0.9, yerr=sds, capsize=4, color=colors()[p], label=p)
     ax.set_xticks(range(len(operators)), operators)
     ax.set_ylabel("average assistance [N]")
     ax.set_title("Average amount of assistance rendered")
@@ -237,7 +255,7 @@ def _ratings(frame: pd.DataFrame, fig: Figure) -> None:
             sd = [float(grouped.std(ddof=1).get(i, 0.0)) for i in items]
             x = np.arange(len(items)) + (j - (len(paradigms) - 1) / 2) * width
             sd = [0.0 if math.isnan(s) else s for s in sd]
-            ax.bar(x, mean, width * 0.9, yerr=sd, capsize=3, color=COLORS.get(p), label=p)
+            ax.bar(x, mean, width * 0.9, yerr=sd, capsize=3, color=colors().get(p), label=p)
         ax.set_xticks(range(len(items)), items, rotation=20, ha="right")
         ax.set_ylabel("rating (mean ± sd)")
         ax.set_title(q)
@@ -270,7 +288,7 @@ def render(kind: str, frame: pd.DataFrame, *, title: str | None = None) -> bytes
     if kind == "ratings":
         n = max(1, frame["questionnaire"].nunique()) if "questionnaire" in frame else 1
         size = (size[0], size[1] * n)
-    fig = Figure(figsize=size, dpi=100, layout="constrained")
+    fig = figure(figsize=size, dpi=100, layout="constrained")
     KINDS[kind](frame, fig)
     if title:
         fig.suptitle(title)
@@ -287,7 +305,7 @@ def main_effects(
     labels: Mapping[str, str],
 ) -> bytes:
     """Main-effect plot of a two-level factorial: metric mean at low and high, per factor."""
-    fig = Figure(figsize=(3.0 * len(factors), 2.4 * len(metrics)), dpi=100, layout="constrained")
+    fig = figure(figsize=(3.0 * len(factors), 2.4 * len(metrics)), dpi=100, layout="constrained")
     axes = fig.subplots(len(metrics), len(factors), squeeze=False, sharey="row")
     for r, m in enumerate(metrics):
         y = pd.to_numeric(frame[m], errors="coerce")
@@ -317,7 +335,7 @@ def interactions(
 ) -> bytes:
     """Interaction plot matrix of one metric: cell a (x axis) by b (one line per level)."""
     k = len(factors)
-    fig = Figure(figsize=(2.2 * k, 2.0 * k), dpi=100, layout="constrained")
+    fig = figure(figsize=(2.2 * k, 2.0 * k), dpi=100, layout="constrained")
     axes = fig.subplots(k, k, squeeze=False, sharey=True)
     y = pd.to_numeric(frame[metric], errors="coerce")
     for i, a in enumerate(factors):

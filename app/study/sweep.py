@@ -20,10 +20,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import pandas as pd
-from matplotlib.figure import Figure
 
 from app.study.findings import PairedTest
-from app.study.plots import COLORS, _operators, _paradigms
+from app.study.plots import _operators, _paradigms, colors
+from app.study.plots import figure as new_figure
 
 T, ERR = "execution_time_s", "placement_error_mean_mm"
 LOWER_IS_BETTER = ("execution_time_s", "placement_error_mean_mm", "trajectory_length_m")
@@ -170,7 +170,7 @@ def figure(frame: pd.DataFrame, *, factor: str, metric: str, labels: Mapping[str
     operators = _operators(frame)
     if len(operators) > 1:
         operators.append("all")
-    fig = Figure(figsize=(4.2 * len(operators), 4.0), dpi=100, layout="constrained")
+    fig = new_figure(figsize=(4.2 * len(operators), 4.0), dpi=100, layout="constrained")
     axes = fig.subplots(1, len(operators), squeeze=False, sharey=True)[0]
     levels = sorted(frame[factor].unique().tolist())
     for ax, op in zip(axes, operators, strict=True):
@@ -183,7 +183,7 @@ def figure(frame: pd.DataFrame, *, factor: str, metric: str, labels: Mapping[str
                 ys.append(float(v.mean()) if len(v) else math.nan)
                 es.append(float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0)
             ax.errorbar(
-                levels, ys, yerr=es, marker="o", ms=4, capsize=3, label=p, color=COLORS.get(p)
+                levels, ys, yerr=es, marker="o", ms=4, capsize=3, label=p, color=colors().get(p)
             )
         ax.set_title("both operators" if op == "all" else f"{op} operator")
         ax.set_xlabel(labels.get(factor, factor))
