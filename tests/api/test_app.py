@@ -53,3 +53,15 @@ def test_while_serving_the_server_threads_run_at_server_nice(
     with TestClient(create_app(off)) as c:
         assert "unchanged" in c.get("/api/health").json()["loop"]["server_priority"]
     assert calls == [-10, 3]
+
+
+def test_starting_the_server_imports_no_plotting_or_statistics_library() -> None:
+    """matplotlib, statsmodels and scipy.stats cost seconds of every start (each test server too);
+    they are imported by the first figure or test a study asks for."""
+    import subprocess
+    import sys
+
+    heavy = ("matplotlib", "statsmodels", "scipy.stats")
+    code = f"import sys, app.api.app; print([m for m in {heavy!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
