@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,16 @@ def _at_least(low: int) -> Any:
 
 
 _workers = _at_least(1)
+_ADDRESS = re.compile(r"^(?:[a-z]+://)?(?:\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):(\d{1,5})$")
+
+
+def _scheduler(text: str) -> str:
+    """A Dask scheduler address, ``tcp://HOST:PORT`` (checked here: dask's own error on a
+    malformed one is a traceback)."""
+    m = _ADDRESS.match(text)
+    if not m or not 1 <= int(m.group(1)) <= 65535:
+        raise argparse.ArgumentTypeError(f"expected tcp://HOST:PORT, got {text!r}")
+    return text
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -44,7 +55,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     where.add_argument(
         "--workers", type=_workers, default=None, help="local processes, at least 1 (CPU count)"
     )
-    where.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a Dask cluster")
+    where.add_argument(
+        "--scheduler", type=_scheduler, metavar="tcp://HOST:PORT", help="run on a Dask cluster"
+    )
     p.add_argument(
         "--out",
         metavar="DIR",

@@ -20,6 +20,8 @@ from app.cli import main
         (["delay", "--reps", "0"], "--reps: must be at least 1, got 0"),
         (["compare", "--workers", "0"], "--workers: must be at least 1, got 0"),
         (["compare", "--operators", "expert,bob"], "operators.1"),
+        (["compare", "--scheduler", "foo"], "--scheduler: expected tcp://HOST:PORT, got 'foo'"),
+        (["compare", "--scheduler", "tcp://h:99999"], "--scheduler: expected tcp://HOST:PORT"),
     ],
 )
 def test_options_below_their_minimum_are_one_line(
