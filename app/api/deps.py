@@ -107,5 +107,17 @@ def refuse_during_trial(study: StudyService, what: str) -> None:
         raise Conflict(f"trial {running} is running; stop or abort it before {what}")
 
 
+def refuse_switch_during_trial(study: StudyService) -> int | None:
+    """409 for a live paradigm switch while a trial runs, unless its session asks for switches
+    (``allow_paradigm_switch``); the running trial it is allowed in (None: no trial runs)."""
+    running = study.running_trial_id or study.recorder.paused_trial
+    if running is not None and not study.switch_allowed:
+        raise Conflict(
+            f"trial {running} is running under its own paradigm; stop or abort it before "
+            "switching, or run a session that asks for live switches (allow_paradigm_switch)"
+        )
+    return running
+
+
 ExperimenterDep = Annotated[Role, Depends(require_experimenter)]
 OperatorDep = Annotated[Role, Depends(require_operator)]

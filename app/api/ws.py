@@ -141,13 +141,13 @@ async def _serve(
                         )
                     study = ws.app.state.study
                     running = study.running_trial_id or study.recorder.paused_trial
-                    if running is not None:
+                    if running is not None and not study.switch_allowed:
                         raise proto.ProtocolError(
                             "trial_running",
-                            f"trial {running} is running under its own paradigm; "
-                            "stop or abort it first",
+                            f"trial {running} is running under its own paradigm; stop or "
+                            "abort it first (a session with allow_paradigm_switch allows it)",
                         )
-                    runtime.set_paradigm(proto.resolve_paradigm(msg))
+                    runtime.set_paradigm(proto.resolve_paradigm(msg), by=f"{role} (socket)")
             except proto.ProtocolError as exc:
                 sub.push_control(proto.error_frame(exc.code, exc.message, seq=exc.seq))
     except WebSocketDisconnect:

@@ -242,11 +242,13 @@ class Runtime:
             self._emit("network", {**self._network_spec.to_dict(), "t": self._state.t})
         self.hub.broadcast_control(reset_frame(scene_version=self.scene_version))
 
-    def set_paradigm(self, p: Paradigm) -> None:
-        """Switch live; the weights ramp (bumpless), the goal and the trial go on."""
+    def set_paradigm(self, p: Paradigm, *, by: str | None = None) -> None:
+        """Switch live; the weights ramp (bumpless), the goal and the trial go on. ``by``
+        (who, through what) goes into the recorded ``paradigm`` event."""
         with self._lock:
             self._state = switch(self._state, p)
-        self._emit("paradigm", {**paradigm_dict(p), "t": self._state.t})
+        who = {} if by is None else {"by": by}
+        self._emit("paradigm", {**paradigm_dict(p), "t": self._state.t, **who})
 
     def raise_estop(self, *, by: str, reason: str | None = None) -> EStop:
         """Latch the emergency stop: the next tick holds and ignores the operator.

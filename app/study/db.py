@@ -96,6 +96,8 @@ class StudySession(Base):
     ordinal: Mapped[int] = mapped_column(Integer, default=0)  # Latin-square row
     # JSON list of instrument ids the session asks; None (sessions from before) = the defaults
     questionnaires: Mapped[str | None] = mapped_column(Text, nullable=True)
+    # the study switches paradigms live inside its trials; None (sessions from before) = no
+    allow_paradigm_switch: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
     created_at: Mapped[datetime] = mapped_column(default=now)
 
     participant: Mapped[Participant] = relationship(back_populates="sessions")

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from app.control.paradigms import SLUGS
 from app.core.fields import Count, Id, Seed
@@ -47,6 +47,12 @@ class SessionIn(BaseModel):
         description="instrument ids the participant answers (default: post-paradigm, nasa-tlx, "
         "nasa-tlx-weights, ranking; consent comes first when the server requires it)",
     )
+    allow_paradigm_switch: StrictBool = Field(
+        default=False,
+        description="the study switches paradigms live inside its trials (PUT /api/paradigm, "
+        "the socket's set_paradigm); each switch is recorded as a paradigm event of the trial. "
+        "Otherwise a switch while a trial runs is refused with 409",
+    )
 
 
 class TrialBrief(BaseModel):
@@ -77,6 +83,7 @@ class SessionOut(BaseModel):
     seed: int | None
     ordinal: int = Field(description="the participant's position in the study (Latin-square row)")
     questionnaires: list[str]
+    allow_paradigm_switch: bool = False
     created_at: datetime
     schedule: list[TrialBrief]
     next_trial_id: int | None

@@ -202,6 +202,8 @@ class StudyService:
         self.recorder = recorder or Recorder(factory)
         self.instruments: dict[str, Instrument] = load_all(questionnaire_dirs)
         self._lock = threading.RLock()
+        # whether the running trial's session switches paradigms live (set as a trial starts)
+        self.switch_allowed = False
         if read_only:
             self.recovered: list[int] = []
             return
@@ -324,6 +326,7 @@ class StudyService:
         order: Order,
         seed: int | None,
         questionnaires: Sequence[str] | None = None,
+        allow_paradigm_switch: bool = False,
     ) -> SessionOut:
         asked = (
             None
@@ -364,6 +367,7 @@ class StudyService:
                 seed=seed,
                 ordinal=ordinal,
                 questionnaires=None if asked is None else json.dumps(asked),
+                allow_paradigm_switch=allow_paradigm_switch,
             )
             s.add(ss)
             s.flush()
@@ -400,6 +404,7 @@ class StudyService:
                 questionnaires=forms.questionnaires_of(
                     ss, self.instruments, require_consent=self.require_consent
                 ),
+                allow_paradigm_switch=bool(ss.allow_paradigm_switch),
                 created_at=ss.created_at,
                 schedule=trials,
                 next_trial_id=next((t.id for t in trials if t.status == "pending"), None),
@@ -441,6 +446,7 @@ class StudyService:
                 t.metrics = None
                 t.scene = scene.model_dump_json()
                 t.n_items = len(scene.items)
+                self.switch_allowed = bool(t.session.allow_paradigm_switch)
             # arm first, then reset: recording starts with the first tick after the reset (t = 0)
             self.recorder.begin(trial_id, from_reset=True)
             self.runtime.reset(paradigm=paradigm, seed=seed)

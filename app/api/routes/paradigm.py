@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep, refuse_during_trial
+from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep, refuse_switch_during_trial
 from app.control.paradigms import GUIDANCE_MODES, PRESETS, ParadigmError, blended, preset
 from app.core.fields import StrictVec3
 from app.live.protocol import paradigm_dict
@@ -41,8 +41,9 @@ def get_paradigm(runtime: RuntimeDep) -> dict[str, object]:
 def put_paradigm(
     body: ParadigmRequest, runtime: RuntimeDep, study: StudyDep, _: ExperimenterDep
 ) -> dict[str, object]:
-    """Switch live, bumpless; 409 while a trial runs (each trial has its own paradigm)."""
-    refuse_during_trial(study, "switching the paradigm")
+    """Switch live, bumpless. While a trial runs only if its session asks for it (409
+    otherwise); the switch is then one of the trial's recorded ``paradigm`` events."""
+    refuse_switch_during_trial(study)
     try:
         if body.paradigm is not None and body.alpha is not None:
             raise ParadigmError("give either paradigm or alpha, not both")
@@ -56,5 +57,5 @@ def put_paradigm(
             raise ParadigmError("give paradigm (a slug) or alpha")
     except ParadigmError as exc:
         raise HTTPException(status_code=400, detail=str(exc)) from None
-    runtime.set_paradigm(par)
+    runtime.set_paradigm(par, by="experimenter (PUT /api/paradigm)")
     return _current(runtime)
