@@ -22,7 +22,9 @@ import functools
 import logging
 import multiprocessing
 import os
+import shutil
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -32,7 +34,7 @@ from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from app.api.worker_priority import lower_priority
+from app.api.worker_priority import lower_priority, lower_priority_of_thread
 from app.study import builds
 from app.study.builds import Database
 from app.study.service import StudyService
@@ -51,6 +53,9 @@ class Offload:
         self.db = db
         self.processes = processes if db.shareable else 0
         self._pool: ProcessPoolExecutor | None = None
+        self._spawned = False
+        self._spawning: asyncio.Future[None] | None = None
+        self.build_dir: str | None = None  # this server's build files, made on first use
         builds.serve_locally(db, study)  # the thread fallback reads through the server's
 
     @property
@@ -66,12 +71,36 @@ class Offload:
                 mp_context=multiprocessing.get_context("spawn"),
                 initializer=lower_priority,
             )
+            self._spawned, self._spawning = False, None
+
+    async def _spawn(self, pool: ProcessPoolExecutor) -> None:
+        """Start every worker from a new thread at the lowest priority, so each one is born
+        there: a spawned child imports the server's main module (the whole app, a second of
+        CPU) before its initializer runs, and would do it at the server's nice of -10."""
+        loop = asyncio.get_running_loop()
+        done: asyncio.Future[None] = loop.create_future()
+
+        def spawn() -> None:
+            try:
+                lower_priority_of_thread()
+                for _ in range(self.processes):  # one process per job while none is idle
+                    pool.submit(builds.ready)
+                loop.call_soon_threadsafe(done.set_result, None)
+            except BaseException as exc:
+                loop.call_soon_threadsafe(done.set_exception, exc)
+
+        threading.Thread(target=spawn, name="sgm-spawn-workers", daemon=True).start()
+        await done
+        self._spawned = True
 
     def shutdown(self) -> None:
         """Stop the workers (a job still running is waited for; queued ones are dropped)."""
         pool, self._pool = self._pool, None
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
+        folder, self.build_dir = self.build_dir, None
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
 
     async def run(self, fn: Callable[P, R], *args: P.args, **kwargs: P.kwargs) -> R:
         """``fn(*args, **kwargs)`` in a worker process (or the thread pool, see the module)."""
@@ -79,6 +108,10 @@ class Offload:
         if pool is None:
             return await run_in_threadpool(fn, *args, **kwargs)
         call = functools.partial(fn, *args, **kwargs)
+        if not self._spawned:
+            if self._spawning is None:  # the first job's; the others wait for the same
+                self._spawning = asyncio.ensure_future(self._spawn(pool))
+            await asyncio.shield(self._spawning)
         try:
             return await asyncio.get_running_loop().run_in_executor(pool, call)
         except BrokenProcessPool:  # a worker died (killed, out of memory): a new pool
@@ -92,7 +125,9 @@ class Offload:
     async def to_file(self, fn: Callable[..., int], *args: object, suffix: str) -> IO[bytes]:
         """Run ``fn(db, *args, path)`` (which writes ``path``) and return the file, open at
         its start and already unlinked: it lives as long as the handle."""
-        fd, path = tempfile.mkstemp(prefix="sgm-build-", suffix=suffix)
+        if self.build_dir is None:
+            self.build_dir = tempfile.mkdtemp(prefix="sgm-builds-")
+        fd, path = tempfile.mkstemp(prefix="build-", suffix=suffix, dir=self.build_dir)
         os.close(fd)
         try:
             await self.run(fn, self.db, *args, path)

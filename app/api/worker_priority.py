@@ -21,3 +21,14 @@ def lower_priority(nice: int = WORKER_NICE) -> None:
         current = os.getpriority(os.PRIO_PROCESS, 0)
         if current < nice:
             os.setpriority(os.PRIO_PROCESS, 0, nice)
+
+
+def lower_priority_of_thread(nice: int = WORKER_NICE) -> None:
+    """The calling thread alone at ``nice`` (Linux keeps nice per thread): a process it
+    starts is born at it."""
+    if hasattr(os, "setpriority") and hasattr(os, "getpriority"):
+        import threading
+
+        tid = threading.get_native_id()
+        if os.getpriority(os.PRIO_PROCESS, tid) < nice:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)

@@ -12,7 +12,6 @@ import json
 import os
 import socket
 import struct
-import tempfile
 import zipfile
 import zlib
 from datetime import datetime
@@ -57,10 +56,6 @@ def _recorded(server: LiveServer, samples: list[Sample]) -> tuple[int, int]:
     return session["id"], trial_id
 
 
-def _temporary_files() -> set[str]:
-    return {f for f in os.listdir(tempfile.gettempdir()) if f.startswith("sgm-build-")}
-
-
 def _offload(server: LiveServer) -> Offload:
     offload: Offload = server.app.state.offload
     return offload
@@ -69,11 +64,11 @@ def _offload(server: LiveServer) -> Offload:
 def test_builds_run_in_a_worker_process_and_stream(live_server: LiveServer) -> None:
     samples = _samples()
     session_id, trial_id = _recorded(live_server, samples)
-    before = _temporary_files()
     offload = _offload(live_server)
     assert offload.in_processes
     worker_pid = asyncio.run(offload.run(builds.ready))
     assert worker_pid != os.getpid()  # the job ran in another process
+    assert asyncio.run(offload.run(os.nice, 0)) == 19  # behind the server on the CPUs
 
     with httpx.Client(
         base_url=live_server.url, headers=live_server.experimenter_headers, timeout=60
@@ -108,7 +103,8 @@ def test_builds_run_in_a_worker_process_and_stream(live_server: LiveServer) -> N
         # the study's errors come back from the worker as themselves
         assert c.get("/api/trials/999999/samples.csv").status_code == 404
         assert c.get(f"/api/sessions/{session_id}/plots/nope.png").status_code == 404
-    assert not _temporary_files() - before  # every build's file went with its response
+    assert offload.build_dir is not None
+    assert os.listdir(offload.build_dir) == []  # every build's file went with its response
 
 
 def test_the_thread_fallback_gives_the_same_files(live_server_factory) -> None:  # type: ignore[no-untyped-def]
