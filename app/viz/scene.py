@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import io
 import logging
 import math
 import time
@@ -152,9 +153,12 @@ class SceneView:
 
     def start(self) -> None:
         asked = self.port
-        with _browsers_refused():
+        # viser prints its own URLs on stdout whatever ``verbose`` says: browsers cannot use
+        # them (they open /view/<key>/ on the console's port), so they are not printed
+        with _browsers_refused(), contextlib.redirect_stdout(io.StringIO()):
             self.server = viser.ViserServer(host=self.host, port=asked, verbose=False)
         self.port = self.server.get_port()  # viser takes the next free port when one is busy
+        log.info("3D view: viser on %s:%d, loopback only (browsers: /view/)", self.host, self.port)
         if asked and self.port != asked:
             log.warning("3D view: port %d is busy, viser serves on %d instead", asked, self.port)
         _no_share_tunnel(self.server)

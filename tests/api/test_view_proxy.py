@@ -4,6 +4,7 @@ relayed to viser on loopback, with the token's rights (real uvicorn, httpx and w
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import socket
 import time
@@ -128,6 +129,13 @@ def test_a_token_gets_its_page_and_socket(viewed: LiveServer) -> None:
         return 1
 
     assert asyncio.run(frames()) == 1
+
+    async def welcome(token: str) -> Any:
+        async with websockets.connect(f"{viewed.ws_url}/ws/observer?token={token}") as ws:
+            return json.loads(await ws.recv())["view_path"]
+
+    assert asyncio.run(welcome(viewed.operator_token)) == view_path(viewed.operator_token)
+    assert asyncio.run(welcome(viewed.experimenter_token)) == ex["path"]
 
 
 def test_an_operator_watches_the_replay_the_experimenter_moves_it(viewed: LiveServer) -> None:
