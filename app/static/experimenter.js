@@ -142,7 +142,8 @@ $("session-form").addEventListener("submit", (ev) => guard(async () => {
   const f = Object.fromEntries(new FormData(ev.target));
   const body = { participant_id: Number(f.participant_id), order: f.order, trials_per_paradigm: Number(f.trials_per_paradigm),
     seed: f.seed === "" ? null : Number(f.seed),
-    questionnaires: f.questionnaires.split(",").map((q) => q.trim()).filter(Boolean) };
+    questionnaires: f.questionnaires.split(",").map((q) => q.trim()).filter(Boolean),
+    allow_paradigm_switch: f.allow_paradigm_switch === "on" };
   const s = await api("/api/sessions", { method: "POST", body });
   say(`session ${s.id} created`); await loadSessions(s.id); await refresh();
 }));
