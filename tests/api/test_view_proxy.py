@@ -6,9 +6,15 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
+import shutil
 import socket
+import ssl
+import subprocess
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -20,8 +26,9 @@ import websockets
 from app.api.app import RedactTokens
 from app.api.auth import reachable_host
 from app.api.view import view_key, view_path
-from tests.conftest import LiveServer
+from tests.conftest import LiveServer, free_port
 
+ROOT = Path(__file__).resolve().parents[2]
 SUBPROTOCOL = websockets.Subprotocol(f"viser-v{viser.__version__}")
 CAMERA = msgspec.msgpack.encode(
     {
@@ -208,3 +215,60 @@ def test_view_keys_never_reach_a_log() -> None:
     )  # fmt: skip
     RedactTokens().filter(record)
     assert key not in record.getMessage() and "/view/***/" in record.getMessage()
+
+
+def test_sgm_serve_prints_the_view_and_serves_it_over_tls(tmp_path: Path) -> None:
+    """One port, TLS: the printed view URL is https on the console's port, and the page and
+    its wss socket work there (viser itself stays plain on loopback)."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed")
+    crt, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(
+        [
+            *("openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2"),
+            *("-keyout", str(key), "-out", str(crt), "-subj", "/CN=127.0.0.1"),
+            *("-addext", "subjectAltName=IP:127.0.0.1"),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    port, viser_port = free_port(), free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SGM_")}
+    env |= {
+        "SGM_DATABASE_URL": f"sqlite:///{tmp_path / 'sgm.sqlite'}",
+        "SGM_OPERATOR_TOKEN": "view-operator",
+        "SGM_SERVER_NICE": "0",
+    }
+    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port)]
+    cmd += ["--viser-port", str(viser_port), "--ssl-certfile", str(crt), "--ssl-keyfile", str(key)]
+    proc = subprocess.Popen(
+        cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        lines = []
+        for line in proc.stdout:  # ends with the process: then the assertion below fails
+            lines.append(line.rstrip("\n"))
+            if "3D view only:" in line:
+                break
+        url = f"https://127.0.0.1:{port}{view_path('view-operator')}"
+        assert f"    3D view only: {url}" in lines, lines
+        assert not any(f":{viser_port}" in line for line in lines)  # viser's own URLs: not shown
+        ctx = ssl.create_default_context(cafile=str(crt))
+        page = httpx.get(url, verify=ctx, timeout=WAIT_S)
+        assert page.status_code == 200 and "viser" in page.text.lower()
+
+        async def first_frame() -> bytes:
+            wss = f"wss://127.0.0.1:{port}{view_path('view-operator').rstrip('/')}"
+            origin = websockets.Origin(f"https://127.0.0.1:{port}")
+            async with websockets.connect(
+                wss, ssl=ctx, subprotocols=[SUBPROTOCOL], origin=origin, open_timeout=WAIT_S
+            ) as ws:
+                frame = await asyncio.wait_for(ws.recv(), WAIT_S)
+            assert isinstance(frame, bytes)
+            return frame
+
+        assert asyncio.run(first_frame())
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
