@@ -34,7 +34,7 @@ from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from app.api.worker_priority import lower_priority, lower_priority_of_thread
+from app.api.worker_priority import lower_priority_of_thread, start_worker
 from app.study import builds
 from app.study.builds import Database
 from app.study.service import StudyService
@@ -69,7 +69,7 @@ class Offload:
             self._pool = ProcessPoolExecutor(
                 max_workers=self.processes,
                 mp_context=multiprocessing.get_context("spawn"),
-                initializer=lower_priority,
+                initializer=start_worker,
             )
             self._spawned, self._spawning = False, None
 

@@ -12,6 +12,24 @@ import os
 WORKER_NICE = 19  # the lowest priority: builds wait for the control loop and the event loop
 
 
+def start_worker(nice: int = WORKER_NICE) -> None:
+    """A build worker's initializer: lower its priority, and end it with its server."""
+    lower_priority(nice)
+    import threading
+
+    threading.Thread(target=_exit_with, args=(os.getppid(),), daemon=True).start()
+
+
+def _exit_with(parent: int) -> None:
+    """Poll for the parent's end (a server killed, or a test process gone without shutting
+    its pool): a worker left behind would hold its database and folder open for good."""
+    import time
+
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(0)
+
+
 def lower_priority(nice: int = WORKER_NICE) -> None:
     """This process at ``nice`` and the normal (not real-time) scheduler; lowering is always
     allowed, so this never fails for want of a privilege."""
