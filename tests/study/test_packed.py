@@ -1,0 +1,49 @@
+"""Packed samples (what a worker sends back for a replay) decode to the samples stored."""
+
+from __future__ import annotations
+
+import pickle
+
+from sqlalchemy import select
+
+from app.control.paradigms import PRESETS
+from app.study.db import (
+    SAMPLES,
+    Participant,
+    StudySession,
+    Trial,
+    insert_samples,
+    make_engine,
+    session_factory,
+    transaction,
+)
+from app.study.packed import PackedSamples, sample_times
+from app.study.trial import run_trial
+from app.viz.replay import Replay
+
+
+def test_packed_samples_round_trip_through_the_database_and_pickle() -> None:
+    samples = run_trial(PRESETS["msae"], operator="naive", max_time_s=2.0).samples
+    factory = session_factory(make_engine("sqlite://"))
+    with transaction(factory) as s:
+        p = Participant(code="P", expertise="naive")
+        s.add(p)
+        s.flush()
+        ss = StudySession(participant_id=p.id, paradigms="[]", trials_per_paradigm=1, order="fixed")
+        s.add(ss)
+        s.flush()
+        t = Trial(session_id=ss.id, index=0, paradigm="msae")
+        s.add(t)
+        s.flush()
+        insert_samples(s, [(t.id, i, x) for i, x in enumerate(samples)])
+        trial_id = t.id
+    with factory() as s:
+        q = select(SAMPLES).where(SAMPLES.c.trial_id == trial_id).order_by(SAMPLES.c.seq)
+        packed = PackedSamples(r._mapping for r in s.execute(q))
+    back = pickle.loads(pickle.dumps(packed))
+    assert len(back) == len(samples)
+    assert [repr(x) for x in back] == [repr(x) for x in samples]  # repr: NaN shows as nan
+    assert sample_times(back) == [x.t for x in samples]
+    replay = Replay(trial_id, back)
+    assert replay.seek(1.0) == max(x.t for x in samples if x.t <= 1.0)
+    assert repr(replay.sample) == repr(samples[replay.index])
