@@ -216,9 +216,6 @@ async def _session(url: str, trial: int, session: int, folder: str) -> dict[str,
 
 
 def measure(*, trial_s: float = TRIAL_S) -> dict[str, Any]:
-    # the operator's client at the server's priority: on this one machine it stands in for a
-    # console on another, so other programs' load must not show as gaps in its stream
-    client = use_nice(-10)
     work = Path(tempfile.mkdtemp(prefix="sgm-bench-heavy-"))
     url_db = f"sqlite:///{work / 'sgm.sqlite'}"
     t0 = time.perf_counter()
@@ -263,6 +260,10 @@ def measure(*, trial_s: float = TRIAL_S) -> dict[str, Any]:
             for cpu in cpus
         ]
         helpers += probes
+        # the operator's client (this process only) at the server's priority: on this one
+        # machine it stands in for a console on another, so other programs' load must not
+        # show as gaps in its stream; the requests' process goes back to nice 0 (--fetch)
+        client = use_nice(-10)
         phases = asyncio.run(_session(url, trial, session, str(work)))
         health = httpx.get(f"{url}/api/health").json()["loop"]
         for p in probes:  # SIGINT: the probe prints what it has
@@ -330,6 +331,8 @@ _PARTIAL: dict[str, Any] = {}  # the probe's result so far, for a stop by SIGINT
 
 if __name__ == "__main__" and sys.argv[1:2] == ["--fetch"]:
     _, _, url_, trial_, session_, folder_, together_ = sys.argv
+    if hasattr(os, "setpriority"):  # an experimenter's browser: nice 0, not the operator's -10
+        os.setpriority(os.PRIO_PROCESS, 0, 0)
     print(json.dumps(_fetch(url_, int(trial_), int(session_), folder_, together_ == "1")))
 elif __name__ == "__main__" and sys.argv[1:2] == ["--probe"]:
     _, _, secs_, cpu_ = sys.argv
