@@ -17,10 +17,12 @@ from typing import Any, NoReturn
 
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, ParadigmError, blended, preset
 from app.core.cliargs import CliError, add_param_argument, output_file, positive
+from app.operators.cli import operator_arg
 
 # modules that add their own subcommands with ``add_parser(subparsers)``
 _PLUGINS = (
     "app.api.cli",
+    "app.operators.cli",
     "app.vision.cli",
     "app.study.cli",
     "app.devices.cli",
@@ -44,7 +46,13 @@ def _add_simulate(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument(
         "--guidance", default=None, help=f"with --alpha only: {', '.join(GUIDANCE_MODES)} (none)"
     )
-    p.add_argument("--operator", default="expert", choices=("expert", "naive"))
+    p.add_argument(
+        "--operator",
+        default="expert",
+        type=operator_arg,
+        metavar="expert|naive|FILE.json",
+        help="a built-in profile or a profile file (sgm operator show --json writes one)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=positive, default=100.0, help="control rate, Hz")
     p.add_argument("--max-time", type=positive, default=300.0, help="give up after S seconds")
@@ -131,7 +139,7 @@ def _simulate(args: argparse.Namespace) -> int:
     else:
         m = result.metrics
         err = ", ".join("-" if e is None else f"{e:.1f}" for e in m.placement_error_mm)
-        print(f"{paradigm.name} ({args.operator}, seed {args.seed}): ", end="")
+        print(f"{paradigm.name} ({args.operator.name}, seed {args.seed}): ", end="")
         print("completed" if m.completed else "NOT completed", end="")
         print(f" in {m.execution_time_s:.1f} s; placement error {err} mm;", end="")
         print(f" path {m.trajectory_length_m:.2f} m; assistance {m.assistance_mean_n:.2f} N")

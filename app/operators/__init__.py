@@ -4,8 +4,16 @@ from __future__ import annotations
 
 from app.core.interfaces import Teleoperator
 from app.operators.human import PROFILES, OperatorProfile, SimulatedOperator
+from app.operators.profiles import ProfileError, load_profile, profile_dict
 
-__all__ = ["PROFILES", "OperatorProfile", "SimulatedOperator"]
+__all__ = [
+    "PROFILES",
+    "OperatorProfile",
+    "ProfileError",
+    "SimulatedOperator",
+    "load_profile",
+    "profile_dict",
+]
 
 
 def _is_teleoperator(operator: SimulatedOperator) -> Teleoperator:

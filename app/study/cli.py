@@ -35,6 +35,7 @@ def _at_least(low: int) -> Any:
 
 
 _workers = _at_least(1)
+_OPERATORS = "comma-separated built-in names or profile files, FILE.json (expert,naive)"
 _ADDRESS = re.compile(r"^(?:[a-z]+://)?(?:\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):(\d{1,5})$")
 
 
@@ -76,7 +77,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     tune.add_argument(  # the ANOVA needs an error term: two repetitions at least
         "--reps", type=_at_least(2), default=None, help="repetitions per cell (3; at least 2)"
     )
-    tune.add_argument("--operator", choices=("expert", "naive"), default=None, help="(naive)")
+    tune.add_argument("--operator", default=None, metavar="expert|naive|FILE.json", help="(naive)")
     _common(tune)
     tune.set_defaults(func=_tune)
 
@@ -84,7 +85,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     compare.add_argument(
         "--trials", type=_workers, default=None, help="trials per cell (5; at least 1)"
     )
-    compare.add_argument("--operators", default=None, help="comma-separated (expert,naive)")
+    compare.add_argument("--operators", default=None, help=_OPERATORS)
     _common(compare)
     compare.set_defaults(func=_compare)
 
@@ -92,7 +93,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     delay.add_argument(
         "--reps", type=_workers, default=None, help="seeds per cell (10; at least 1)"
     )
-    delay.add_argument("--operators", default=None, help="comma-separated (expert,naive)")
+    delay.add_argument("--operators", default=None, help=_OPERATORS)
     _common(delay)
     delay.set_defaults(func=_delay)
 

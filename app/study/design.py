@@ -61,7 +61,7 @@ def cells(spec: StudySpec) -> list[Cell]:
     grids = [[(f.path, v) for v in f.levels] for f in spec.factors]
     out: list[Cell] = []
     for paradigm in spec.paradigm_objects():
-        for operator in spec.operators:
+        for operator in spec.operator_names():
             for combo in itertools.product(*grids):
                 out.append(Cell(len(out), paradigm, operator, tuple(combo)))
     return out

@@ -24,6 +24,8 @@ from tqdm import tqdm
 from app.control.paradigms import blended
 from app.control.tick import ControlConfig
 from app.core.vectors import Vec3
+from app.operators.human import OperatorProfile
+from app.operators.profiles import profile_dict
 from app.sim.world import SimParams
 from app.study.design import plan
 from app.study.spec import StudySpec, Value, apply, split_network
@@ -46,11 +48,14 @@ class RunSpec:
     seed: int
     params: tuple[tuple[str, Value], ...] = ()  # parameter path -> value (fixed + factors)
     levels: tuple[tuple[str, Value], ...] = ()  # the factor part of ``params``
+    profile: OperatorProfile | None = None  # a profile file's values; None: the built-in
 
     def key(self) -> str:
         """Content hash: the same trial gets the same key in any study, at any position."""
         body = [CACHE_VERSION, list(self.alpha), self.guidance, self.operator, self.seed]
         body.append(sorted([p, v] for p, v in self.params))
+        if self.profile is not None:  # (a built-in's keys stay what they were)
+            body.append(profile_dict(self.profile))
         text = json.dumps(body, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:24]
 
@@ -72,6 +77,7 @@ def run_specs(spec: StudySpec) -> list[RunSpec]:
                 seed=r.seed,
                 params=tuple(params.items()),
                 levels=r.cell.levels,
+                profile=spec.operator_profile(r.cell.operator),
             )
         )
     return out
@@ -85,7 +91,7 @@ def execute(run: RunSpec) -> Record:
     config, sim, fields = apply(ControlConfig(), SimParams(), params)
     result = run_trial(
         blended(list(run.alpha), run.guidance),
-        operator=run.operator,
+        operator=run.profile or run.operator,
         seed=run.seed,
         rate_hz=float(fields["rate_hz"]),
         max_time_s=float(fields["max_time_s"]),

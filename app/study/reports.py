@@ -238,7 +238,7 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
         f"{len(frame)} simulated trials ({done} completed), study seed {spec.seed}, "
         f"{spec.reps} repetition(s) per cell, {spec.seeding} seeding; paradigms "
         f"{', '.join(str(p) if isinstance(p, str) else 'blended' for p in spec.paradigms)}; "
-        f"operators {', '.join(spec.operators)}.",
+        f"operators {', '.join(spec.operator_names())}.",
         "",
     ]
     if spec.factors:

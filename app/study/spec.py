@@ -14,16 +14,29 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from app.control.paradigms import GUIDANCE_MODES, SLUGS, Paradigm, ParadigmError, blended, preset
 from app.control.tick import ControlConfig
 from app.core.vectors import Vec3
+from app.operators.human import PROFILES, OperatorProfile
+from app.operators.profiles import load_profile
 from app.sim.network import ChannelError, NetworkSpec
 from app.sim.world import SimParams
 
@@ -177,6 +190,22 @@ def _check_value(path: str, value: Value, default: Value) -> Value:
     return value
 
 
+def _operator(value: str, info: ValidationInfo) -> str:
+    """A built-in operator's name, or a profile file (relative to the study file's folder, or
+    to the working folder for command-line options) checked and made absolute, so that the
+    spec means the same file wherever it is re-validated."""
+    if value in PROFILES:
+        return value
+    if not value.lower().endswith(".json"):
+        raise ValueError(
+            f"unknown operator {value!r}: give {', '.join(PROFILES)} or a profile file (.json)"
+        )
+    base = (info.context or {}).get("base")
+    path = Path(os.path.abspath(Path(base) / value if base is not None else value))
+    load_profile(path)  # its ProfileError names the file and the field
+    return str(path)
+
+
 class ParadigmSpec(BaseModel):
     """A paradigm as explicit per-axis autonomy plus guidance (the blended paradigm)."""
 
@@ -240,7 +269,10 @@ class StudySpec(BaseModel):
     reps: Annotated[int, Field(ge=1, le=10_000)] = 1
     seeding: Literal["independent", "paired"] = "independent"
     paradigms: Annotated[list[str | ParadigmSpec], Field(min_length=1)] = ["full-teleoperation"]
-    operators: Annotated[list[Literal["expert", "naive"]], Field(min_length=1)] = ["expert"]
+    # built-in names or profile files (app/operators/profiles.py); results label them by name
+    operators: Annotated[list[Annotated[str, AfterValidator(_operator)]], Field(min_length=1)] = [
+        "expert"
+    ]
     factors: list[Factor] = []
     fixed: dict[str, Value] = {}  # parameters set for every run
     metrics: Annotated[list[str], Field(min_length=1)] = list(METRICS[:4])
@@ -249,6 +281,7 @@ class StudySpec(BaseModel):
     alpha_level: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.05
     # analysis = "sweep": the paradigms along the one numeric factor, against this paradigm
     baseline: str = "full-teleoperation"
+    _profiles: dict[str, OperatorProfile] = PrivateAttr(default_factory=dict)  # by name
 
     @field_validator("paradigms")
     @classmethod
@@ -279,6 +312,14 @@ class StudySpec(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> StudySpec:
+        profiles = [load_profile(o) for o in self.operators]
+        labels = [p.name for p in profiles]
+        twice = sorted({n for n in labels if labels.count(n) > 1})
+        if twice:
+            raise ValueError(
+                f"operators: more than one is named {twice[0]!r} (results label by name)"
+            )
+        self._profiles = dict(zip(labels, profiles, strict=True))
         names = [f.name for f in self.factors]
         if len(set(names)) != len(names):
             raise ValueError("factors: names must be unique (set name = ... to tell them apart)")
@@ -312,6 +353,15 @@ class StudySpec(BaseModel):
                 f"baseline {self.baseline!r} must be one of the study's paradigms (by name)"
             )
 
+    def operator_names(self) -> list[str]:
+        """The operators as results label them: a built-in's name, a profile file's ``name``."""
+        return list(self._profiles)
+
+    def operator_profile(self, name: str) -> OperatorProfile | None:
+        """The profile a run of operator ``name`` carries; None for a built-in (a file may carry
+        a built-in's name only with its very values: the same runs, the same cache keys)."""
+        return None if name in PROFILES else self._profiles[name]
+
     def paradigm_objects(self) -> list[Paradigm]:
         out: list[Paradigm] = []
         for p in self.paradigms:
@@ -329,10 +379,16 @@ def _first_error(exc: ValidationError) -> str:
     return f"{where}: {msg}"
 
 
-def parse_study(data: dict[str, Any], *, source: str = "study") -> StudySpec:
-    """A validated study from parsed TOML; :class:`StudyError` names the offending field."""
+def parse_study(
+    data: dict[str, Any], *, source: str = "study", base: Path | None = None
+) -> StudySpec:
+    """A validated study from parsed TOML; :class:`StudyError` names the offending field.
+
+    Operator profile files are relative to ``base`` (the study file's folder), else to the
+    working folder.
+    """
     try:
-        return StudySpec.model_validate(data)
+        return StudySpec.model_validate(data, context={"base": base})
     except ValidationError as exc:
         raise StudyError(f"{source}: {_first_error(exc)}") from None
 
@@ -346,7 +402,7 @@ def load_study(path: str | Path) -> StudySpec:
         raise StudyError(f"cannot read study file {p}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{p}: not valid TOML: {exc}") from None
-    return parse_study(data, source=str(p))
+    return parse_study(data, source=str(p), base=p.parent)
 
 
 def builtin(name: str) -> StudySpec:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from app.control.paradigms import Paradigm
 from app.control.tick import ControlConfig, initial
 from app.core.messages import OperatorCommand, OperatorView
-from app.operators.human import PROFILES, SimulatedOperator
+from app.operators.human import PROFILES, OperatorProfile, SimulatedOperator
 from app.sim.network import Network, NetworkSpec
 from app.sim.world import SimParams, SimWorld
 from app.study.episode import step as episode_step
@@ -52,7 +52,7 @@ class TrialResult:
 def run_trial(
     paradigm: Paradigm,
     *,
-    operator: str = "expert",
+    operator: str | OperatorProfile = "expert",
     seed: int = 0,
     rate_hz: float = 100.0,
     max_time_s: float = 300.0,
@@ -64,7 +64,8 @@ def run_trial(
 
     With an active ``network`` the operator acts on the latest view that has come down the
     state channel and the tick applies the latest command that has come up the command
-    channel (holding still until the first one arrives).
+    channel (holding still until the first one arrives). ``operator`` is a built-in profile's
+    name or a profile (from a file); the result carries its name.
     """
     if rate_hz <= 0:
         raise ValueError("rate_hz must be positive")
@@ -72,7 +73,8 @@ def run_trial(
     dt = 1.0 / rate_hz
     world = SimWorld(scene=cfg.scene, params=sim)
     obs = world.reset(seed=seed)
-    human = SimulatedOperator(PROFILES[operator], scene=cfg.scene)
+    profile = PROFILES[operator] if isinstance(operator, str) else operator
+    human = SimulatedOperator(profile, scene=cfg.scene)
     human.reset(seed=seed + OPERATOR_SEED_OFFSET)
     state = initial(cfg, tip=obs.tip, paradigm=paradigm)
     controls = (paradigm.alpha[0] < 1.0, paradigm.alpha[1] < 1.0, paradigm.alpha[2] < 1.0)
@@ -134,4 +136,4 @@ def run_trial(
             "states_sent": net.states.sent,
             "states_lost": net.states.lost,
         }
-    return TrialResult(paradigm, operator, seed, rate_hz, metrics, samples, echo)
+    return TrialResult(paradigm, profile.name, seed, rate_hz, metrics, samples, echo)
