@@ -106,6 +106,10 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         "server_nice": 0,  # the test process keeps its priority (other workers share the CPUs)
         # trials start without a consent response; the consent tests turn it on
         "require_consent": False,
+        # builds in the server's thread pool: a worker at nice 19 starves behind the other test
+        # workers on a loaded machine, and each server would spawn one; the worker process is
+        # tested in tests/api/test_offload.py and by every subprocess `sgm serve`
+        "work_processes": 0,
         **overrides,
     }
     settings = Settings(**values)

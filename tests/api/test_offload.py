@@ -14,6 +14,7 @@ import socket
 import struct
 import zipfile
 import zlib
+from collections.abc import Callable
 from datetime import datetime
 from typing import TYPE_CHECKING
 
@@ -61,7 +62,10 @@ def _offload(server: LiveServer) -> Offload:
     return offload
 
 
-def test_builds_run_in_a_worker_process_and_stream(live_server: LiveServer) -> None:
+def test_builds_run_in_a_worker_process_and_stream(
+    live_server_factory: Callable[..., LiveServer],
+) -> None:
+    live_server = live_server_factory(work_processes=1)  # the default of sgm serve
     samples = _samples()
     session_id, trial_id = _recorded(live_server, samples)
     offload = _offload(live_server)

@@ -7,12 +7,14 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import websockets
 
-from tests.conftest import LiveServer
+if TYPE_CHECKING:
+    from conftest import LiveServer  # the fixture's type (tests/conftest.py)
+
 
 WAIT_S = 30.0  # a bound on each wait (a loaded 2-core machine), never a timing assertion
 

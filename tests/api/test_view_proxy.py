@@ -15,7 +15,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import msgspec
@@ -26,7 +26,9 @@ import websockets
 from app.api.app import RedactTokens
 from app.api.auth import reachable_host
 from app.api.view import view_key, view_path
-from tests.conftest import LiveServer, free_port
+
+if TYPE_CHECKING:
+    from conftest import LiveServer  # the fixture's type (tests/conftest.py)
 
 ROOT = Path(__file__).resolve().parents[2]
 SUBPROTOCOL = websockets.Subprotocol(f"viser-v{viser.__version__}")
@@ -217,7 +219,9 @@ def test_view_keys_never_reach_a_log() -> None:
     assert key not in record.getMessage() and "/view/***/" in record.getMessage()
 
 
-def test_sgm_serve_prints_the_view_and_serves_it_over_tls(tmp_path: Path) -> None:
+def test_sgm_serve_prints_the_view_and_serves_it_over_tls(
+    tmp_path: Path, free_port: Callable[[], int]
+) -> None:
     """One port, TLS: the printed view URL is https on the console's port, and the page and
     its wss socket work there (viser itself stays plain on loopback)."""
     if shutil.which("openssl") is None:

@@ -26,10 +26,11 @@ def test_the_new_session_form_asks_for_live_switches(
     expect(page.locator("#participant-select option")).to_have_count(2)
     page.fill("#session-form [name=trials_per_paradigm]", "1")
     page.click("#session-form button[type=submit]")  # unchecked: the default
-    expect(page.locator("#session-select option")).to_have_count(1)
+    sessions = page.locator("#session-select option:not([value=''])")  # past the "—" one
+    expect(sessions).to_have_count(1)
     page.check("#session-form [name=allow_paradigm_switch]")
     page.click("#session-form button[type=submit]")
-    expect(page.locator("#session-select option")).to_have_count(2)
+    expect(sessions).to_have_count(2)
     with httpx.Client(base_url=server.url, headers=server.experimenter_headers) as c:
         flags = [s["allow_paradigm_switch"] for s in c.get("/api/sessions").json()]
     assert flags == [False, True]
