@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from sqlalchemy import (
     Boolean,
@@ -38,6 +38,7 @@ from sqlalchemy import (
     select,
     text,
 )
+from sqlalchemy.engine import make_url
 from sqlalchemy.orm import (
     DeclarativeBase,
     Mapped,
@@ -226,9 +227,15 @@ class DataFolderBusy(RuntimeError):
     """Another server owns this database: one server per data folder."""
 
 
+class DataLock(Protocol):
+    """What a server holds while it owns a database: released on stop, dropped on death."""
+
+    def release(self) -> None: ...
+
+
 @dataclass
-class DataLock:
-    """An exclusive ``flock`` on ``<database>.lock``, held while a server owns the database.
+class FileLock:
+    """An exclusive ``flock`` on ``<database>.lock``, held while a server owns a SQLite file.
 
     The kernel drops it when the process dies, however it dies, so a crashed server never
     leaves it behind; the file stays (removing it would race a starting server).
@@ -243,6 +250,26 @@ class DataLock:
             self.fd = -1
 
 
+# a session-level advisory lock, one per PostgreSQL database (advisory locks are scoped to the
+# database they are taken in): two int4 keys, "SGM" and 1, both positive so pg_locks shows them
+_ADVISORY = (0x53474D00, 1)
+
+
+@dataclass
+class AdvisoryLock:
+    """A PostgreSQL advisory lock on its own connection, held while a server owns the database.
+
+    The server drops it when that connection ends, so a server that dies (its socket closed by
+    the kernel) leaves nothing behind.
+    """
+
+    conn: Any  # psycopg.Connection
+
+    def release(self) -> None:
+        if not self.conn.closed:
+            self.conn.close()
+
+
 def sqlite_file(url: str) -> Path | None:
     """The database file of a ``sqlite:///PATH`` URL; None for memory and other databases."""
     if not url.startswith("sqlite"):
@@ -252,15 +279,14 @@ def sqlite_file(url: str) -> Path | None:
     return None if path in ("", ":memory:") else Path(path)
 
 
-def lock_data(url: str) -> DataLock | None:
-    """Take the database for this process, before anything reads or writes it.
+def _busy(what: object, holder: str) -> DataFolderBusy:
+    return DataFolderBusy(
+        f"{what} is in use by another sgm serve ({holder}): one server per data folder. "
+        "Use that one, stop it first, or give this one its own SGM_DATABASE_URL"
+    )
 
-    Raises :class:`DataFolderBusy` naming the other server's pid when another process holds
-    it. Only SQLite files are guarded: a server database (PostgreSQL) is not (None).
-    """
-    db = sqlite_file(url)
-    if db is None:
-        return None
+
+def _lock_file(db: Path) -> FileLock:
     path = db.with_name(db.name + ".lock")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -269,13 +295,54 @@ def lock_data(url: str) -> DataLock | None:
     except BlockingIOError:
         holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
         os.close(fd)
-        raise DataFolderBusy(
-            f"{db} is in use by another sgm serve (pid {holder}): one server per data folder. "
-            "Use that one, stop it first, or give this one its own SGM_DATABASE_URL"
-        ) from None
+        raise _busy(db, f"pid {holder}") from None
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()}\n".encode())
-    return DataLock(path, fd)
+    return FileLock(path, fd)
+
+
+def _lock_postgres(url: str) -> AdvisoryLock:
+    import psycopg
+
+    parsed = make_url(url).set(drivername="postgresql")
+    conn = psycopg.connect(
+        parsed.render_as_string(hide_password=False),
+        autocommit=True,
+        application_name=f"sgm serve pid {os.getpid()}",
+    )
+    try:
+        row = conn.execute("SELECT pg_try_advisory_lock(%s, %s)", _ADVISORY).fetchone()
+        if row is not None and row[0]:
+            return AdvisoryLock(conn)
+        holder = conn.execute(
+            "SELECT a.application_name, a.client_addr FROM pg_locks l"
+            " JOIN pg_stat_activity a ON a.pid = l.pid"
+            " WHERE l.locktype = 'advisory' AND l.granted AND l.objsubid = 2"
+            " AND l.classid::bigint = %s AND l.objid::bigint = %s"
+            " AND l.database = (SELECT oid FROM pg_database WHERE datname = current_database())",
+            _ADVISORY,
+        ).fetchone()
+    except BaseException:
+        conn.close()
+        raise
+    conn.close()
+    who = "unknown" if holder is None else str(holder[0] or "unnamed client")
+    if holder is not None and holder[1] is not None:
+        who += f" from {holder[1]}"
+    raise _busy(parsed.render_as_string(hide_password=True), who)
+
+
+def lock_data(url: str) -> DataLock | None:
+    """Take the database for this process, before anything reads or writes it.
+
+    Raises :class:`DataFolderBusy` naming the other server (its pid, and for PostgreSQL its
+    address) when another process holds it. A SQLite file is guarded by a ``flock`` beside
+    it, a PostgreSQL database by an advisory lock; an in-memory database needs none (None).
+    """
+    if url.startswith(("postgresql", "postgres:")):
+        return _lock_postgres(url)
+    db = sqlite_file(url)
+    return None if db is None else _lock_file(db)
 
 
 def make_engine(url: str) -> Engine:
