@@ -4,6 +4,7 @@ and still meet the watchdog, and an emergency stop that never waits for the chan
 
 from __future__ import annotations
 
+import asyncio
 import json
 
 import httpx
@@ -74,7 +75,13 @@ async def test_late_commands_meet_the_watchdog_and_the_estop_is_never_delayed(li
         status = live_server.runtime.network_status()
         assert status["commands_sent"] == 1  # the command, not the stop
         assert live_server.runtime.estop.on is True
-    # the connection went: what it sent never arrives after it
+    # the connection went: what it sent never arrives after it (the server drops it once it has
+    # handled the close, which a loaded machine did after the client returned: a bound on the
+    # wait, not on speed)
+    for _ in range(300):
+        if live_server.runtime.network_status()["commands_in_flight"] == 0:
+            break
+        await asyncio.sleep(0.1)
     assert live_server.runtime.network_status()["commands_in_flight"] == 0
 
 
