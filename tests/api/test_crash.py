@@ -36,6 +36,9 @@ def _serve(db: str, port: int, log: Path) -> subprocess.Popen[bytes]:
         "SGM_OPERATOR_TOKEN": TOKEN_O,
         "SGM_VISER_PORT": "0",
         "SGM_REQUIRE_CONSENT": "0",  # this test is about the recording, not the consent form
+        # and not the build worker (tests/api/test_offload.py): a nice-19 worker spawned beside
+        # the other test workers took over 10 s to import the app in a CI run (ReadTimeout)
+        "SGM_WORK_PROCESSES": "0",
     }
     cmd = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
     proc = subprocess.Popen(cmd, env=env, stdout=log.open("ab"), stderr=subprocess.STDOUT)
