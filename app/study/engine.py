@@ -28,7 +28,7 @@ from app.operators.human import OperatorProfile
 from app.operators.profiles import profile_dict
 from app.sim.world import SimParams
 from app.study.design import plan
-from app.study.spec import StudySpec, Value, apply, split_network
+from app.study.spec import StudySpec, Value, apply, split_network, split_port
 
 Record = dict[str, Any]
 CACHE_VERSION = 3  # bump when a change to the simulator or metrics invalidates cached runs
@@ -88,6 +88,7 @@ def execute(run: RunSpec) -> Record:
     from app.study.trial import run_trial
 
     params, network = split_network(dict(run.params))
+    params, port = split_port(params)
     config, sim, fields = apply(ControlConfig(), SimParams(), params)
     result = run_trial(
         blended(list(run.alpha), run.guidance),
@@ -98,6 +99,7 @@ def execute(run: RunSpec) -> Record:
         config=config,
         sim=sim,
         network=network,
+        port=port,
     )
     return {"key": run.key(), "run": asdict(run), "summary": result.summary()}
 

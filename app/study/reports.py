@@ -32,6 +32,10 @@ LABELS = {
     "assistance_mean_n": "H [N]",
     "precision_m": "P [m]",
     "placement_error_mean_mm": "placement error [mm]",
+    "port_generated_j": "work of the law on the hand [J]",
+    "port_dissipated_j": "dissipated by the controller [J]",
+    "port_energy_j": "port energy after the controller [J]",
+    "port_peak_force_n": "peak device force [N]",
 }
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 OBJECTIVE = {"execution_time_s": -1, "trajectory_length_m": -1, "assistance_mean_n": +1}
@@ -91,6 +95,8 @@ def runs_frame(spec: StudySpec, records: Sequence[dict[str, Any]]) -> pd.DataFra
         run = rec["run"]
         extra = {"index": run["index"], "cell": run["cell"], "rep": run["rep"], "trial": run["rep"]}
         extra.update({names[p]: v for p, v in run["levels"]})
+        port = rec["summary"].get("port") or {}  # a device port's figures, flat
+        extra.update({f"port_{k}": v for k, v in port.items()})
         summaries.append({**rec["summary"], **extra})
     return plots.metrics_frame(summaries)
 
@@ -151,12 +157,14 @@ def analyse(spec: StudySpec, records: Sequence[dict[str, Any]]) -> StudyResult:
         if spec.claims == "paper-tuning":
             result.findings = findings.tuning(result.anova, frame, alpha=spec.alpha_level)
     elif spec.analysis == "sweep":
+        swept, condition = spec.sweep_factors()
         result.sweep = sweep.analyse(
             frame,
-            factor=spec.factors[0].name,
+            factor=swept.name,
             metrics=spec.metrics,
             baseline=spec.baseline,
             alpha=spec.alpha_level,
+            condition=None if condition is None else condition.name,
         )
         result.summary = pd.DataFrame(result.sweep["means"])
     else:
@@ -200,9 +208,12 @@ def plot_files(result: StudyResult) -> dict[str, bytes]:
                 )
         return out
     if spec.analysis == "sweep":
-        f = spec.factors[0].name
+        swept, condition = spec.sweep_factors()
+        f, c = swept.name, None if condition is None else condition.name
         for m in spec.metrics:
-            out[f"{m}-vs-{f}.png"] = sweep.figure(frame, factor=f, metric=m, labels=labels)
+            out[f"{m}-vs-{f}.png"] = sweep.figure(
+                frame, factor=f, metric=m, labels=labels, condition=c
+            )
         return out
     title = spec.name
     out["placement-error.png"] = plots.render("placement-error", frame, title=title)
@@ -290,8 +301,10 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
             lines.append(f"| {r['label']} | {r['level']} | {_fmt(r['value'])} |")
         lines.append("")
     if result.sweep is not None:
-        f = spec.factors[0]
+        f, cond = spec.sweep_factors()
         labels = {**LABELS, f.name: f.label}
+        if cond is not None:
+            labels[cond.name] = cond.label
         lines += sweep.markdown(result.sweep, labels=labels, unit=f.unit)
     elif result.summary is not None and len(result.summary):
         s = result.summary

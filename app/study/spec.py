@@ -6,7 +6,9 @@ the analysis. Parameter paths reach any field of ``ControlConfig`` (``aan.k_max`
 ``gains.epsilon``, ``mappings.haptic.f_max``), of ``SimParams`` under ``sim.``
 (``sim.tracker.noise_m``), the run's own ``rate_hz`` and ``max_time_s``, and the channel between
 operator and robot under ``network.`` (``network.delay_ms`` each way, ``network.jitter_ms``,
-``network.loss``: app/sim/network.py). pydantic validates the parsed file, so a mistake names its
+``network.loss``: app/sim/network.py), and a simulated haptic device at the operator's hand under
+``port.`` (``port.passivity``, ``port.budget_j``, ``port.rate_hz``: app/study/port.py; any of
+them gives the run a device port). pydantic validates the parsed file, so a mistake names its
 field; an unknown path lists the valid ones.
 """
 
@@ -39,6 +41,7 @@ from app.operators.human import PROFILES, OperatorProfile
 from app.operators.profiles import load_profile
 from app.sim.network import ChannelError, NetworkSpec
 from app.sim.world import SimParams
+from app.study.port import BRIDGE_BUDGET, PortSpec
 
 Value = float | int | bool | str
 METRICS: tuple[str, ...] = (
@@ -47,6 +50,13 @@ METRICS: tuple[str, ...] = (
     "assistance_mean_n",
     "precision_m",
     "placement_error_mean_mm",
+)
+# what a device port measures (app/study/port.py): NaN for a run without one
+PORT_METRICS: tuple[str, ...] = (
+    "port_generated_j",
+    "port_dissipated_j",
+    "port_energy_j",
+    "port_peak_force_n",
 )
 RUN_FIELDS: dict[str, Value] = {"rate_hz": 100.0, "max_time_s": 300.0}
 # the channel of a headless run (study files only: ``--param`` on serve/simulate does not take
@@ -58,6 +68,13 @@ NETWORK_FIELDS: dict[str, Value] = {
     "network.state_delay_ms": 0.0,
     "network.jitter_ms": 0.0,
     "network.loss": 0.0,
+}
+# the device port of a headless run (study files only); giving any of them gives the run one, so
+# a run without them is the static compliant hand it always was (and keeps its cache key)
+PORT_FIELDS: dict[str, Value] = {
+    "port.passivity": True,
+    "port.budget_j": BRIDGE_BUDGET,
+    "port.rate_hz": 1000.0,
 }
 STUDIES_DIR = Path(__file__).resolve().parent.parent / "data" / "studies"
 
@@ -86,8 +103,29 @@ def parameter_paths() -> dict[str, Value]:
 
 
 def study_paths() -> dict[str, Value]:
-    """What a study file may set: :func:`parameter_paths` and the channel's paths."""
-    return {**parameter_paths(), **NETWORK_FIELDS}
+    """What a study file may set: :func:`parameter_paths`, the channel's and the port's paths."""
+    return {**parameter_paths(), **NETWORK_FIELDS, **PORT_FIELDS}
+
+
+def port_spec(overrides: dict[str, Value]) -> PortSpec | None:
+    """The device port the ``port.*`` paths of ``overrides`` describe (None: none given)."""
+    given = {k: v for k, v in overrides.items() if k in PORT_FIELDS}
+    if not given:
+        return None
+    try:
+        return PortSpec(
+            passivity=bool(given.get("port.passivity", True)),
+            budget_j=float(given.get("port.budget_j", BRIDGE_BUDGET)),
+            rate_hz=float(given.get("port.rate_hz", 1000.0)),
+        )
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
+
+
+def split_port(overrides: dict[str, Value]) -> tuple[dict[str, Value], PortSpec | None]:
+    """``overrides`` without the ``port.*`` paths (for :func:`apply`), and their port."""
+    rest = {k: v for k, v in overrides.items() if k not in PORT_FIELDS}
+    return rest, port_spec(overrides)
 
 
 def network_spec(overrides: dict[str, Value]) -> NetworkSpec | None:
@@ -124,13 +162,18 @@ def split_network(
 
 def _check_study_value(path: str, value: Value, default: Value) -> Value:
     """:func:`_check_value`, and the ranges a run needs: ``rate_hz`` and ``max_time_s`` > 0, a
-    channel's delay and jitter >= 0 and at most 10 s, its loss in [0, 1)."""
+    channel's delay and jitter >= 0 and at most 10 s, its loss in [0, 1), a port's figures."""
     value = _check_value(path, value, default)
     if path in RUN_FIELDS and not (math.isfinite(float(value)) and float(value) > 0):
         raise ValueError(f"{path}: must be a finite number > 0, got {value}")
     if path in NETWORK_FIELDS:
         try:
             network_spec({path: value})
+        except StudyError as exc:
+            raise ValueError(str(exc)) from None
+    if path in PORT_FIELDS:
+        try:
+            port_spec({path: value})
         except StudyError as exc:
             raise ValueError(str(exc)) from None
     return value
@@ -295,8 +338,9 @@ class StudySpec(BaseModel):
     @classmethod
     def _metrics(cls, v: list[str]) -> list[str]:
         for m in v:
-            if m not in METRICS:
-                raise ValueError(f"unknown metric {m!r}; choose from {', '.join(METRICS)}")
+            if m not in METRICS + PORT_METRICS:
+                known = ", ".join(METRICS + PORT_METRICS)
+                raise ValueError(f"unknown metric {m!r}; choose from {known}")
         return v
 
     @field_validator("fixed")
@@ -339,12 +383,19 @@ class StudySpec(BaseModel):
         return self
 
     def _check_sweep(self) -> None:
-        if len(self.factors) != 1:
-            raise ValueError("analysis = 'sweep' needs exactly one factor (the swept one)")
-        f = self.factors[0]
-        if len(f.levels) < 2 or not all(
-            isinstance(v, int | float) and not isinstance(v, bool) for v in f.levels
-        ):
+        numeric = [
+            f
+            for f in self.factors
+            if all(isinstance(v, int | float) and not isinstance(v, bool) for v in f.levels)
+        ]
+        onoff = [f for f in self.factors if sorted(f.levels) == [False, True]]
+        if len(numeric) != 1 or len(self.factors) - 1 != len(onoff) or len(onoff) > 1:
+            raise ValueError(
+                "analysis = 'sweep' needs exactly one numeric factor (the swept one) and at "
+                "most one with/without factor (levels false and true, e.g. port.passivity)"
+            )
+        f = numeric[0]
+        if len(f.levels) < 2:
             raise ValueError(f"analysis = 'sweep' needs two or more numeric levels: {f.name}")
         if self.seeding != "paired":
             raise ValueError("analysis = 'sweep' needs seeding = 'paired' (its tests pair runs)")
@@ -352,6 +403,12 @@ class StudySpec(BaseModel):
             raise ValueError(
                 f"baseline {self.baseline!r} must be one of the study's paradigms (by name)"
             )
+
+    def sweep_factors(self) -> tuple[Factor, Factor | None]:
+        """A sweep's swept factor (numeric levels) and its with/without factor, if any."""
+        onoff = [f for f in self.factors if sorted(f.levels) == [False, True]]
+        swept = [f for f in self.factors if f not in onoff]
+        return swept[0], (onoff[0] if onoff else None)
 
     def operator_names(self) -> list[str]:
         """The operators as results label them: a built-in's name, a profile file's ``name``."""

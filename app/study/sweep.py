@@ -9,6 +9,12 @@ an advantage ends, they are not a family of claims.
 
 Incomplete runs (the time limit reached before both items were placed) are listed, never
 dropped: their execution time is the limit, a lower bound on what they would have taken.
+
+A sweep may carry one with/without factor (levels false and true: ``port.passivity``, the device
+port's passivity controller). The tables above are then made for each of its levels, and a
+contrast table gives, per paradigm, level and metric, the mean with it minus the mean without
+it, by a two-sided paired t-test over (operator, seed), and whether the paired runs were
+identical (as they must be where the factor can change nothing: no guidance force to render).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from app.study.findings import PairedTest
@@ -45,12 +52,90 @@ def analyse(
     metrics: Sequence[str],
     baseline: str,
     alpha: float,
+    condition: str | None = None,
 ) -> dict[str, Any]:
     """The sweep's tables: per-level means, degradation, advantage over ``baseline``, failures.
 
     ``frame``: one row per run with paradigm, operator, seed, completed, the metrics and a
-    column named ``factor``.
+    column named ``factor`` (and one named ``condition``, the with/without factor, if given):
+    then every table is made at each of its levels (rows tagged with it) and ``contrast``
+    compares the two.
     """
+    if condition is None:
+        return _tables(frame, factor=factor, metrics=metrics, baseline=baseline, alpha=alpha)
+    parts = {
+        c: _tables(
+            frame[frame[condition] == c],
+            factor=factor,
+            metrics=metrics,
+            baseline=baseline,
+            alpha=alpha,
+        )
+        for c in (False, True)
+    }
+    out: dict[str, Any] = {**parts[False], "condition": condition}
+    for key in ("means", "degradation", "advantage", "incomplete"):
+        out[key] = [{**row, condition: c} for c, part in parts.items() for row in part[key]]
+    out["least_degraded"] = {
+        f"{op}, {condition} = {str(c).lower()}": by_metric
+        for c, part in parts.items()
+        for op, by_metric in part["least_degraded"].items()
+    }
+    out["contrast"] = contrast(frame, factor=factor, condition=condition, metrics=metrics)
+    return out
+
+
+def contrast(
+    frame: pd.DataFrame, *, factor: str, condition: str, metrics: Sequence[str]
+) -> list[dict[str, Any]]:
+    """Per metric, paradigm and level: mean with ``condition`` minus mean without it (pairs:
+    operator and seed; two-sided paired t-test), and whether every pair was identical."""
+    rows: list[dict[str, Any]] = []
+    levels = sorted(frame[factor].unique().tolist())
+    for m in metrics:
+        for p in _paradigms(frame):
+            for lv in levels:
+                at = frame[(frame["paradigm"] == p) & (frame[factor] == lv)]
+                on, off = at[at[condition] == True], at[at[condition] == False]  # noqa: E712
+                key = ["operator", "seed"]
+                a = pd.to_numeric(on.set_index(key)[m], errors="coerce")
+                b = pd.to_numeric(off.set_index(key)[m], errors="coerce")
+                both = pd.concat([a, b], axis=1, keys=["a", "b"]).dropna()
+                d = (both["a"] - both["b"]).to_numpy(dtype=float)
+                same = bool((d == 0.0).all()) if len(d) else None
+                p_value = math.nan
+                if len(d) >= 2:
+                    if np.allclose(d, d[0]):  # no spread: the t statistic is undefined
+                        p_value = 0.0 if d[0] != 0.0 else 1.0
+                    else:
+                        from scipy import stats  # imported by a study that tests, not at start
+
+                        p_value = float(stats.ttest_rel(both["a"], both["b"]).pvalue)
+                rows.append(
+                    {
+                        "metric": m,
+                        "paradigm": p,
+                        factor: lv,
+                        "without": _f(_mean(off, m)),
+                        "with": _f(_mean(on, m)),
+                        "diff": _f(float(d.mean())) if len(d) else None,
+                        "n": len(d),
+                        "p": _f(p_value),
+                        "identical": same,
+                    }
+                )
+    return rows
+
+
+def _tables(
+    frame: pd.DataFrame,
+    *,
+    factor: str,
+    metrics: Sequence[str],
+    baseline: str,
+    alpha: float,
+) -> dict[str, Any]:
+    """:func:`analyse` without a with/without factor."""
     levels = sorted(frame[factor].unique().tolist())
     lo, hi = levels[0], levels[-1]
     paradigms = _paradigms(frame)
@@ -164,27 +249,43 @@ def analyse(
     }
 
 
-def figure(frame: pd.DataFrame, *, factor: str, metric: str, labels: Mapping[str, str]) -> bytes:
+def figure(
+    frame: pd.DataFrame,
+    *,
+    factor: str,
+    metric: str,
+    labels: Mapping[str, str],
+    condition: str | None = None,
+) -> bytes:
     """``metric`` against ``factor``, one line per paradigm (mean, bars: standard error), one
-    panel per operator and one pooled."""
+    panel per operator and one pooled; with ``condition``, a solid line with it and a dashed
+    one without it."""
     operators = _operators(frame)
     if len(operators) > 1:
         operators.append("all")
     fig = new_figure(figsize=(4.2 * len(operators), 4.0), dpi=100, layout="constrained")
     axes = fig.subplots(1, len(operators), squeeze=False, sharey=True)[0]
     levels = sorted(frame[factor].unique().tolist())
+    variants: list[tuple[bool | None, str, str]] = [(None, "-", "")]
+    if condition is not None:
+        name = labels.get(condition, condition)
+        variants = [(True, "-", f" ({name})"), (False, "--", f" (no {name})")]
     for ax, op in zip(axes, operators, strict=True):
         sel = frame if op == "all" else frame[frame["operator"] == op]
         for p in _paradigms(frame):
-            at = sel[sel["paradigm"] == p]
-            ys, es = [], []
-            for lv in levels:
-                v = pd.to_numeric(at.loc[at[factor] == lv, metric], errors="coerce").dropna()
-                ys.append(float(v.mean()) if len(v) else math.nan)
-                es.append(float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0)
-            ax.errorbar(
-                levels, ys, yerr=es, marker="o", ms=4, capsize=3, label=p, color=colors().get(p)
-            )
+            for c, style, suffix in variants:
+                at = sel[sel["paradigm"] == p]
+                if c is not None and condition is not None:
+                    at = at[at[condition] == c]
+                ys, es = [], []
+                for lv in levels:
+                    v = pd.to_numeric(at.loc[at[factor] == lv, metric], errors="coerce").dropna()
+                    ys.append(float(v.mean()) if len(v) else math.nan)
+                    es.append(float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0)
+                ax.errorbar(
+                    levels, ys, yerr=es, marker="o", ms=4, capsize=3, label=p + suffix,
+                    color=colors().get(p), linestyle=style,
+                )  # fmt: skip
         ax.set_title("both operators" if op == "all" else f"{op} operator")
         ax.set_xlabel(labels.get(factor, factor))
         ax.set_xticks(levels)
@@ -211,7 +312,55 @@ def _n(v: Any, digits: int = 1) -> str:
 
 
 def markdown(sweep: dict[str, Any], *, labels: Mapping[str, str], unit: str) -> list[str]:
-    """The report's sweep section (findings tables)."""
+    """The report's sweep section (findings tables); with a with/without factor, its contrast
+    table first, then the findings at each of its levels."""
+    cond = sweep.get("condition")
+    if cond is None:
+        return _markdown(sweep, labels=labels, unit=unit)
+    factor, lv = sweep["factor"], sweep["levels"]
+    name = labels.get(cond, cond)
+    u = f" {unit}" if unit else ""
+    lines = [
+        f"## With and without {name}",
+        "",
+        f"Per paradigm and {labels.get(factor, factor)}: mean with {name}, without it, and the "
+        "paired difference (two-sided paired t-test, pairs of operator and seed; 'identical': "
+        "every pair gave the very same value).",
+        "",
+        f"| metric | paradigm | {labels.get(factor, factor)} | without | with | difference "
+        "| p | identical |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sweep["contrast"]:
+        p = "–" if r["p"] is None else ("< 0.001" if r["p"] < 0.001 else f"{r['p']:.3f}")
+        lines.append(
+            f"| {labels.get(r['metric'], r['metric'])} | {r['paradigm']} | {r[factor]:g}{u} | "
+            f"{_n(r['without'], 3)} | {_n(r['with'], 3)} | {_n(r['diff'], 3)} | {p} | "
+            f"{ {True: 'yes', False: 'no', None: '–'}[r['identical']] } |"
+        )
+    lines.append("")
+    for c in (False, True):
+        sub = {
+            "factor": factor,
+            "levels": lv,
+            "baseline": sweep["baseline"],
+            "alpha": sweep["alpha"],
+            "degradation": [d for d in sweep["degradation"] if d[cond] is c],
+            "advantage": [a for a in sweep["advantage"] if a[cond] is c],
+            "incomplete": [r for r in sweep["incomplete"] if r[cond] is c],
+            "least_degraded": {
+                k.split(", ")[0]: v
+                for k, v in sweep["least_degraded"].items()
+                if k.endswith(f"= {str(c).lower()}")
+            },
+        }
+        body = _markdown(sub, labels=labels, unit=unit)
+        body[0] = f"## Findings along {labels.get(factor, factor)}, {cond} = {str(c).lower()}"
+        lines += body
+    return lines
+
+
+def _markdown(sweep: dict[str, Any], *, labels: Mapping[str, str], unit: str) -> list[str]:
     factor, base, lv = sweep["factor"], sweep["baseline"], sweep["levels"]
     u = f" {unit}" if unit else ""
     lines = ["## Findings along " + labels.get(factor, factor), ""]

@@ -1,6 +1,8 @@
 """Headless trials: a simulated operator, the tick and the simulator, faster than real time.
 
-Each period is :func:`app.study.episode.step`, the same step the live loop runs.
+Each period is :func:`app.study.episode.step`, the same step the live loop runs. With a device
+port (:mod:`app.study.port`) the operator's hand holds a simulated haptic device that renders
+the guidance law the states carry, through the bridge's renderer and passivity controller.
 """
 
 from __future__ import annotations
@@ -8,6 +10,7 @@ from __future__ import annotations
 import gc
 from dataclasses import dataclass, field
 
+from app.control.haptics import NO_LAW, ForceLaw, law_of
 from app.control.paradigms import Paradigm
 from app.control.tick import ControlConfig, initial
 from app.core.messages import OperatorCommand, OperatorView
@@ -16,6 +19,7 @@ from app.sim.network import Network, NetworkSpec
 from app.sim.world import SimParams, SimWorld
 from app.study.episode import step as episode_step
 from app.study.metrics import Metrics, compute
+from app.study.port import HeadlessPort, PortSpec
 from app.study.samples import Sample
 
 OPERATOR_SEED_OFFSET = 1_000_003  # the operator's stream differs from the world's
@@ -31,10 +35,12 @@ class TrialResult:
     samples: list[Sample] = field(repr=False)
     # the channel it ran over and its counts (sent, lost per channel); None: a direct link
     network: dict[str, object] | None = None
+    # the device port's figures (app/study/port.py); None: the static compliant hand
+    port: dict[str, float | bool] | None = None
 
     def summary(self) -> dict[str, object]:
         """The JSON object ``sgm simulate --json`` prints (``network`` only when injected, so
-        a direct trial's output is what it always was)."""
+        a direct trial's output is what it always was; ``port`` likewise)."""
         out: dict[str, object] = {
             "paradigm": self.paradigm.name,
             "alpha": list(self.paradigm.alpha),
@@ -46,7 +52,19 @@ class TrialResult:
         }
         if self.network is not None:
             out["network"] = self.network
+        if self.port is not None:
+            out["port"] = self.port
         return out
+
+
+@dataclass(frozen=True, slots=True)
+class StateFrame:
+    """What comes down the state channel: the view, and for a device port the law in force
+    and the newest command the tick has applied (a ``state`` frame's ``law``, ``seq_ack``)."""
+
+    view: OperatorView
+    law: ForceLaw
+    seq_ack: int | None
 
 
 def run_trial(
@@ -59,13 +77,15 @@ def run_trial(
     config: ControlConfig | None = None,
     sim: SimParams | None = None,
     network: NetworkSpec | None = None,
+    port: PortSpec | None = None,
 ) -> TrialResult:
     """Run one whole two-item trial; deterministic given its arguments.
 
     With an active ``network`` the operator acts on the latest view that has come down the
     state channel and the tick applies the latest command that has come up the command
     channel (holding still until the first one arrives). ``operator`` is a built-in profile's
-    name or a profile (from a file); the result carries its name.
+    name or a profile (from a file); the result carries its name. With ``port`` the operator
+    drives a simulated haptic device (:mod:`app.study.port`) instead of the static hand.
     """
     if rate_hz <= 0:
         raise ValueError("rate_hz must be positive")
@@ -76,16 +96,27 @@ def run_trial(
     profile = PROFILES[operator] if isinstance(operator, str) else operator
     human = SimulatedOperator(profile, scene=cfg.scene)
     human.reset(seed=seed + OPERATOR_SEED_OFFSET)
+    dev: HeadlessPort | None = None
+    if port is not None:  # the same operator stream, now deciding for the hand on the device
+        dev = HeadlessPort(
+            port,
+            operator=profile,
+            seed=seed + OPERATOR_SEED_OFFSET,
+            scene=cfg.scene,
+            server=cfg.mappings["haptic"],
+        )
     state = initial(cfg, tip=obs.tip, paradigm=paradigm)
     controls = (paradigm.alpha[0] < 1.0, paradigm.alpha[1] < 1.0, paradigm.alpha[2] < 1.0)
     force_device = (0.0, 0.0, 0.0)
     samples: list[Sample] = []
     completed = False
-    net: Network[OperatorCommand, OperatorView] | None = None
+    net: Network[tuple[int, OperatorCommand], StateFrame] | None = None
     if network is not None and network.active:
         net = Network(network, seed=seed)
-    seen: OperatorView | None = None  # delayed: the newest view the operator has
+    seen: StateFrame | None = None  # delayed: the newest state the operator has
     applied = OperatorCommand(device="keyboard")  # delayed: the newest command the tick has
+    law = NO_LAW  # the law after the last tick (only a device port renders it)
+    ack: int | None = None  # the number of the command the last tick applied
     # the loop allocates a few objects per tick and frees them by reference counting; the
     # cyclic collector would only rescan the growing sample list (5-10 % of a run), so it waits
     collecting = gc.isenabled()
@@ -94,18 +125,40 @@ def run_trial(
         for k in range(int(max_time_s * rate_hz) + 1):
             t = k * dt
             view = OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force_device)
-            if net is None:
+            if dev is not None:
+                frame = StateFrame(view, law, ack)
+                if net is None:
+                    arrivals = [frame]
+                else:
+                    net.states.send(t, frame)
+                    arrivals = [f for _, f in net.states.receive(t)]
+                if arrivals:
+                    seen = arrivals[-1]
+                    dev.on_state(t, seen.law, seen.seq_ack)
+                if seen is not None:  # before the first state arrives the operator waits
+                    dev.look(seen.view, dt)
+                    sent = (k, dev.command(k))
+                    if net is None:
+                        ack, applied = sent
+                    else:
+                        net.commands.send(t, sent)
+                if net is not None:
+                    got = net.commands.receive(t)
+                    if got:
+                        ack, applied = got[-1][1]
+                cmd = applied
+            elif net is None:
                 cmd = human.act(view, dt)
             else:
-                net.states.send(t, view)
+                net.states.send(t, StateFrame(view, NO_LAW, None))
                 views = net.states.receive(t)
                 if views:
                     seen = views[-1][1]
                 if seen is not None:  # before the first view arrives the operator waits
-                    net.commands.send(t, human.act(seen, dt))
+                    net.commands.send(t, (k, human.act(seen.view, dt)))
                 arrived = net.commands.receive(t)
                 if arrived:
-                    applied = arrived[-1][1]
+                    applied = arrived[-1][1][1]
                 cmd = applied
             r = episode_step(
                 world,
@@ -118,6 +171,9 @@ def run_trial(
                 gripper=cmd.gripper,
                 grasped=cmd.grasped,
             )
+            if dev is not None:
+                law = law_of(r.state, r.out, tip=obs.tip, config=cfg)
+                dev.run(t, dt)  # the hand and the device over this period
             state, obs, force_device = r.state, r.obs, r.out.force_device
             samples.append(r.sample)
             if r.done:
@@ -136,4 +192,5 @@ def run_trial(
             "states_sent": net.states.sent,
             "states_lost": net.states.lost,
         }
-    return TrialResult(paradigm, profile.name, seed, rate_hz, metrics, samples, echo)
+    figures = dev.figures() if dev is not None else None
+    return TrialResult(paradigm, profile.name, seed, rate_hz, metrics, samples, echo, figures)

@@ -5,7 +5,9 @@ The handle is a point mass with viscous friction; the hand holds it through a sp
 (:class:`~app.operators.human.SimulatedOperator` in rate mode, asked with no force felt). The
 rendered force therefore really moves the command, as in the headless trials, and delay in the
 loop shows up as the handle's oscillation. Without an operator (``operator=None``) the hand
-holds ``hand_target``: what the passivity tests use.
+holds ``hand_target``: what the passivity tests use. ``operator`` is a built-in profile's name or
+a profile (from a file), so a headless trial's device port (:mod:`app.study.port`) holds the
+very operator the trial runs.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from app.core.messages import OperatorCommand, OperatorView
 from app.core.scene import Scene
 from app.core.vectors import ZERO, Vec3
 from app.devices.haptic import DeviceReading
-from app.operators.human import PROFILES, SimulatedOperator
+from app.operators.human import PROFILES, OperatorProfile, SimulatedOperator
 
 
 class SimulatedHapticDevice:
@@ -26,7 +28,7 @@ class SimulatedHapticDevice:
     def __init__(
         self,
         *,
-        operator: str | None = "expert",
+        operator: str | OperatorProfile | None = "expert",
         seed: int = 0,
         scene: Scene | None = None,
         mass: float = 0.15,  # kg at the handle (a Falcon-class arm)
@@ -37,13 +39,17 @@ class SimulatedHapticDevice:
         travel: float = 0.06,  # m: the handle's mechanical stops
         substep: float = 0.0005,  # s: the integration step
     ) -> None:
-        self.human = None if operator is None else SimulatedOperator(PROFILES[operator])
+        if isinstance(operator, OperatorProfile):
+            profile = operator
+        else:
+            profile = PROFILES[operator or "expert"]
+        self.human = None if operator is None else SimulatedOperator(profile)
         self.seed = seed
         self.scene = scene
         self.mass, self.damping, self.hand_damping = mass, damping, hand_damping
         k = hand_stiffness
         if k is None:
-            k = PROFILES[operator or "expert"].hand_stiffness
+            k = profile.hand_stiffness
         self.hand_stiffness = k
         self.target = hand_target
         self.travel, self.substep = travel, substep
