@@ -23,6 +23,7 @@ from app.operators.cli import operator_arg
 _PLUGINS = (
     "app.api.cli",
     "app.operators.cli",
+    "app.study.fit_cli",  # sgm operator fit: it runs trials, so it lives in app.study
     "app.vision.cli",
     "app.study.cli",
     "app.devices.cli",

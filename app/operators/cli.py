@@ -3,12 +3,15 @@ unit; ``--json`` prints the file that ``--operator FILE.json`` reads back.
 
 :func:`operator_arg` is the argparse type the other commands use for ``--operator``: a bad
 file is refused while parsing, as one line naming the option, the file and the field.
+``sgm operator fit`` is an action of this command defined in app.study (it runs trials):
+:func:`actions` lets a layer above add one.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import weakref
 from typing import Any
 
 from app.operators.human import PROFILES, OperatorProfile
@@ -24,9 +27,22 @@ def operator_arg(text: str) -> OperatorProfile:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+# ``sgm operator``'s list of actions, by its parser: an action that needs a layer above this
+# one (``fit`` runs whole trials, app.study) adds itself through :func:`actions`
+_ACTIONS: weakref.WeakKeyDictionary[argparse.ArgumentParser, argparse._SubParsersAction[Any]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def actions(sub: argparse._SubParsersAction[Any]) -> argparse._SubParsersAction[Any]:
+    """The actions of the ``operator`` command in ``sub`` (after :func:`add_parser`)."""
+    return _ACTIONS[sub.choices["operator"]]
+
+
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     op = sub.add_parser("operator", help="the simulated operators' profiles")
     cmds = op.add_subparsers(dest="operator_command", required=True, metavar="ACTION")
+    _ACTIONS[op] = cmds
     show = cmds.add_parser("show", help="print a profile: every field, in SI units")
     show.add_argument("profile", help=f"{' or '.join(PROFILES)}, or a profile file (.json)")
     show.add_argument("--json", action="store_true", help="print it as a profile file")

@@ -1,0 +1,216 @@
+"""``sgm operator fit``: parameters recovered from trials simulated with known values, the
+statistics of a trial, and bad input refused in one line that says what to do."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+from sqlalchemy import Engine
+
+from app.cli import main
+from app.control.paradigms import preset
+from app.control.tick import ControlConfig
+from app.core.scene import Scene
+from app.operators import PROFILES, load_profile
+from app.operators.human import OperatorProfile
+from app.study.db import (
+    Participant,
+    StudySession,
+    Trial,
+    insert_samples,
+    make_engine,
+    session_factory,
+    transaction,
+)
+from app.study.fit import FITTED, FitError, fit, recording, statistics, trial_events
+from app.study.samples import Sample, to_csv
+from app.study.trial import run_trial
+
+BASE = PROFILES["expert"]
+# known values away from the base: a slower Fitts' law and a longer device travel
+TRUE = dataclasses.replace(BASE, name="truth", fitts_a=0.5, fitts_b=0.35, device_max=0.06)
+# the tolerances docs/operators.md states: within 3 reported standard errors and 15 %
+SE_TOL, REL_TOL = 3.0, 0.15
+
+
+def _samples(profile: OperatorProfile, seed: int) -> list[Sample]:
+    # 50 Hz: half the ticks of the console's rate, so the test stays cheap; the twins match it
+    return run_trial(
+        preset("full-teleoperation"), operator=profile, seed=seed, rate_hz=50.0
+    ).samples
+
+
+@pytest.fixture(scope="module")
+def recorded() -> list[list[Sample]]:
+    return [_samples(TRUE, 100 + s) for s in range(4)]
+
+
+def test_identifiable_parameters_are_recovered(recorded: list[list[Sample]]) -> None:
+    recs = [recording(f"t{i}", s, scene=Scene()) for i, s in enumerate(recorded)]
+    result = fit(recs, base=BASE, reps=1, iterations=2, seed=6)
+    assert set(result.estimates) == set(FITTED)
+    for k, e in result.estimates.items():
+        true = getattr(TRUE, k)
+        assert abs(e.value - true) <= SE_TOL * e.se, (k, e, true)
+        assert abs(e.value - true) <= REL_TOL * true, (k, e, true)
+        assert e.low < e.value < e.high
+    # the others stay at the base, each with its reason
+    for k, why in result.held.items():
+        assert getattr(result.profile, k) == getattr(BASE, k) and why
+    assert result.profile.name == "fitted"
+
+
+def test_statistics_come_from_the_samples_alone(recorded: list[list[Sample]]) -> None:
+    events = trial_events(recorded[0], Scene())
+    assert len(events.bumps) >= 3 and events.grip_checks and events.release_checks
+    assert all(b.end > b.onset and b.peak > 0 for b in events.bumps)
+    st = statistics([events], base=BASE)
+    assert st["device_max"] == pytest.approx(TRUE.device_max, rel=0.1)
+    # the same samples read back from CSV give the same statistics
+    again = statistics([trial_events(_csv_round_trip(recorded[0]), Scene())], base=BASE)
+    assert again == st
+
+
+def _csv_round_trip(samples: list[Sample]) -> list[Sample]:
+    from app.study.samples import from_csv
+
+    return from_csv(to_csv(samples, 2))
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_cli_fits_samples_csv_and_writes_a_profile(
+    tmp_path: Path, recorded: list[list[Sample]], capsys: pytest.CaptureFixture[str]
+) -> None:
+    files = []
+    for i, s in enumerate(recorded[:2]):
+        f = tmp_path / f"t{i}.csv"
+        f.write_text(to_csv(s, 2))
+        files.append(str(f))
+    out_file = tmp_path / "me.json"
+    argv = ["operator", "fit", "--samples", *files, "--base", "expert", "--reps", "1"]
+    code, out, err = _run([*argv, "--iterations", "0", "--json", "--out", str(out_file)], capsys)
+    assert code == 0, err
+    data = json.loads(out)
+    assert set(data["estimates"]) == set(FITTED) and "reaction_s" in data["held"]
+    profile = load_profile(out_file)
+    assert profile.name == "fitted" and profile.reaction_s == BASE.reaction_s
+    code, out, err = _run(["simulate", "--operator", str(out_file), "--max-time", "1"], capsys)
+    assert code == 0, err
+
+
+def _database(tmp_path: Path, samples: list[Sample]) -> tuple[str, int, int]:
+    url = f"sqlite:///{tmp_path / 'study.sqlite'}"
+    engine: Engine = make_engine(url)
+    with transaction(session_factory(engine)) as s:
+        p = Participant(code="P1", expertise="naive")
+        ss = StudySession(
+            participant=p, paradigms='["full-teleoperation"]', trials_per_paradigm=1, order="fixed"
+        )
+        t = Trial(
+            session=ss,
+            index=0,
+            paradigm="full-teleoperation",
+            status="completed",
+            n_items=2,
+            scene=Scene().model_dump_json(),
+        )
+        s.add_all([p, ss, t])
+        s.flush()
+        insert_samples(s, [(t.id, i, x) for i, x in enumerate(samples)])
+        ids = (t.id, ss.id)
+    engine.dispose()
+    return url, *ids
+
+
+def test_cli_reads_trials_and_sessions_from_the_database(
+    tmp_path: Path,
+    recorded: list[list[Sample]],
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    url, trial_id, session_id = _database(tmp_path, recorded[0])
+    monkeypatch.setenv("SGM_DATABASE_URL", url)
+    fast = ["--base", "expert", "--reps", "1", "--iterations", "0", "--json"]
+    for source in (["--trial", str(trial_id)], ["--session", str(session_id)]):
+        code, out, err = _run(["operator", "fit", *source, *fast], capsys)
+        assert code == 0, err
+        assert json.loads(out)["trials"] == [f"trial {trial_id}"]
+    code, _, err = _run(["operator", "fit", "--trial", "999", *fast], capsys)
+    assert code == 2 and "no trial 999" in err and "check the id" in err
+    assert len(err.strip().splitlines()) == 1
+    code, _, err = _run(["operator", "fit", "--session", "999", *fast], capsys)
+    assert code == 2 and "no session 999" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        ([], "one of the arguments --trial --session --samples is required"),
+        (["--trial", "x"], "expected a whole number"),
+        (["--samples", "a.csv", "--base", "nobody"], "unknown operator 'nobody'"),
+        (["--samples", "a.csv", "--name", "expert"], "built-in profile's name"),
+    ],
+)
+def test_bad_arguments_are_one_line(
+    argv: list[str], says: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = _run(["operator", "fit", *argv], capsys)
+    assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_bad_files_are_one_line(
+    tmp_path: Path,
+    recorded: list[list[Sample]],
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    lines = to_csv(recorded[0][:50], 2).splitlines()
+    header = lines[0].split(",")
+    cut = header.index("device_x")
+    broken = tmp_path / "broken.csv"
+    broken.write_text(
+        "\n".join(",".join(r.split(",")[:cut] + r.split(",")[cut + 3 :]) for r in lines) + "\n"
+    )
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    cases = [
+        (broken, "missing column(s) device_x, device_y, device_z; give a samples CSV"),
+        (empty, "empty file"),
+        (tmp_path / "none.csv", "cannot read"),
+    ]
+    for path, says in cases:
+        code, _, err = _run(["operator", "fit", "--samples", str(path)], capsys)
+        assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+    missing = tmp_path / "none.sqlite"  # not made by looking for a trial in it
+    monkeypatch.setenv("SGM_DATABASE_URL", f"sqlite:///{missing}")
+    code, _, err = _run(["operator", "fit", "--trial", "1"], capsys)
+    assert code == 2 and "no database at" in err and not missing.exists()
+
+
+def test_no_trials_and_trials_without_driving_are_refused(recorded: list[list[Sample]]) -> None:
+    with pytest.raises(FitError, match="no recorded trials"):
+        fit([], base=BASE)
+    still = [dataclasses.replace(s, device=(0.0, 0.0, 0.0), gripper=False) for s in recorded[0]]
+    still = [dataclasses.replace(s, grasped=False) for s in still]
+    with pytest.raises(FitError, match="operator drove the robot"):
+        fit([recording("still", still, scene=Scene())], base=BASE)
+    switched = [*recorded[0][:20], dataclasses.replace(recorded[0][20], paradigm="msae")]
+    with pytest.raises(FitError, match="paradigm changed"):
+        recording("switch", switched, scene=Scene())
+
+
+def test_the_twin_has_the_recorded_scene_paradigm_and_rate() -> None:
+    r = run_trial(preset("msae"), operator=BASE, seed=1, rate_hz=50.0, max_time_s=2.0)
+    rec = recording("x", r.samples, scene=ControlConfig().scene)
+    assert rec.paradigm == preset("msae") and rec.rate_hz == pytest.approx(50.0)
