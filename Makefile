@@ -45,8 +45,11 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+# with bytecode caching on, whatever the environment says: otherwise every test worker rewrites
+# the asserts of its plugins (Hypothesis, anyio: 3 s of CPU each) and every server the tests
+# start compiles the app again
 pytest: $(STAMP) system-deps
-	$(BIN)/pytest -q -n $(JOBS) --dist loadfile --durations=15
+	env -u PYTHONDONTWRITEBYTECODE $(BIN)/pytest -q -n $(JOBS) --dist loadfile --durations=15
 
 # lint and types use one core; the compiled core (for tests/test_accel.py and the claims' 120
 # trials) is built on the other meanwhile, and not again while the sources are unchanged

@@ -110,6 +110,10 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         # workers on a loaded machine, and each server would spawn one; the worker process is
         # tested in tests/api/test_offload.py and by every subprocess `sgm serve`
         "work_processes": 0,
+        # ticks on the event loop's timers alone (up to a millisecond late, which no test
+        # checks): polling the clock for the last millisecond of each period was over a quarter
+        # of an idle test server's CPU; the polling itself is tested in tests/live/test_timing.py
+        "spin_ms": 0.0,
         **overrides,
     }
     settings = Settings(**values)
