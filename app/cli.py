@@ -29,6 +29,7 @@ _PLUGINS = (
     "app.devices.cli",
     "app.accel",
     "app.bridge",
+    "app.pilot",
 )
 
 

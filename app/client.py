@@ -17,7 +17,7 @@ from collections import deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 from urllib.parse import urlencode, urlsplit, urlunsplit
 
 import websockets
@@ -25,6 +25,9 @@ from websockets.asyncio.client import ClientConnection
 
 from app.core.messages import OperatorCommand, OperatorView
 from app.core.vectors import Vec3
+
+if TYPE_CHECKING:
+    from app.operators.human import OperatorProfile
 
 Role = Literal["operator", "observer"]
 
@@ -324,7 +327,7 @@ async def run_simulated_operator(
     base_url: str,
     token: str,
     *,
-    operator: str = "expert",
+    operator: str | OperatorProfile = "expert",
     seed: int = 0,
     until_done: bool = True,
     max_time_s: float = 300.0,
@@ -332,16 +335,19 @@ async def run_simulated_operator(
 ) -> dict[str, Any]:
     """Drive :class:`~app.operators.human.SimulatedOperator` through the socket; the last state.
 
-    It answers every state frame with one command, so it runs at the control rate. Stops when
-    the state says ``done`` (with ``until_done``) or after ``max_time_s`` of trial time.
+    ``operator`` is a built-in profile's name or a profile (a file's, see
+    :func:`app.operators.profiles.load_profile`). It answers every state frame with one command,
+    so it runs at the control rate. Stops when the state says ``done`` (with ``until_done``) or
+    after ``max_time_s`` of trial time.
     """
     from app.core.scene import Scene
     from app.operators.human import PROFILES, SimulatedOperator
     from app.study.trial import OPERATOR_SEED_OFFSET
 
+    profile = PROFILES[operator] if isinstance(operator, str) else operator
     async with ConsoleClient(base_url, token, takeover=takeover) as c:
         scene = Scene.model_validate(c.welcome["scene"])
-        human = SimulatedOperator(PROFILES[operator], scene=scene)
+        human = SimulatedOperator(profile, scene=scene)
         human.reset(seed=seed + OPERATOR_SEED_OFFSET)  # as run_trial seeds it
         dt = 1.0 / float(c.welcome["rate_hz"])
         last_t: float | None = None

@@ -32,7 +32,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("live",),
     ("viz",),
     ("api",),
-    ("cli", "client", "bridge"),
+    ("cli", "client", "bridge", "pilot"),
 )
 LEVEL = {unit: i for i, units in enumerate(LAYERS) for unit in units}
 

@@ -1,0 +1,88 @@
+"""``sgm pilot``: a simulated participant runs a session through the real server and socket, and
+the console records its trials as it records a person's."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import httpx
+import pytest
+
+from app.cli import main
+from app.operators.profiles import load_profile
+from app.pilot import run_pilot
+
+if TYPE_CHECKING:
+    from conftest import LiveServer
+
+# one cube next to its target, the tip just above it: a trial takes a few seconds
+COMPACT = {
+    "start_tip": [0.0, 0.0, 0.63],
+    "items": [{"name": "item_1", "xy": [-0.03, -0.02], "color": "#d62728"}],
+    "targets": [{"name": "target_1", "xy": [0.03, -0.02], "color": "#1f77b4"}],
+}
+
+
+@pytest.mark.slow
+async def test_a_pilot_session_is_recorded_like_a_person(
+    live_server_factory: Callable[..., LiveServer], tmp_path: Path
+) -> None:
+    scene = tmp_path / "compact.json"
+    scene.write_text(json.dumps(COMPACT))
+    server = live_server_factory(scene_file=str(scene))
+    profile = load_profile("expert")
+    out = await run_pilot(
+        server.url,
+        experimenter_token=server.experimenter_token,
+        operator_token=server.operator_token,
+        profile=profile,
+        code="PILOT1",
+        paradigms=["full-teleoperation", "mostly-autonomous"],
+        seed=3,
+        max_time_s=60,
+    )
+    assert [t["status"] for t in out["trials"]] == ["completed", "completed"]
+    assert {t["paradigm"] for t in out["trials"]} == {"full-teleoperation", "mostly-autonomous"}
+    with httpx.Client(base_url=server.url, headers=server.experimenter_headers) as c:
+        session = c.get(f"/api/sessions/{out['session_id']}").json()
+        assert {t["status"] for t in session["schedule"]} == {"completed"}
+        for t in out["trials"]:
+            csv = c.get(f"/api/trials/{t['id']}/samples.csv")
+            assert csv.status_code == 200 and len(csv.text.splitlines()) > 10
+            assert c.get(f"/api/trials/{t['id']}").json()["metrics"]["completed"] is True
+
+
+def test_a_console_that_requires_consent_is_named_with_what_to_do(
+    live_server_factory: Callable[..., LiveServer], capsys: pytest.CaptureFixture[str]
+) -> None:
+    server = live_server_factory(require_consent=True)
+    argv = ["pilot", "--url", server.url, "--experimenter-token", server.experimenter_token]
+    argv += ["--operator-token", server.operator_token, "--operator", "expert"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "consent" in err and "SGM_REQUIRE_CONSENT=0" in err
+    assert len(err.splitlines()) == 1
+    with httpx.Client(base_url=server.url, headers=server.experimenter_headers) as c:
+        trials = c.get("/api/sessions").json()[0]["schedule"]
+        assert {t["status"] for t in trials} == {"pending"}  # nothing ran
+
+
+def test_missing_tokens_and_a_silent_address_get_one_line(
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    free_port: Callable[[], int],
+) -> None:
+    monkeypatch.delenv("SGM_EXPERIMENTER_TOKEN", raising=False)
+    monkeypatch.delenv("SGM_OPERATOR_TOKEN", raising=False)
+    assert main(["pilot"]) == 2
+    assert "--experimenter-token" in capsys.readouterr().err
+    url = f"http://127.0.0.1:{free_port()}"
+    argv = ["pilot", "--url", url, "--experimenter-token", "e", "--operator-token", "o"]
+    assert main(argv) == 2
+    assert "is `sgm serve` running there?" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as bad:  # refused while parsing, as every --operator is
+        main([*argv, "--operator", "nobody.json"])
+    assert bad.value.code == 2 and "nobody.json" in capsys.readouterr().err
