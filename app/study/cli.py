@@ -1,8 +1,11 @@
-"""``sgm study tune | compare | delay | run FILE``: the paper's studies, and any lab's own.
+"""``sgm study tune | compare | delay | run FILE | power``: the paper's studies, any lab's own,
+and the power of a planned one.
 
 ``tune``, ``compare`` and ``delay`` are the shipped study files (app/data/studies) with a few
 options overridden; ``run`` takes any study file. All run through the same engine (cached, a
 local process pool or a Dask cluster) and the same analysis, and write the same folder.
+``power`` simulates many studies of a design with participants drawn from a population
+(app/study/power.py) through the same engine and the comparison's analysis.
 """
 
 from __future__ import annotations
@@ -101,6 +104,255 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     run.add_argument("file", help="the study file")
     _common(run)
     run.set_defaults(func=_run_file)
+    _add_power(cmds)
+
+
+def _counts(text: str) -> tuple[int, ...]:
+    """``4,8,12,16``: participant counts, each at least 2."""
+    try:
+        counts = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated whole numbers like 4,8,12,16, got {text!r}"
+        ) from None
+    if not counts or min(counts) < 2:
+        raise argparse.ArgumentTypeError(
+            f"each count must be at least 2 (a paired comparison needs two participants), "
+            f"got {text!r}: e.g. --participants 4,8,12,16"
+        )
+    return counts
+
+
+def _paradigm_list(text: str) -> tuple[str, ...]:
+    from app.control.paradigms import SLUGS
+
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [n for n in names if n not in SLUGS]
+    if not names or bad:
+        got = bad[0] if bad else text
+        raise argparse.ArgumentTypeError(
+            f"unknown paradigm {got!r}: give a comma-separated list of {', '.join(SLUGS)}"
+        )
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"each paradigm once, got {text!r}")
+    return names
+
+
+def _spread(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number like 0.2, got {text!r}") from None
+    if not (0.0 <= v <= 2.0):
+        raise argparse.ArgumentTypeError(
+            f"a coefficient of variation between 0 and 2 (0.2: 20 %), got {text}"
+        )
+    return v
+
+
+def _add_power(cmds: argparse._SubParsersAction[Any]) -> None:
+    from app.core.cliargs import add_param_argument
+    from app.study.schedule import ORDERS
+
+    power = cmds.add_parser(
+        "power",
+        help="the power of a planned comparison study, from simulated participants",
+        description="Simulate many studies of a design (default: the paper's, six paradigms x "
+        "5 trials, naive participants) and report how often each of the paper's comparison "
+        "claims is detected at each participant count (docs/studies.md, Power before "
+        "recruiting).",
+    )
+    power.add_argument(
+        "--participants",
+        type=_counts,
+        default=None,
+        metavar="N,N,...",
+        help="participant counts to try, each at least 2 (4,8,12,16)",
+    )
+    power.add_argument(
+        "--paradigms", type=_paradigm_list, default=None, help="comma-separated (all six)"
+    )
+    power.add_argument(
+        "--trials", type=_workers, default=5, help="trials per paradigm (5; at least 1)"
+    )
+    power.add_argument(
+        "--order", choices=ORDERS, default="random", help="block order of each session (random)"
+    )
+    power.add_argument(
+        "--studies", type=_workers, default=100, help="simulated studies per count (100)"
+    )
+    power.add_argument(
+        "--pool",
+        type=_at_least(2),
+        default=None,
+        metavar="P",
+        help="draw P participants once; every study subsamples them (default: each study "
+        "draws its own)",
+    )
+    power.add_argument(
+        "--population",
+        nargs="+",
+        default=None,
+        metavar="FILE.json",
+        help="profile files (at least 2) whose spread the participants share",
+    )
+    power.add_argument(
+        "--base",
+        default=None,
+        metavar="expert|naive|FILE.json",
+        help="without --population: the profile the participants vary around (naive)",
+    )
+    power.add_argument(
+        "--spread",
+        type=_spread,
+        default=None,
+        metavar="CV",
+        help="without --population: each field's coefficient of variation (0.2)",
+    )
+    power.add_argument(
+        "--unit",
+        choices=("trial", "participant"),
+        default="trial",
+        help="trial: pair trials within participants, as sgm study compare does; "
+        "participant: pair participants' means (trial)",
+    )
+    add_param_argument(power)
+    power.add_argument(
+        "--dry-run", action="store_true", help="print the plan and its cost estimate, run nothing"
+    )
+    _common(power)
+    power.set_defaults(func=_power)
+
+
+def _power(args: argparse.Namespace) -> int:
+    from app.study import power
+
+    design, population = _power_plan(args)
+    return _run_power(args, design, population, power.runs(design, population))
+
+
+def _power_plan(args: argparse.Namespace) -> tuple[Any, Any]:
+    from app.core.cliargs import CliError
+    from app.operators.profiles import ProfileError, load_profile
+    from app.study import power
+
+    try:
+        if args.population and (args.base is not None or args.spread is not None):
+            raise CliError(
+                "give either --population FILE.json... (their spread) or --base/--spread, not both"
+            )
+        if args.population:
+            profiles = [load_profile(f) for f in args.population]
+            population = power.fitted_population(profiles, files=args.population)
+        else:
+            base = load_profile(args.base or "naive")
+            spread = power.DEFAULT_SPREAD if args.spread is None else args.spread
+            population = power.spread_population(base, cv=spread)
+        fixed = _fixed_params(dict(args.param))
+        design = power.Design(
+            paradigms=args.paradigms or power.Design.paradigms,
+            trials=args.trials,
+            order=args.order,
+            counts=args.participants or power.DEFAULT_COUNTS,
+            studies=args.studies,
+            pool=args.pool,
+            seed=0 if args.seed is None else args.seed,
+            unit=args.unit,
+            fixed=tuple(fixed.items()),
+        )
+    except (ProfileError, power.PowerError, StudyError) as exc:
+        raise CliError(str(exc)) from None
+    return design, population
+
+
+def _fixed_params(given: dict[str, Any]) -> dict[str, Any]:
+    """``--param`` values checked as a study file's ``fixed`` table is (one line naming the
+    path), ints made floats where the parameter is a float: the same cache key either way."""
+    from app.study.spec import StudyError, _check_study_value, study_paths, unknown_path
+
+    valid = study_paths()
+    out: dict[str, Any] = {}
+    for path, value in given.items():
+        if path not in valid:
+            raise StudyError(f"--param: {unknown_path(path, valid)}")
+        try:
+            out[path] = _check_study_value(path, value, valid[path])
+        except ValueError as exc:
+            raise StudyError(f"--param: {exc}") from None
+    return out
+
+
+def _run_power(args: argparse.Namespace, design: Any, population: Any, runs: list[Any]) -> int:
+    from app import accel
+    from app.core.cliargs import CliError, output_dir
+    from app.study import engine, power, reports
+
+    out = Path(args.out) if args.out else reports.default_dir() / "power"
+    output_dir(out)  # before the runs, not after them
+    cache = out / "cache.jsonl"
+    if args.fresh:
+        cache.unlink(missing_ok=True)
+    cached = engine.load_cache(cache)
+    todo = {r.key(): r for r in runs if r.key() not in cached}
+    compiled = accel.active is not None
+    cpu = power.estimate_cpu_s(list(todo.values()), compiled=compiled)
+    if args.scheduler:
+        where = f"Dask at {args.scheduler}"
+    else:
+        workers = args.workers or os.cpu_count() or 1
+        where = (
+            f"{workers} process{'es' if workers > 1 else ''}, about {_duration(cpu / workers)} wall"
+        )
+    core = "compiled core" if compiled else "pure Python; sgm accel build makes it ~2.4x faster"
+    people = len(design.participants())
+    analysis = power.estimate_analysis_s(design)
+    print(
+        f"study power: {people} simulated participants x {len(runs) // max(1, people)} trials"
+        f" = {len(runs)} trials, {len(runs) - len(todo)} cached; {len(todo)} to run: "
+        f"estimated {_duration(cpu)} CPU ({core}) on {where}; then "
+        f"{design.studies * len(design.counts)} analyses, about {_duration(analysis)}; "
+        f"results in {out}",
+        file=sys.stderr,
+    )
+    if args.dry_run:
+        return 0
+    try:
+        outcome = engine.run(
+            runs,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            cache=cache,
+            progress=not args.no_progress,
+        )
+    except OSError as exc:
+        raise CliError(f"cannot run the study: {exc}") from None
+    result = power.analyse(design, outcome.records, population.describe)
+    result.executed, result.cached = outcome.executed, outcome.cached
+    body = result.to_json()
+    reports._atomic(out / "power.json", (json.dumps(body, indent=1) + "\n").encode())
+    reports._atomic(out / "power.png", power.figure(result))
+    if args.json:
+        print(json.dumps(body))
+        return 0
+    print(f"{outcome.executed} trials executed, {outcome.cached} from the cache")
+    print(
+        "power (share of studies in which the claim holds) at "
+        + ", ".join(f"{n}" for n in design.counts)
+        + " participants:"
+    )
+    for c in body["claims"]:
+        cells = ", ".join("–" if r["power"] is None else f"{r['power']:.2f}" for r in c["power"])
+        print(f"  {cells}  {c['claim']}{'' if c['testable'] else ' (not testable here)'}")
+    print(f"json: {out / 'power.json'}, plot: {out / 'power.png'}")
+    return 0
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def _with(spec: StudySpec, **changes: Any) -> StudySpec:

@@ -215,10 +215,16 @@ class PairedTest:
         }
 
 
-def comparison(frame: pd.DataFrame, *, alpha: float = 0.05) -> list[Finding]:
+def comparison(
+    frame: pd.DataFrame, *, alpha: float = 0.05, design_only: bool = False
+) -> list[Finding]:
     """The paper's qualitative comparison claims, with paired tests and the Holm correction.
 
     ``frame``: one row per trial with paradigm, operator, seed and the metric columns.
+    ``design_only``: leave out of the family every test that names a paradigm or operator the
+    frame does not hold (a design of naive participants only has no expert to compare), so
+    that untestable tests do not tighten the correction of the others; a claim left with no
+    test is reported with ``testable`` False. ``sgm study power`` uses it.
     """
     both = ("operator", "seed")
     present = [p for p in SLUGS if p in set(frame["paradigm"])]
@@ -276,6 +282,13 @@ def comparison(frame: pd.DataFrame, *, alpha: float = 0.05) -> list[Finding]:
             [vs(H, "fixed-assistance", "assist-as-needed", "greater")],
         ),
     ]
+    if design_only:
+        held = {"paradigm": set(frame["paradigm"]), "operator": set(frame["operator"])}
+
+        def in_design(t: PairedTest) -> bool:
+            return all(v in held[k] for sel in (t.a, t.b) for k, v in sel.items())
+
+        claims = [(text, rule, [t for t in ts if in_design(t)]) for text, rule, ts in claims]
     tests = [t for _, _, ts in claims for t in ts]
     for t in tests:
         t.run(frame)
@@ -290,4 +303,6 @@ def comparison(frame: pd.DataFrame, *, alpha: float = 0.05) -> list[Finding]:
         ok = [e["holds"] for e in ev]
         holds = bool(ev) and (all(ok) if rule == "all" else any(ok))
         out.append({"claim": text, "holds": holds, "rule": rule, "evidence": ev})
+        if design_only:
+            out[-1]["testable"] = bool(ev)
     return out
