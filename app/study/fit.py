@@ -1,20 +1,19 @@
 """Fitting the simulated operator to recorded trials: ``sgm operator fit``.
 
-Simulation-based indirect inference (docs/operators.md, "Fitting a profile to recorded trials").
-Three separate pieces, each a pure function of its input:
+Simulation-based indirect inference (docs/operators.md, "Method"). Three separate pieces,
+each a pure function of its input:
 
 * :func:`trial_events` reads one trial's samples into the events a person leaves in them:
-  submovements (runs of non-zero device travel: duration, amplitude, peak), the pauses between
-  them, the latencies around the gripper and grasp buttons, the error left by each large
-  submovement and the tip-goal distance when the gripper closes.
-* :func:`statistics` pools the events of several trials into one number per fitted parameter,
-  each built as a rough estimator of that parameter (Fitts' regression for ``fitts_a`` and
-  ``fitts_b``, differences of mean latencies for the timing fields, ...), so the map from
-  parameters to statistics is close to the identity.
+  submovements (runs of device travel: duration, amplitude, peak), the pauses between them,
+  the latencies around the gripper and grasp buttons, the error of each large submovement's
+  travel against the goal and the tip-goal distance when the gripper closes.
+* :func:`statistics` pools the events of several trials into one number per parameter, each
+  led by that parameter (Fitts' regression for ``fitts_a`` and ``fitts_b``, the stretched
+  moves' peak travel for ``device_max``, ...), so the map from log-parameters to
+  log-statistics is near linear and near diagonal.
 * :func:`fit` finds the profile whose simulated twins of the recorded trials (same scene,
   paradigm and control rate, common random numbers across candidates) give the recorded
-  statistics: a fixed-point iteration in log-parameter space with per-parameter secant slopes,
-  keeping the candidate of least standardized distance.
+  statistics: Gauss-Newton on the standardized distance, the covariance from its curvature.
 
 The simulation lives in :mod:`app.study.trial`, which is above :mod:`app.operators` in the
 layers; so the fit is here, and ``sgm operator fit`` is registered by :mod:`app.study.fit_cli`.
@@ -277,7 +276,7 @@ HELD: dict[str, str] = {
     "the amplitude noise in a few trials",
 }
 FIELD_ORDER = tuple(f.name for f in dataclasses.fields(OperatorProfile))
-_MIN = {"bumps": 3, "gaps": 2, "grip": 1, "checks": 1, "search": 1, "noise": 2}
+_MIN = {"bumps": 3, "gaps": 2, "noise": 2}  # events a statistic needs
 
 
 def _mean(xs: Sequence[float]) -> float | None:
