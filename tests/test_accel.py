@@ -104,3 +104,29 @@ def test_a_build_of_the_same_sources_is_not_built_again(build: Path) -> None:
     r = sgm("accel", "build", env={"SGM_ACCEL_DIR": str(build)})
     assert r.returncode == 0, r.stderr
     assert "holds a build of these sources already" in r.stdout, r.stdout
+
+
+def test_a_profile_file_crosses_to_a_pool_worker_on_the_compiled_core(
+    build: Path, tmp_path: Path
+) -> None:
+    """A study with ``--operator FILE.json`` sends the file's profile to its workers in each run
+    spec: the compiled frozen class must unpickle there (it raised FrozenInstanceError)."""
+    profile = tmp_path / "slow.json"
+    shown = sgm("operator", "show", "naive", "--json", env={"SGM_ACCEL": "0"})
+    profile.write_text(shown.stdout.replace('"naive"', '"slow"'))
+    code = (
+        "import pickle, sys; from app import accel; assert accel.activate(); "
+        "from app.operators.profiles import load_profile; "
+        "p = load_profile(sys.argv[1]); q = pickle.loads(pickle.dumps(p)); "
+        "assert type(q).__module__ == 'app.operators.human' and q == p and q.name == 'slow'; "
+        "print(accel.active)"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code, str(profile)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "SGM_ACCEL_DIR": str(build), "SGM_ACCEL": "1"},
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == str(build)

@@ -10,6 +10,7 @@ range the model needs) and names the field and the file when one is wrong.
 
 from __future__ import annotations
 
+import copyreg
 import dataclasses
 import json
 import math
@@ -66,6 +67,20 @@ if tuple(FIELDS) != _NAMES:  # pragma: no cover - a field added to the model wit
 def profile_dict(profile: OperatorProfile) -> dict[str, Any]:
     """Every field of the profile, in the dataclass's order (what ``show --json`` prints)."""
     return {name: getattr(profile, name) for name in _NAMES}
+
+
+def _from_fields(values: dict[str, Any]) -> OperatorProfile:
+    return OperatorProfile(**values)
+
+
+def _reduce(profile: OperatorProfile) -> tuple[Any, tuple[dict[str, Any]]]:
+    return _from_fields, (profile_dict(profile),)
+
+
+# A profile pickles by its field values: a study's run specs carry a file's profile to the
+# process pool's workers, and the compiled core's frozen class cannot be unpickled field by field
+# (FrozenInstanceError in every worker: a study with --operator FILE.json broke its pool)
+copyreg.pickle(OperatorProfile, _reduce)
 
 
 def check_profile(data: object, *, source: str) -> OperatorProfile:

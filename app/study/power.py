@@ -18,7 +18,6 @@ study and count.
 
 from __future__ import annotations
 
-import copyreg
 import io
 import math
 from collections.abc import Sequence
@@ -57,20 +56,6 @@ TRIAL_CPU_S: dict[str, float] = {
 }
 ANALYSIS_CPU_S = 0.5  # one study's comparison at one count, same run (in the main process)
 ACCEL_SPEEDUP = 2.4
-
-
-def _reduce_profile(profile: OperatorProfile) -> tuple[Any, tuple[Any, ...]]:
-    """Pickle a profile by its field values: the compiled core's frozen class cannot be
-    unpickled field by field (FrozenInstanceError in the pool's workers), and every run spec
-    of a power study carries its participant's profile to a worker."""
-    return _profile, (profile_dict(profile),)
-
-
-def _profile(values: dict[str, Any]) -> OperatorProfile:
-    return OperatorProfile(**values)
-
-
-copyreg.pickle(OperatorProfile, _reduce_profile)
 
 
 class PowerError(ValueError):
