@@ -103,6 +103,11 @@ def _fit(args: argparse.Namespace) -> int:
     for k, e in result.estimates.items():
         ci = f"{e.low:.4g} .. {e.high:.4g}"
         print(f"{k:<15} {e.value:>10.4g} {e.se:>9.2g}  {ci:<21} {getattr(result.base, k):g}")
+    if result.distance > 4.0 * max(len(result.estimates), 1):
+        print(
+            "the simulated twins do not reproduce these trials (distance well above the number "
+            "of statistics): the held fields may be far from this person's; try another --base"
+        )
     print("held at the base's value (the data do not identify them):")
     for k, why in result.held.items():
         print(f"  {k} = {getattr(result.profile, k):g}: {why}")

@@ -142,10 +142,13 @@ def test_cli_reads_trials_and_sessions_from_the_database(
     url, trial_id, session_id = _database(tmp_path, recorded[0])
     monkeypatch.setenv("SGM_DATABASE_URL", url)
     fast = ["--base", "expert", "--reps", "1", "--iterations", "0", "--json"]
-    for source in (["--trial", str(trial_id)], ["--session", str(session_id)]):
-        code, out, err = _run(["operator", "fit", *source, *fast], capsys)
-        assert code == 0, err
-        assert json.loads(out)["trials"] == [f"trial {trial_id}"]
+    code, out, err = _run(["operator", "fit", "--trial", str(trial_id), *fast], capsys)
+    assert code == 0, err
+    assert json.loads(out)["trials"] == [f"trial {trial_id}"]
+    code, out, err = _run(["operator", "fit", "--session", str(session_id), *fast[:-1]], capsys)
+    assert code == 0, err
+    assert "fitted to 1 trial(s), base expert" in out and "fitts_b" in out
+    assert "held at the base's value" in out and "  hand_stiffness = 250:" in out
     code, _, err = _run(["operator", "fit", "--trial", "999", *fast], capsys)
     assert code == 2 and "no trial 999" in err and "check the id" in err
     assert len(err.strip().splitlines()) == 1
