@@ -439,7 +439,9 @@ def _print_sweep(found: dict[str, Any], *, unit: str) -> None:
     for op, by_metric in found["least_degraded"].items():
         for m, p in by_metric.items():
             print(f"  least degraded on {m} ({op}): {p}")
+    cond = found.get("condition")  # a with/without factor: each row is at one of its levels
     for a in found["advantage"]:
-        print(f"  {a['paradigm']} vs {found['baseline']} on {a['metric']}: ", end="")
+        at = f", {cond} = {str(a[cond]).lower()}" if cond else ""
+        print(f"  {a['paradigm']} vs {found['baseline']} on {a['metric']}{at}: ", end="")
         print(verdict(a, found["levels"], u))
     print(f"  incomplete runs: {len(found['incomplete'])}")

@@ -221,3 +221,8 @@ def test_a_small_passivity_sweep_runs_and_contrasts(
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     runs = (out / "runs.csv").read_text().splitlines()[0].split(",")
     assert "passivity" in runs and "port_dissipated_j" in runs
+    # the printed summary (from the cache) says at which level each advantage line is
+    assert main([*args, "--no-progress"]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if " vs full-teleoperation " in ln]
+    assert lines and all(", passivity = " in ln for ln in lines)
+    assert len({ln for ln in lines}) == len(lines)  # no line twice
