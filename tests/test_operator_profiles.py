@@ -14,7 +14,7 @@ from app.cli import main
 from app.operators import PROFILES, OperatorProfile, ProfileError, load_profile, profile_dict
 from app.operators.profiles import FIELDS
 from app.study import engine
-from app.study.spec import StudyError, load_study
+from app.study.spec import StudyFileError, load_study
 
 
 def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -148,10 +148,10 @@ def test_study_file_errors_name_the_entry(
 ) -> None:
     (tmp_path / "studies").mkdir()
     (tmp_path / "studies" / "bad.json").write_text(json.dumps({**_naive(), "fitts_a": None}))
-    with pytest.raises(StudyError, match=r"operators\.1: .*bad\.json: field 'fitts_a'"):
+    with pytest.raises(StudyFileError, match=r"operators\.1: .*bad\.json: field 'fitts_a'"):
         load_study(_study(tmp_path, ["expert", "bad.json"]))
     (tmp_path / "studies" / "expert2.json").write_text(json.dumps(profile_dict(PROFILES["expert"])))
-    with pytest.raises(StudyError, match="more than one is named 'expert'"):
+    with pytest.raises(StudyFileError, match="more than one is named 'expert'"):
         load_study(_study(tmp_path, ["expert", "expert2.json"]))
     code, _, err = _run(
         [

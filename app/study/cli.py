@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.study.spec import StudyError, StudySpec, builtin, load_study
+from app.study.spec import StudyFileError, StudySpec, builtin, load_study
 
 
 def _at_least(low: int) -> Any:
@@ -260,7 +260,7 @@ def _power_plan(args: argparse.Namespace) -> tuple[Any, Any]:
             unit=args.unit,
             fixed=tuple(fixed.items()),
         )
-    except (ProfileError, power.PowerError, StudyError) as exc:
+    except (ProfileError, power.PowerError, StudyFileError) as exc:
         raise CliError(str(exc)) from None
     return design, population
 
@@ -268,17 +268,17 @@ def _power_plan(args: argparse.Namespace) -> tuple[Any, Any]:
 def _fixed_params(given: dict[str, Any]) -> dict[str, Any]:
     """``--param`` values checked as a study file's ``fixed`` table is (one line naming the
     path), ints made floats where the parameter is a float: the same cache key either way."""
-    from app.study.spec import StudyError, _check_study_value, study_paths, unknown_path
+    from app.study.spec import StudyFileError, _check_study_value, study_paths, unknown_path
 
     valid = study_paths()
     out: dict[str, Any] = {}
     for path, value in given.items():
         if path not in valid:
-            raise StudyError(f"--param: {unknown_path(path, valid)}")
+            raise StudyFileError(f"--param: {unknown_path(path, valid)}")
         try:
             out[path] = _check_study_value(path, value, valid[path])
         except ValueError as exc:
-            raise StudyError(f"--param: {exc}") from None
+            raise StudyFileError(f"--param: {exc}") from None
     return out
 
 
@@ -390,7 +390,7 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
         spec: StudySpec = make()
         if args.seed is not None:
             spec = _with(spec, seed=args.seed)
-    except StudyError as exc:
+    except StudyFileError as exc:
         raise CliError(str(exc)) from None
     out = Path(args.out) if args.out else reports.default_dir() / spec.name
     output_dir(out)  # before the runs, not after them

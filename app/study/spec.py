@@ -79,7 +79,7 @@ PORT_FIELDS: dict[str, Value] = {
 STUDIES_DIR = Path(__file__).resolve().parent.parent / "data" / "studies"
 
 
-class StudyError(ValueError):
+class StudyFileError(ValueError):
     """A study file that cannot be run; the message names the field."""
 
 
@@ -119,7 +119,7 @@ def port_spec(overrides: dict[str, Value]) -> PortSpec | None:
             rate_hz=float(given.get("port.rate_hz", 1000.0)),
         )
     except ValueError as exc:
-        raise StudyError(str(exc)) from None
+        raise StudyFileError(str(exc)) from None
 
 
 def split_port(overrides: dict[str, Value]) -> tuple[dict[str, Value], PortSpec | None]:
@@ -131,7 +131,7 @@ def split_port(overrides: dict[str, Value]) -> tuple[dict[str, Value], PortSpec 
 def network_spec(overrides: dict[str, Value]) -> NetworkSpec | None:
     """The channel the ``network.*`` paths of ``overrides`` describe (None: none given).
 
-    A value out of range is a :class:`StudyError` naming its path.
+    A value out of range is a :class:`StudyFileError` naming its path.
     """
     given = {k: float(v) for k, v in overrides.items() if k in NETWORK_FIELDS}
     if not given:
@@ -149,7 +149,7 @@ def network_spec(overrides: dict[str, Value]) -> NetworkSpec | None:
         path = f"network.{exc.field}"
         if path not in given:  # the direction came from network.delay_ms
             path = "network.delay_ms"
-        raise StudyError(f"{path}: {str(exc).split(': ', 1)[1]}") from None
+        raise StudyFileError(f"{path}: {str(exc).split(': ', 1)[1]}") from None
 
 
 def split_network(
@@ -169,12 +169,12 @@ def _check_study_value(path: str, value: Value, default: Value) -> Value:
     if path in NETWORK_FIELDS:
         try:
             network_spec({path: value})
-        except StudyError as exc:
+        except StudyFileError as exc:
             raise ValueError(str(exc)) from None
     if path in PORT_FIELDS:
         try:
             port_spec({path: value})
-        except StudyError as exc:
+        except StudyFileError as exc:
             raise ValueError(str(exc)) from None
     return value
 
@@ -200,11 +200,11 @@ def apply(
     run = dict(RUN_FIELDS)
     for path, value in overrides.items():
         if path not in valid:
-            raise StudyError(unknown_path(path, valid))
+            raise StudyFileError(unknown_path(path, valid))
         try:  # "aan.k_max=abc" is refused here, not as a TypeError deep inside a trial
             value = _check_value(path, value, valid[path])
         except ValueError as exc:
-            raise StudyError(str(exc)) from None
+            raise StudyFileError(str(exc)) from None
         if path in RUN_FIELDS:
             run[path] = value
         elif path.startswith("sim."):
@@ -425,7 +425,7 @@ class StudySpec(BaseModel):
             try:
                 out.append(preset(p) if isinstance(p, str) else blended(p.alpha, p.guidance))
             except ParadigmError as exc:
-                raise StudyError(f"paradigms: {exc}") from None
+                raise StudyFileError(f"paradigms: {exc}") from None
         return out
 
 
@@ -439,7 +439,7 @@ def _first_error(exc: ValidationError) -> str:
 def parse_study(
     data: dict[str, Any], *, source: str = "study", base: Path | None = None
 ) -> StudySpec:
-    """A validated study from parsed TOML; :class:`StudyError` names the offending field.
+    """A validated study from parsed TOML; :class:`StudyFileError` names the offending field.
 
     Operator profile files are relative to ``base`` (the study file's folder), else to the
     working folder.
@@ -447,7 +447,7 @@ def parse_study(
     try:
         return StudySpec.model_validate(data, context={"base": base})
     except ValidationError as exc:
-        raise StudyError(f"{source}: {_first_error(exc)}") from None
+        raise StudyFileError(f"{source}: {_first_error(exc)}") from None
 
 
 def load_study(path: str | Path) -> StudySpec:
@@ -456,9 +456,9 @@ def load_study(path: str | Path) -> StudySpec:
     try:
         data = tomllib.loads(p.read_text())
     except OSError as exc:
-        raise StudyError(f"cannot read study file {p}: {exc.strerror}") from None
+        raise StudyFileError(f"cannot read study file {p}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{p}: not valid TOML: {exc}") from None
+        raise StudyFileError(f"{p}: not valid TOML: {exc}") from None
     return parse_study(data, source=str(p), base=p.parent)
 
 

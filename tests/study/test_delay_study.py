@@ -14,7 +14,7 @@ import pytest
 
 from app.cli import main
 from app.study import engine
-from app.study.spec import StudyError, builtin, load_study, network_spec, split_network
+from app.study.spec import StudyFileError, builtin, load_study, network_spec, split_network
 
 SMALL = """
 name = "delay-small"
@@ -114,7 +114,7 @@ def test_a_small_delay_study_runs_resumes_plots_and_finds(
 def test_a_delay_out_of_range_names_the_field(tmp_path: Path, levels: str, field: str) -> None:
     f = tmp_path / "d.toml"
     f.write_text(SMALL.replace("levels = [0.0, 200.0]", f"levels = {levels}"))
-    with pytest.raises(StudyError, match=rf"factors\.0: {field}: must be") as info:
+    with pytest.raises(StudyFileError, match=rf"factors\.0: {field}: must be") as info:
         load_study(f)
     assert "\n" not in str(info.value)
 
@@ -122,10 +122,10 @@ def test_a_delay_out_of_range_names_the_field(tmp_path: Path, levels: str, field
 def test_other_channel_values_are_checked_too(tmp_path: Path) -> None:
     f = tmp_path / "d.toml"
     f.write_text(SMALL.replace("max_time_s = 25.0", 'max_time_s = 25.0, "network.loss" = 1.0'))
-    with pytest.raises(StudyError, match=r"fixed: network\.loss: must be in \[0, 1\)"):
+    with pytest.raises(StudyFileError, match=r"fixed: network\.loss: must be in \[0, 1\)"):
         load_study(f)
     f.write_text(SMALL.replace('seeding = "paired"', 'seeding = "independent"'))
-    with pytest.raises(StudyError, match="seeding = 'paired'"):
+    with pytest.raises(StudyFileError, match="seeding = 'paired'"):
         load_study(f)
 
 

@@ -19,7 +19,7 @@ from app.control.paradigms import preset
 from app.sim.network import NetworkSpec
 from app.study import engine
 from app.study.port import BRIDGE_BUDGET, PortSpec
-from app.study.spec import StudyError, builtin, load_study, parse_study, split_port
+from app.study.spec import StudyFileError, builtin, load_study, parse_study, split_port
 from app.study.trial import run_trial
 
 SHORT = 12.0  # s of trial: several guided submovements, not a whole task
@@ -187,13 +187,13 @@ def test_the_shipped_passivity_study_parses() -> None:
 )
 def test_a_bad_port_value_names_the_field(tmp_path: Path, old: str, new: str, needle: str) -> None:
     assert old in SMALL
-    with pytest.raises(StudyError) as info:
+    with pytest.raises(StudyFileError) as info:
         load_study(_study(tmp_path, SMALL.replace(old, new)))
     assert needle in str(info.value) and "\n" not in str(info.value)
 
 
 def test_port_paths_outside_a_study_are_refused() -> None:
-    with pytest.raises(StudyError, match=r"port\.budget_j: must be"):
+    with pytest.raises(StudyFileError, match=r"port\.budget_j: must be"):
         parse_study({"name": "x", "fixed": {"port.budget_j": float("inf")}})
     assert PortSpec().params() is None and BRIDGE_BUDGET < 0
 

@@ -8,7 +8,7 @@ import pytest
 
 from app.control.tick import ControlConfig
 from app.sim.world import SimParams
-from app.study.spec import StudyError, apply, builtin, load_study, parameter_paths
+from app.study.spec import StudyFileError, apply, builtin, load_study, parameter_paths
 
 GOOD = """
 name = "mine"
@@ -61,13 +61,13 @@ def test_a_custom_file_with_blended_alpha(tmp_path: Path) -> None:
     ],
 )
 def test_malformed_files_name_the_field(tmp_path: Path, text: str, needle: str) -> None:
-    with pytest.raises(StudyError, match=needle.replace(".", r"\.")) as info:
+    with pytest.raises(StudyFileError, match=needle.replace(".", r"\.")) as info:
         load_study(_write(tmp_path, text))
     assert "\n" not in str(info.value).strip() or needle == "not valid TOML"
 
 
 def test_unknown_paths_list_the_valid_alternatives(tmp_path: Path) -> None:
-    with pytest.raises(StudyError) as info:
+    with pytest.raises(StudyFileError) as info:
         load_study(_write(tmp_path, 'name = "x"\n[[factors]]\npath = "aan.kmax"\nlevels = [1]'))
     for p in ("aan.k_max", "aan.f_max", "aan.xi_s"):
         assert p in str(info.value)
