@@ -166,7 +166,7 @@ def _command(args: argparse.Namespace) -> int:
         if is_fresh(d) and not args.force:
             print(f"{d} holds a build of these sources already (--force builds it again)")
             return 0
-        print(f"compiling the core with mypyc (about 30 s) into {d} ...", flush=True)
+        print(f"compiling the core with mypyc (a minute or two) into {d} ...", flush=True)
         try:
             build(d)
         except RuntimeError as exc:

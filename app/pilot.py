@@ -43,6 +43,10 @@ async def _wait_ended(c: httpx.AsyncClient, trial_id: int, *, timeout_s: float) 
         await asyncio.sleep(0.2)
 
 
+def _rounded(value: float | None, digits: int) -> float | None:
+    return None if value is None else round(value, digits)
+
+
 def _refused(r: httpx.Response, what: str) -> CliError:
     try:
         detail = r.json().get("detail", r.text)
@@ -108,14 +112,14 @@ async def run_pilot(
                     "id": t["id"],
                     "paradigm": t["paradigm"],
                     "status": t["status"],
-                    "execution_time_s": m.get("execution_time_s"),
-                    "placement_error_mean_mm": m.get("placement_error_mean_mm"),
+                    "execution_time_s": _rounded(m.get("execution_time_s"), 2),
+                    "placement_error_mean_mm": _rounded(m.get("placement_error_mean_mm"), 2),
                 }
             )
             if progress:
                 print(
                     f"[{n}/{len(session['schedule'])}] trial {t['id']} {t['paradigm']}: "
-                    f"{t['status']}, {m.get('execution_time_s')} s",
+                    f"{t['status']}, {_rounded(m.get('execution_time_s'), 1)} s",
                     file=sys.stderr,
                     flush=True,
                 )

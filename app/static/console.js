@@ -18,6 +18,7 @@ const ui = {
   welcome: null, state: null, link: null, connected: false, role: null, gripper: false,
   grasped: false, held: new Set(), shift: false, device: "keyboard", pad: null, padButtons: [],
   lastError: "", rumble: localStorage.getItem("sgm-rumble") !== "off", rumbling: false,
+  viewOn: localStorage.getItem("sgm-view") !== "off", viewPath: null, softwareGL: null,
 };
 window.sgm = ui; // for the browser tests and for curious experimenters
 
@@ -116,13 +117,53 @@ const OTHER_LOOPBACK = { "127.0.0.1": "localhost", localhost: "127.0.0.1" };
 // The view is served on this page's own port under /view/<key>/ (the welcome names the page for
 // this token): viser itself listens on loopback only, behind the console's token check.
 function setupView(w) {
-  if (!w.view_path) { $("viser").hidden = true; $("noview").hidden = false; return; }
+  ui.viewPath = w.view_path || null;
+  showView();
+}
+
+// Whether this browser draws WebGL in software (no GPU, or one it does not use): then the 3D
+// view's drawing takes the CPU the console's link needs (docs/console.md, the browser bench).
+function softwareGL() {
+  if (ui.softwareGL === null) {
+    let name = "";
+    try {
+      const gl = document.createElement("canvas").getContext("webgl");
+      const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
+      name = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : "";
+    } catch { name = ""; }
+    ui.softwareGL = /swiftshader|llvmpipe|softpipe|software/i.test(name) ? name : "";
+  }
+  return ui.softwareGL;
+}
+
+// Hide 3D view: this browser stops loading and drawing it (remembered); driving is unchanged.
+function showView() {
+  const view = $("viser"), note = $("noview"), toggle = $("view-toggle");
+  toggle.hidden = !ui.viewPath;
+  toggle.setAttribute("aria-pressed", String(ui.viewOn));
+  toggle.textContent = ui.viewOn ? "Hide 3D view" : "Show 3D view";
+  const soft = ui.viewPath && ui.viewOn ? softwareGL() : "";
+  $("view-warning").hidden = !soft;
+  if (!ui.viewPath || !ui.viewOn) {
+    if (view.getAttribute("src") !== "about:blank") view.src = "about:blank";
+    view.hidden = true; note.hidden = false;
+    note.textContent = ui.viewPath
+      ? "3D view hidden in this browser: its drawing no longer competes with driving."
+      : "3D view off (start with --viser-port)";
+    return;
+  }
   const host = OTHER_LOOPBACK[location.hostname] || location.hostname;
   const port = location.port ? `:${location.port}` : "";
-  const src = `${location.protocol}//${host}${port}${w.view_path}`;
-  if ($("viser").src !== src) $("viser").src = src;
-  $("viser").hidden = false; $("noview").hidden = true;
+  const src = `${location.protocol}//${host}${port}${ui.viewPath}`;
+  if (view.src !== src) view.src = src;
+  view.hidden = false; note.hidden = true;
 }
+$("view-toggle").addEventListener("click", () => {
+  ui.viewOn = !ui.viewOn;
+  localStorage.setItem("sgm-view", ui.viewOn ? "on" : "off");
+  showView();
+  $("keyboard-home").focus({ preventScroll: true }); // the keys drive the robot after a click
+});
 
 function setupParadigms(w) {
   const sel = $("preset");

@@ -141,3 +141,41 @@ def test_a_click_in_the_3d_view_does_not_take_the_keyboard(
     assert page.evaluate("document.hasFocus()")
     assert page.locator("#focus-banner").is_hidden()
     assert not errors, errors
+
+
+def test_hide_3d_view_stops_drawing_it_is_remembered_and_driving_goes_on(
+    browser: Browser, live_server_factory: Callable[..., LiveServer], free_port: Callable[[], int]
+) -> None:
+    """The participant without a GPU is warned (this Chromium draws WebGL in software), hides
+    the view with one click, drives, and finds it still hidden after a reload until shown."""
+    server = live_server_factory(viser_port=free_port())
+    rec = Recorder(server)
+    context = browser.new_context(viewport={"width": 1400, "height": 860})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(f"{server.url}/?token={server.operator_token}")
+    page.wait_for_function("window.sgm && window.sgm.connected && window.sgm.role === 'operator'")
+    toggle, view = page.locator("#view-toggle"), page.locator("#viser")
+    assert toggle.get_attribute("aria-pressed") == "true" and "/view/" in view.get_attribute("src")
+    assert page.evaluate("window.sgm.softwareGL")  # headless, --disable-gpu: SwiftShader
+    assert page.locator("#view-warning").is_visible()
+
+    toggle.click()
+    assert toggle.get_attribute("aria-pressed") == "false" and toggle.inner_text() == "Show 3D view"
+    assert view.is_hidden() and view.get_attribute("src") == "about:blank"
+    assert "hidden in this browser" in page.locator("#noview").inner_text()
+    assert page.locator("#view-warning").is_hidden()
+    t0 = time.time()
+    page.keyboard.down("d")  # the click left the keys with the robot
+    _wait(lambda: len(rec.pushing(t0, time.time())) >= 5, "commands from the held key")
+    page.keyboard.up("d")
+
+    page.reload()
+    page.wait_for_function("window.sgm && window.sgm.connected && window.sgm.role === 'operator'")
+    assert view.is_hidden() and toggle.get_attribute("aria-pressed") == "false"
+    toggle.click()
+    assert "/view/" in view.get_attribute("src") and view.is_visible()
+    assert page.evaluate("localStorage.getItem('sgm-view')") == "on"
+    context.close()
+    assert not errors, errors
