@@ -421,8 +421,10 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
         print(json.dumps(result.to_json()))
         return 0
     print(f"{outcome.executed} runs executed, {outcome.cached} from the cache")
+    from app.study.findings import verdict
+
     for f in result.findings:
-        print(f"  [{'holds' if f['holds'] else 'does not hold'}] {f['claim']}")
+        print(f"  [{verdict(f)}] {f['claim']}")
     if result.sweep is not None:
         _print_sweep(result.sweep, unit=spec.factors[0].unit)
     if result.recommendation:

@@ -11,7 +11,7 @@ cannot survive a correction over a family this size, which is why the t-test is 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -306,3 +306,11 @@ def comparison(
         if design_only:
             out[-1]["testable"] = bool(ev)
     return out
+
+
+def verdict(finding: Mapping[str, Any]) -> str:
+    """A claim's outcome in words: a claim whose tests the study cannot make (it lacks the
+    paradigm or operator they compare) is neither held nor refuted."""
+    if finding.get("testable") is False:
+        return "not testable here"
+    return "holds" if finding["holds"] else "does not hold"

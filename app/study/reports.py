@@ -170,7 +170,9 @@ def analyse(spec: StudySpec, records: Sequence[dict[str, Any]]) -> StudyResult:
     else:
         result.summary = summary_table(frame, spec.metrics)
         if spec.claims == "paper-comparison":
-            result.findings = findings.comparison(frame, alpha=spec.alpha_level)
+            # a claim naming an operator or paradigm the study lacks is reported untestable
+            # (an --operators list without the expert, say), not refuted
+            result.findings = findings.comparison(frame, alpha=spec.alpha_level, design_only=True)
     return result
 
 
@@ -329,8 +331,7 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
     if result.findings:
         lines += ["## The paper's claims, measured", ""]
         for finding in result.findings:
-            verdict = "holds" if finding["holds"] else "does not hold"
-            lines.append(f"- **{verdict}**: {finding['claim']}")
+            lines.append(f"- **{findings.verdict(finding)}**: {finding['claim']}")
             for e in finding["evidence"]:
                 lines.append(f"  - {_evidence(e)}")
         lines.append("")

@@ -10,7 +10,7 @@ import pandas as pd
 
 from app.control.paradigms import SLUGS
 from app.study.anova import table
-from app.study.findings import comparison, tuning
+from app.study.findings import comparison, tuning, verdict
 
 FACTORS = ["f_max", "k_max", "delta", "xi_s", "xi_c", "xi_a"]
 LEVELS = {
@@ -102,3 +102,17 @@ def test_comparison_claims_follow_the_data() -> None:
     assert not any(f["holds"] for f in no)
     ev = yes[0]["evidence"][0]
     assert ev["n"] == 10 and ev["p_holm"] >= ev["p"] and "paired t" in ev["test"]
+
+
+def test_a_claim_the_study_cannot_test_is_neither_held_nor_refuted() -> None:
+    """``sgm study compare --operators naive,fitted.json`` has no expert: the two expert-versus-
+    naive claims are untestable there, and the others are judged on a family without them."""
+    frame = comparison_frame(agree=True)
+    frame = frame[frame["operator"] == "naive"]
+    found = comparison(frame, design_only=True)
+    words = {f["claim"]: verdict(f) for f in found}
+    untestable = [c for c, w in words.items() if w == "not testable here"]
+    assert len(untestable) == 2 and all("expert" in c for c in untestable)
+    assert all(w == "holds" for c, w in words.items() if c not in untestable)
+    full = comparison(comparison_frame(agree=True), design_only=True)
+    assert [verdict(f) for f in full] == ["holds"] * 7  # nothing missing: the same verdicts
