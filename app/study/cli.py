@@ -97,6 +97,12 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "--reps", type=_workers, default=None, help="seeds per cell (10; at least 1)"
     )
     delay.add_argument("--operators", default=None, help=_OPERATORS)
+    delay.add_argument(
+        "--passivity",
+        action="store_true",
+        help="with and without the bridge's passivity controller at a simulated device port "
+        "(the guidance paradigms, 0/200/400 ms: delay_passivity.toml)",
+    )
     _common(delay)
     delay.set_defaults(func=_delay)
 
@@ -375,7 +381,8 @@ def _compare(args: argparse.Namespace) -> int:
 
 def _delay(args: argparse.Namespace) -> int:
     ops = [o.strip() for o in args.operators.split(",") if o.strip()] if args.operators else None
-    return _execute(args, lambda: _with(builtin("delay"), reps=args.reps, operators=ops))
+    name = "delay_passivity" if args.passivity else "delay"
+    return _execute(args, lambda: _with(builtin(name), reps=args.reps, operators=ops))
 
 
 def _run_file(args: argparse.Namespace) -> int:

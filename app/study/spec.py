@@ -463,5 +463,5 @@ def load_study(path: str | Path) -> StudySpec:
 
 
 def builtin(name: str) -> StudySpec:
-    """One of the shipped studies (``tune``, ``compare``)."""
+    """One of the shipped studies (``tune``, ``compare``, ``delay``, ``delay_passivity``)."""
     return load_study(STUDIES_DIR / f"{name}.toml")

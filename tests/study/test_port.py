@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -226,3 +227,18 @@ def test_a_small_passivity_sweep_runs_and_contrasts(
     lines = [ln for ln in capsys.readouterr().out.splitlines() if " vs full-teleoperation " in ln]
     assert lines and all(", passivity = " in ln for ln in lines)
     assert len({ln for ln in lines}) == len(lines)  # no line twice
+
+
+def test_sgm_study_delay_passivity_runs_the_shipped_passivity_study(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from app.study import cli as study_cli
+
+    made: list[Any] = []
+    monkeypatch.setattr(study_cli, "_execute", lambda args, make: made.append(make()) or 0)
+    assert main(["study", "delay", "--passivity", "--reps", "2"]) == 0
+    assert main(["study", "delay"]) == 0
+    with_port, plain = made
+    assert with_port.name == "delay-passivity" and with_port.reps == 2
+    assert [f.name for f in with_port.factors] == ["delay", "passivity"]
+    assert plain.name == "delay" and [f.name for f in plain.factors] == ["delay"]
