@@ -144,6 +144,9 @@ function showView() {
   toggle.textContent = ui.viewOn ? "Hide 3D view" : "Show 3D view";
   const soft = ui.viewPath && ui.viewOn ? softwareGL() : "";
   $("view-warning").hidden = !soft;
+  // drawn in software, the view renders a quarter of the pixels (half the size each way, scaled
+  // up by the compositor): the rasterizer's cost goes with the pixel count
+  view.classList.toggle("lowres", Boolean(soft));
   if (!ui.viewPath || !ui.viewOn) {
     if (view.getAttribute("src") !== "about:blank") view.src = "about:blank";
     view.hidden = true; note.hidden = false;

@@ -160,6 +160,7 @@ def test_hide_3d_view_stops_drawing_it_is_remembered_and_driving_goes_on(
     assert toggle.get_attribute("aria-pressed") == "true" and "/view/" in view.get_attribute("src")
     assert page.evaluate("window.sgm.softwareGL")  # headless, --disable-gpu: SwiftShader
     assert page.locator("#view-warning").is_visible()
+    assert "lowres" in (view.get_attribute("class") or "")  # a quarter of the pixels to draw
 
     toggle.click()
     assert toggle.get_attribute("aria-pressed") == "false" and toggle.inner_text() == "Show 3D view"
