@@ -70,11 +70,18 @@ async def run_pilot(
     paradigms: list[str] | None = None,
     seed: int = 0,
     max_time_s: float = 300.0,
+    expertise: str | None = None,
     progress: bool = False,
 ) -> dict[str, Any]:
-    """Make a participant and a session on the console at ``url`` and run every trial of it."""
+    """Make a participant and a session on the console at ``url`` and run every trial of it.
+
+    ``expertise`` is what the participant is recorded as; None: a built-in profile's name (a
+    profile file's person has none the tool could guess)."""
+    if expertise is None:
+        if profile.name not in ("expert", "naive"):
+            raise CliError(f"say --expertise expert|naive for the profile {profile.name!r}")
+        expertise = profile.name
     headers = {"Authorization": f"Bearer {experimenter_token}"}
-    expertise = profile.name if profile.name in ("expert", "naive") else "naive"
     async with httpx.AsyncClient(base_url=url, headers=headers, timeout=60) as c:
         r = await c.post("/api/participants", json={"code": code, "expertise": expertise})
         if r.status_code not in (200, 201):
@@ -153,6 +160,13 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         metavar="expert|naive|FILE.json",
         help="the simulated person (naive)",
     )
+    p.add_argument(
+        "--expertise",
+        choices=("expert", "naive"),
+        default=None,
+        help="the participant's recorded expertise (a built-in profile's name; required with a "
+        "profile file)",
+    )
     p.add_argument("--code", default=None, help="participant code (pilot-NAME-SEED)")
     p.add_argument("--trials-per-paradigm", type=int, default=1, metavar="N")
     p.add_argument("--paradigms", default=None, help="comma-separated slugs (all six)")
@@ -185,6 +199,7 @@ def _main(args: argparse.Namespace) -> int:
                 paradigms=paradigms,
                 seed=args.seed,
                 max_time_s=args.max_time,
+                expertise=args.expertise,
                 progress=not args.json,
             )
         )

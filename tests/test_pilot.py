@@ -12,7 +12,7 @@ import httpx
 import pytest
 
 from app.cli import main
-from app.operators.profiles import load_profile
+from app.operators.profiles import load_profile, profile_dict
 from app.pilot import run_pilot
 
 if TYPE_CHECKING:
@@ -71,6 +71,7 @@ def test_a_console_that_requires_consent_is_named_with_what_to_do(
 
 
 def test_missing_tokens_and_a_silent_address_get_one_line(
+    tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
     free_port: Callable[[], int],
@@ -83,6 +84,10 @@ def test_missing_tokens_and_a_silent_address_get_one_line(
     argv = ["pilot", "--url", url, "--experimenter-token", "e", "--operator-token", "o"]
     assert main(argv) == 2
     assert "is `sgm serve` running there?" in capsys.readouterr().err
+    slow = tmp_path / "slow.json"
+    slow.write_text(json.dumps({**profile_dict(load_profile("naive")), "name": "slow"}))
+    assert main([*argv, "--operator", str(slow)]) == 2  # whom to record it as is not guessed
+    assert "--expertise expert|naive" in capsys.readouterr().err
     with pytest.raises(SystemExit) as bad:  # refused while parsing, as every --operator is
         main([*argv, "--operator", "nobody.json"])
     assert bad.value.code == 2 and "nobody.json" in capsys.readouterr().err
