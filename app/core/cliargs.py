@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -68,6 +69,22 @@ def output_dir(path: Path) -> None:
         raise CliError(f"cannot create the output folder {path}: {exc.strerror or exc}") from None
     if not os.access(path, os.W_OK):
         raise CliError(f"cannot write into the output folder {path}: permission denied")
+
+
+def at_least(low: int) -> Callable[[str], int]:
+    """An argparse type: a whole number >= ``low`` (the one-line error says the minimum)."""
+
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if n < low:
+            raise argparse.ArgumentTypeError(f"must be at least {low}, got {n}")
+        return n
+
+    parse.__name__ = f"at_least_{low}"
+    return parse
 
 
 def positive(text: str) -> float:

@@ -18,26 +18,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from app.core.cliargs import at_least
 from app.study.spec import StudyFileError, StudySpec, builtin, load_study
 
-
-def _at_least(low: int) -> Any:
-    """An argparse type: a whole number >= ``low`` (the one-line error says the minimum)."""
-
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-        if n < low:
-            raise argparse.ArgumentTypeError(f"must be at least {low}, got {n}")
-        return n
-
-    parse.__name__ = f"at_least_{low}"
-    return parse
-
-
-_workers = _at_least(1)
+_workers = at_least(1)
 _OPERATORS = "comma-separated built-in names or profile files, FILE.json (expert,naive)"
 _ADDRESS = re.compile(r"^(?:[a-z]+://)?(?:\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):(\d{1,5})$")
 
@@ -78,7 +62,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 
     tune = cmds.add_parser("tune", help="the paper's 2^6 x reps tuning of assist-as-needed")
     tune.add_argument(  # the ANOVA needs an error term: two repetitions at least
-        "--reps", type=_at_least(2), default=None, help="repetitions per cell (3; at least 2)"
+        "--reps", type=at_least(2), default=None, help="repetitions per cell (3; at least 2)"
     )
     tune.add_argument("--operator", default=None, metavar="expert|naive|FILE.json", help="(naive)")
     _common(tune)
@@ -189,7 +173,7 @@ def _add_power(cmds: argparse._SubParsersAction[Any]) -> None:
     )
     power.add_argument(
         "--pool",
-        type=_at_least(2),
+        type=at_least(2),
         default=None,
         metavar="P",
         help="draw P participants once; every study subsamples them (default: each study "
@@ -290,7 +274,7 @@ def _fixed_params(given: dict[str, Any]) -> dict[str, Any]:
 
 def _run_power(args: argparse.Namespace, design: Any, population: Any, runs: list[Any]) -> int:
     from app import accel
-    from app.core.cliargs import CliError, output_dir
+    from app.core.cliargs import output_dir
     from app.study import engine, power, reports
 
     out = Path(args.out) if args.out else reports.default_dir() / "power"
@@ -322,16 +306,7 @@ def _run_power(args: argparse.Namespace, design: Any, population: Any, runs: lis
     )
     if args.dry_run:
         return 0
-    try:
-        outcome = engine.run(
-            runs,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            cache=cache,
-            progress=not args.no_progress,
-        )
-    except OSError as exc:
-        raise CliError(f"cannot run the study: {exc}") from None
+    outcome = _run(args, runs, cache)
     result = power.analyse(design, outcome.records, population.describe)
     result.executed, result.cached = outcome.executed, outcome.cached
     body = result.to_json()
@@ -389,6 +364,23 @@ def _run_file(args: argparse.Namespace) -> int:
     return _execute(args, lambda: load_study(args.file))
 
 
+def _run(args: argparse.Namespace, runs: Any, cache: Path) -> Any:
+    """The runs on the engine the options choose (processes or Dask), with its progress bar."""
+    from app.core.cliargs import CliError
+    from app.study import engine
+
+    try:
+        return engine.run(
+            runs,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            cache=cache,
+            progress=not args.no_progress,
+        )
+    except OSError as exc:
+        raise CliError(f"cannot run the study: {exc}") from None
+
+
 def _execute(args: argparse.Namespace, make: Any) -> int:
     from app.core.cliargs import CliError, output_dir
     from app.study import engine, reports
@@ -412,16 +404,7 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
     )
     if not args.json:
         print(f"study {spec.name}: {len(runs)} runs on {where}; results in {out}", file=sys.stderr)
-    try:
-        outcome = engine.run(
-            runs,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            cache=cache,
-            progress=not args.no_progress,
-        )
-    except OSError as exc:
-        raise CliError(f"cannot run the study: {exc}") from None
+    outcome = _run(args, runs, cache)
     result = reports.analyse(spec, outcome.records)
     reports.write(result, out)
     if args.json:

@@ -14,22 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.core.cliargs import CliError, output_file
+from app.core.cliargs import CliError, at_least, output_file
 from app.operators.cli import actions, operator_arg
-
-
-def _whole(low: int) -> Any:
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-        if n < low:
-            raise argparse.ArgumentTypeError(f"must be at least {low}, got {n}")
-        return n
-
-    parse.__name__ = f"at_least_{low}"
-    return parse
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -37,8 +23,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "fit", help="fit a profile to recorded trials (from the database or samples CSVs)"
     )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--trial", type=_whole(1), nargs="+", metavar="ID", help="trial ids")
-    src.add_argument("--session", type=_whole(1), metavar="ID", help="a session's trials")
+    src.add_argument("--trial", type=at_least(1), nargs="+", metavar="ID", help="trial ids")
+    src.add_argument("--session", type=at_least(1), metavar="ID", help="a session's trials")
     src.add_argument("--samples", nargs="+", metavar="FILE.csv", help="exported samples CSVs")
     p.add_argument(
         "--base",
@@ -49,8 +35,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument("--scene", help="with --samples: the scene file they ran (the paper's)")
     p.add_argument("--name", default="fitted", help="the fitted profile's name (fitted)")
-    p.add_argument("--reps", type=_whole(1), default=2, help="simulated twins per trial (2)")
-    p.add_argument("--iterations", type=_whole(0), default=3, help="Gauss-Newton steps (3)")
+    p.add_argument("--reps", type=at_least(1), default=2, help="simulated twins per trial (2)")
+    p.add_argument("--iterations", type=at_least(0), default=3, help="Gauss-Newton steps (3)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated twins (0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", type=output_file, metavar="FILE", help="write the profile (JSON)")
