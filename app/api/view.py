@@ -16,16 +16,18 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import functools
 import hashlib
 import hmac
 import logging
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 import msgspec
 import websockets
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
-from fastapi.responses import FileResponse, RedirectResponse
+from fastapi.responses import HTMLResponse, RedirectResponse
 
 from app.api.auth import Role
 from app.api.deps import OperatorDep, SettingsDep
@@ -45,6 +47,41 @@ _VIEWER_TYPES = frozenset(
 )
 _NEVER = frozenset({"ShareUrlRequest", "ShareUrlDisconnect"})  # the share tunnel stays shut
 _decoder = msgspec.msgpack.Decoder()
+
+# Put first in the page's <head>, before viser's own script: the console may cap how often the
+# view draws (``{"type": "sgm-frame-cap", "fps": n}`` posted by the parent page, 0 lifts it;
+# ``window.sgmFrameCap`` tells the cap in force).
+# Where the browser draws WebGL in software every frame is rasterized on the CPU that the
+# console's link needs (docs/console.md, the browser bench). Frames between two allowed ones are
+# passed over, not queued: several callbacks of one frame share its time stamp and all run.
+FRAME_CAP = """<script>(() => {
+  const raf = window.requestAnimationFrame.bind(window);
+  const caf = window.cancelAnimationFrame.bind(window);
+  const pending = new Map();
+  let gap = 0, last = -Infinity, next = 1;
+  window.addEventListener("message", (e) => {
+    const d = e.data;
+    if (e.source !== window.parent || !d || d.type !== "sgm-frame-cap") return;
+    const fps = Number(d.fps);
+    gap = fps > 0 && Number.isFinite(fps) ? 1000 / fps : 0;
+    window.sgmFrameCap = gap ? fps : 0;
+  });
+  window.requestAnimationFrame = (cb) => {
+    const id = next++;
+    const frame = (ts) => {
+      if (gap && ts !== last && ts - last < gap - 2) { pending.set(id, raf(frame)); return; }
+      pending.delete(id);
+      last = ts;
+      cb(ts);
+    };
+    pending.set(id, raf(frame));
+    return id;
+  };
+  window.cancelAnimationFrame = (id) => {
+    const handle = pending.get(id);
+    if (handle !== undefined) { caf(handle); pending.delete(id); }
+  };
+})();</script>"""
 
 
 def view_key(token: str) -> str:
@@ -152,16 +189,26 @@ def page_without_slash(key: str, request: Request) -> RedirectResponse:
     return RedirectResponse(f"{VIEW_PREFIX}{key}/", status_code=307)
 
 
+@functools.cache
+def client_page(path: Path) -> str:
+    """viser's ``index.html`` with :data:`FRAME_CAP` first in its head (read once)."""
+    html = path.read_text(encoding="utf-8")
+    head = html.find("<head>")
+    if head < 0:
+        raise RuntimeError(f"{path}: no <head> in viser's client page")
+    at = head + len("<head>")
+    return html[:at] + FRAME_CAP + html[at:]
+
+
 @router.get("/view/{key}/", include_in_schema=False)
-def page(key: str, request: Request) -> FileResponse:
+def page(key: str, request: Request) -> HTMLResponse:
     """viser's client (one self-contained ``index.html``), for a valid key only."""
     _page_role(request, key)
     view = scene_view(request.app)
     if view is None:
         raise HTTPException(409, "the 3D view is off (viser_port 0)")
-    return FileResponse(
-        view.client_dir / "index.html",
-        media_type="text/html; charset=utf-8",
+    return HTMLResponse(
+        client_page(view.client_dir / "index.html"),
         headers={"Referrer-Policy": "no-referrer", "Cache-Control": "no-store"},
     )
 

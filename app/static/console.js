@@ -136,6 +136,14 @@ function softwareGL() {
   return ui.softwareGL;
 }
 
+// Drawn in software, the view also draws at most SOFT_FPS frames a second: the page serves its
+// frames with a cap it lifts or sets when told (app/api/view.py, FRAME_CAP).
+const SOFT_FPS = 10;
+$("viser").addEventListener("load", (e) => {
+  const fps = ui.viewPath && ui.viewOn && softwareGL() ? SOFT_FPS : 0;
+  e.target.contentWindow?.postMessage({ type: "sgm-frame-cap", fps }, "*");
+});
+
 // Hide 3D view: this browser stops loading and drawing it (remembered); driving is unchanged.
 function showView() {
   const view = $("viser"), note = $("noview"), toggle = $("view-toggle");

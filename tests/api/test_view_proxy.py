@@ -122,6 +122,8 @@ def test_a_token_gets_its_page_and_socket(viewed: LiveServer) -> None:
     assert viewed.operator_token not in ex["path"] + op.json()["path"]  # a key, not the token
     page = httpx.get(f"{viewed.url}{op.json()['path']}")
     assert page.status_code == 200 and "viser" in page.text.lower()
+    head = page.text[page.text.index("<head>") :]  # the frame cap runs before viser's script
+    assert head.startswith("<head><script>") and "sgm-frame-cap" in head[: head.index("</script>")]
     bare = httpx.get(f"{viewed.url}{op.json()['path'].rstrip('/')}")
     assert bare.status_code == 307 and bare.headers["location"] == op.json()["path"]
     health = httpx.get(f"{viewed.url}/api/health").json()

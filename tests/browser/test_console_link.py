@@ -161,6 +161,8 @@ def test_hide_3d_view_stops_drawing_it_is_remembered_and_driving_goes_on(
     assert page.evaluate("window.sgm.softwareGL")  # headless, --disable-gpu: SwiftShader
     assert page.locator("#view-warning").is_visible()
     assert "lowres" in (view.get_attribute("class") or "")  # a quarter of the pixels to draw
+    drawn = next(f for f in page.frames if "/view/" in f.url)  # at most 10 frames a second
+    drawn.wait_for_function("window.sgmFrameCap === 10", timeout=30_000)
 
     toggle.click()
     assert toggle.get_attribute("aria-pressed") == "false" and toggle.inner_text() == "Show 3D view"
