@@ -212,7 +212,28 @@ async def _session(url: str, trial: int, session: int, folder: str) -> dict[str,
     await driver
     for p in phases.values():
         p["gap_ms"], p["stamp_gap_ms"], p["missed"] = _window(frames, *p["window"])
+        p["worst"] = _worst(frames, p["window"], p["requests"])
+        for r in p["requests"]:  # what happened while each request ran
+            r["gap_ms"], _, r["missed"] = _window(frames, r["start"], r["end"])
     return phases
+
+
+def _worst(
+    frames: list[Frame], window: tuple[float, float], requests: list[dict[str, Any]], n: int = 3
+) -> list[dict[str, Any]]:
+    """The ``n`` largest gaps between two state frames within ``window``: how long, when (s
+    after the window opened) and which requests were running when the gap began."""
+    a, b = window
+    inside = [f for f in frames if a <= f[0] <= b]
+    gaps = sorted(((y[0] - x[0], x[0]) for x, y in itertools.pairwise(inside)), reverse=True)[:n]
+    return [
+        {
+            "ms": g * 1e3,
+            "at_s": t - a,
+            "during": [r["what"] for r in requests if r["start"] <= t <= r["end"]],
+        }
+        for g, t in gaps
+    ]
 
 
 def measure(*, trial_s: float = TRIAL_S) -> dict[str, Any]:
@@ -294,7 +315,8 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
     ]  # fmt: skip
     for name, p in m["phases"].items():
         took = ", ".join(
-            f"{r['what']} {r['end'] - r['start']:.1f} s ({r['status']}, {r['bytes'] / 1e6:.1f} MB)"
+            f"{r['what']} {r['end'] - r['start']:.1f} s ({r['status']}, {r['bytes'] / 1e6:.1f} MB;"
+            f" largest gap {r['gap_ms']:.0f} ms, {r['missed']} missed)"
             for r in p["requests"]
         )
         probes = " / ".join(str(n) for n in p["probe_missed"])
@@ -305,6 +327,11 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
                      f"{GAP_TARGET_MS:g} ms) / {p['missed']} / {probes}"))  # fmt: skip
         if took:
             rows.append((f"heavy, {name}: requests", took))
+        worst = ", ".join(
+            f"{w['ms']:.0f} ms at +{w['at_s']:.1f} s ({' + '.join(w['during']) or 'no request'})"
+            for w in p["worst"]
+        )
+        rows.append((f"heavy, {name}: the largest gaps (when, during what)", worst))
     h = m["health"]
     rows.append(("heavy: the operator's client", m["client"]))
     rows.append(("heavy: loop since start-up (missed, lateness p99 / max)",
