@@ -43,6 +43,7 @@ log = logging.getLogger("sgm.offload")
 
 P = ParamSpec("P")
 R = TypeVar("R")
+T = TypeVar("T")
 CHUNK = 1024 * 1024
 
 
@@ -125,16 +126,26 @@ class Offload:
     async def to_file(self, fn: Callable[..., int], *args: object, suffix: str) -> IO[bytes]:
         """Run ``fn(db, *args, path)`` (which writes ``path``) and return the file, open at
         its start and already unlinked: it lives as long as the handle."""
+
+        def read(path: str, _: int) -> IO[bytes]:
+            return open(path, "rb")
+
+        return await self.built(fn, *args, suffix=suffix, opener=read)
+
+    async def built(
+        self, fn: Callable[..., R], *args: object, suffix: str, opener: Callable[[str, R], T]
+    ) -> T:
+        """Run ``fn(db, *args, path)`` (which writes ``path``), then ``opener(path, what fn
+        returned)``; the path is unlinked once opened (an open file or a memory map keeps the
+        data)."""
         if self.build_dir is None:
             self.build_dir = tempfile.mkdtemp(prefix="sgm-builds-")
         fd, path = tempfile.mkstemp(prefix="build-", suffix=suffix, dir=self.build_dir)
         os.close(fd)
         try:
-            await self.run(fn, self.db, *args, path)
-            f = open(path, "rb")  # noqa: SIM115 (closed by stream())
+            return opener(path, await self.run(fn, self.db, *args, path))
         finally:
             os.unlink(path)
-        return f
 
 
 def get_offload(request: Request) -> Offload:

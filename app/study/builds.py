@@ -154,13 +154,14 @@ def study_zip(db: Database, path: str) -> int:
     return os.path.getsize(path)
 
 
-def replay_samples(db: Database, trial_id: int) -> PackedSamples:
-    """A trial's samples for the 3D view's replay, packed (cheap to send back and keep)."""
+def replay_samples(db: Database, trial_id: int, path: str) -> dict[str, list[str]]:
+    """A trial's samples for the 3D view's replay, packed into ``path`` (a ``.npy`` the server
+    memory-maps, :meth:`PackedSamples.mapped`); returns the text columns' values."""
     with reader(db).factory() as s:
         _trial(s, trial_id)
         q = select(SAMPLES).where(SAMPLES.c.trial_id == trial_id).order_by(SAMPLES.c.seq)
         rows = s.execute(q.execution_options(yield_per=2000))
-        return PackedSamples(r._mapping for r in rows)
+        return PackedSamples(r._mapping for r in rows).write(path)
 
 
 def figure(db: Database, kind: str, session_id: int | None) -> bytes:

@@ -3,9 +3,13 @@
 A 10-minute trial is 60,000 samples: as :class:`~app.study.samples.Sample` objects that is
 millions of Python objects, and building them in the server (or unpickling them there) holds
 the GIL, and so the control thread, for seconds, with the garbage collector scanning them over
-and over. Packed, the numbers are one float64 array and the text columns a list each: it
-pickles as a few buffers (cheap to send back from a worker process), and the replay decodes
-only the sample it shows.
+and over. Packed, they are one float64 matrix (the text columns as codes into their distinct
+values), which a worker process writes to a file and the server memory-maps
+(:meth:`PackedSamples.write`, :meth:`PackedSamples.mapped`): opening it takes no time in the
+server whatever the trial's length, and the replay decodes only the sample it shows. (Pickled
+back with a list of 60,000 strings per text column, a 10-minute trial held the server's GIL for
+32 ms as it was unpickled, and a replay load made a 93 ms gap in the operator's state stream
+and 7 missed deadlines: ``python -m bench --only heavy``.)
 """
 
 from __future__ import annotations
@@ -40,17 +44,45 @@ def _decode(name: str, x: float) -> object:
 
 
 class PackedSamples(Sequence[Sample]):
-    """The samples of one trial, in order, from database rows (``SCHEMA``'s columns)."""
+    """The samples of one trial, in order, from database rows (``SCHEMA``'s columns).
+
+    One float64 matrix, a row per sample: the numeric columns, then each text column's code
+    (an index into its distinct values, kept beside the matrix).
+    """
 
     def __init__(self, rows: Iterable[Mapping[Any, Any]]) -> None:
         numbers: list[list[float]] = []
-        self._texts: dict[str, list[str]] = {k: [] for k in TEXTS}
+        seen: dict[str, dict[str, int]] = {k: {} for k in TEXTS}  # value -> its code
         for r in rows:
-            numbers.append([_number(r[k]) for k in NUMBERS])
+            line = [_number(r[k]) for k in NUMBERS]
             for k in TEXTS:
-                self._texts[k].append(str(r[k]))
-        shape = (len(numbers), len(NUMBERS))
+                known = seen[k]
+                line.append(float(known.setdefault(str(r[k]), len(known))))
+            numbers.append(line)
+        shape = (len(numbers), len(NUMBERS) + len(TEXTS))
         self._numbers: NDArray[np.float64] = np.array(numbers, dtype=np.float64).reshape(shape)
+        self._values: dict[str, list[str]] = {k: list(seen[k]) for k in TEXTS}
+
+    def write(self, path: str) -> dict[str, list[str]]:
+        """Write the matrix to ``path`` (``.npy``, column by column, so a column is one run
+        of the file) and return the text columns' values: together, what :meth:`mapped` opens."""
+        np.save(path, np.asfortranarray(self._numbers), allow_pickle=False)
+        return self._values
+
+    @classmethod
+    def mapped(cls, path: str, values: Mapping[str, list[str]]) -> PackedSamples:
+        """The samples :meth:`write` wrote, the matrix memory-mapped from ``path`` (read only,
+        on demand): opening it copies nothing, so it holds the GIL for no time, however long
+        the trial. ``path`` may be unlinked at once; the mapping keeps the data."""
+        if set(values) != set(TEXTS):
+            raise ValueError(f"packed samples: need the values of {TEXTS}, got {sorted(values)}")
+        packed = cls.__new__(cls)
+        numbers = np.load(path, mmap_mode="r", allow_pickle=False)
+        if numbers.ndim != 2 or numbers.shape[1] != len(NUMBERS) + len(TEXTS):
+            raise ValueError(f"{path}: not a packed samples matrix (shape {numbers.shape})")
+        packed._numbers = numbers
+        packed._values = {k: list(values[k]) for k in TEXTS}
+        return packed
 
     def __len__(self) -> int:
         return int(self._numbers.shape[0])
@@ -68,24 +100,23 @@ class PackedSamples(Sequence[Sample]):
         if not -n <= i < n:
             raise IndexError(i)
         i %= n
-        row: dict[str, object] = {
-            k: _decode(k, x) for k, x in zip(NUMBERS, self._numbers[i].tolist(), strict=True)
-        }
-        row.update({k: v[i] for k, v in self._texts.items()})
+        line: list[float] = self._numbers[i].tolist()
+        row: dict[str, object] = {k: _decode(k, x) for k, x in zip(NUMBERS, line, strict=False)}
+        for j, k in enumerate(TEXTS):
+            row[k] = self._values[k][int(line[len(NUMBERS) + j])]
         return SCHEMA.from_db(row)
 
     def __iter__(self) -> Iterator[Sample]:
         return (self[i] for i in range(len(self)))
 
     @property
-    def times(self) -> list[float]:
-        """Every sample's ``t``, without decoding the samples."""
-        values: list[float] = self._numbers[:, _T].tolist()
-        return values
+    def times(self) -> NDArray[np.float64]:
+        """Every sample's ``t``, without decoding the samples (a view of the matrix)."""
+        return self._numbers[:, _T]
 
 
-def sample_times(samples: Sequence[Sample]) -> list[float]:
-    """The samples' times: from the packed column when they are packed."""
+def sample_times(samples: Sequence[Sample]) -> NDArray[np.float64]:
+    """The samples' times: the packed column when they are packed."""
     if isinstance(samples, PackedSamples):
         return samples.times
-    return [s.t for s in samples]
+    return np.array([s.t for s in samples], dtype=np.float64)

@@ -6,9 +6,11 @@ operator) and the scene returns to live when the replay ends.
 
 from __future__ import annotations
 
-import bisect
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
 
 from app.study.packed import sample_times
 from app.study.samples import Sample
@@ -21,7 +23,7 @@ class Replay:
     trial_id: int
     samples: Sequence[Sample]  # a PackedSamples when loaded by the console (decoded one by one)
     index: int = 0
-    _times: list[float] = field(default_factory=list, repr=False)
+    _times: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
 
     def __post_init__(self) -> None:
         if not self.samples:
@@ -30,13 +32,13 @@ class Replay:
 
     @property
     def duration(self) -> float:
-        return self._times[-1] - self._times[0]
+        return float(self._times[-1] - self._times[0])
 
     def seek(self, t: float) -> float:
         """Show the last sample at or before ``t`` seconds into the trial; returns its time."""
-        t0 = self._times[0]
-        self.index = max(0, bisect.bisect_right(self._times, t0 + t) - 1)
-        return self._times[self.index] - t0
+        t0 = float(self._times[0])
+        self.index = max(0, int(np.searchsorted(self._times, t0 + t, side="right")) - 1)
+        return float(self._times[self.index]) - t0
 
     @property
     def sample(self) -> Sample:

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import pickle
+from pathlib import Path
 
+import numpy as np
+import pytest
 from sqlalchemy import select
 
 from app.control.paradigms import PRESETS
@@ -17,12 +21,12 @@ from app.study.db import (
     session_factory,
     transaction,
 )
-from app.study.packed import PackedSamples, sample_times
+from app.study.packed import TEXTS, PackedSamples, sample_times
 from app.study.trial import run_trial
 from app.viz.replay import Replay
 
 
-def test_packed_samples_round_trip_through_the_database_and_pickle() -> None:
+def test_packed_samples_round_trip_through_the_database_a_file_and_pickle(tmp_path: Path) -> None:
     samples = run_trial(PRESETS["msae"], operator="naive", max_time_s=2.0).samples
     factory = session_factory(make_engine("sqlite://"))
     with transaction(factory) as s:
@@ -40,10 +44,25 @@ def test_packed_samples_round_trip_through_the_database_and_pickle() -> None:
     with factory() as s:
         q = select(SAMPLES).where(SAMPLES.c.trial_id == trial_id).order_by(SAMPLES.c.seq)
         packed = PackedSamples(r._mapping for r in s.execute(q))
-    back = pickle.loads(pickle.dumps(packed))
-    assert len(back) == len(samples)
-    assert [repr(x) for x in back] == [repr(x) for x in samples]  # repr: NaN shows as nan
-    assert sample_times(back) == [x.t for x in samples]
-    replay = Replay(trial_id, back)
-    assert replay.seek(1.0) == max(x.t for x in samples if x.t <= 1.0)
-    assert repr(replay.sample) == repr(samples[replay.index])
+    path = str(tmp_path / "packed.npy")
+    values = pickle.loads(pickle.dumps(packed.write(path)))  # as a worker sends them back
+    mapped = PackedSamples.mapped(path, values)
+    os.unlink(path)  # as the server does once mapped: the mapping keeps the data
+    for back in (pickle.loads(pickle.dumps(packed)), mapped):
+        assert len(back) == len(samples)
+        assert [repr(x) for x in back] == [repr(x) for x in samples]  # repr: NaN shows as nan
+        assert sample_times(back).tolist() == [x.t for x in samples]
+        replay = Replay(trial_id, back)
+        assert replay.seek(1.0) == max(x.t for x in samples if x.t <= 1.0)
+        assert repr(replay.sample) == repr(samples[replay.index])
+        assert replay.seek(1e9) == samples[-1].t - samples[0].t and replay.index == len(samples) - 1
+
+
+def test_a_file_that_is_not_packed_samples_is_refused(tmp_path: Path) -> None:
+    path = str(tmp_path / "other.npy")
+    np.save(path, np.zeros((3, 2)))
+    values = {k: [] for k in TEXTS}
+    with pytest.raises(ValueError, match="not a packed samples matrix"):
+        PackedSamples.mapped(path, values)
+    with pytest.raises(ValueError, match="need the values of"):
+        PackedSamples.mapped(path, {})

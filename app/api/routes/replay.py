@@ -12,6 +12,7 @@ from app.api.deps import ExperimenterDep, IdPath, StudyDep
 from app.api.offload import OffloadDep
 from app.core.fields import Real
 from app.study import builds
+from app.study.packed import PackedSamples
 from app.viz.replay import Replay
 
 if TYPE_CHECKING:  # viser is imported only when the 3D view runs
@@ -50,12 +51,14 @@ def _status(view: SceneView) -> dict[str, Any]:
 async def start_replay(
     trial_id: IdPath, request: Request, study: StudyDep, work: OffloadDep, _: ExperimenterDep
 ) -> dict[str, Any]:
-    """Show this trial's recording in the 3D view, from its start (loaded in a worker
-    process, packed: see app.study.packed)."""
+    """Show this trial's recording in the 3D view, from its start (packed by a worker process
+    into a file that this one memory-maps: see app.study.packed)."""
     view = _view(request)
     if study.running_trial_id == trial_id:
         await run_in_threadpool(study.recorder.flush)
-    samples = await work.run(builds.replay_samples, work.db, trial_id)
+    samples = await work.built(
+        builds.replay_samples, trial_id, suffix=".npy", opener=PackedSamples.mapped
+    )
     try:
         replay = Replay(trial_id, samples)
     except ValueError as exc:
