@@ -1,6 +1,7 @@
 // The operator's console: keyboard and gamepad in, state out (protocol v1, docs/protocol.md).
 // The WebSocket and the 50 Hz send clock live in a Worker (link.worker.js), so the 3D view or a
 // busy page never delays a command: this page only posts input changes and draws what comes back.
+import { capFrames, softwareGL } from "./view.frame.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -121,28 +122,7 @@ function setupView(w) {
   showView();
 }
 
-// Whether this browser draws WebGL in software (no GPU, or one it does not use): then the 3D
-// view's drawing takes the CPU the console's link needs (docs/console.md, the browser bench).
-function softwareGL() {
-  if (ui.softwareGL === null) {
-    let name = "";
-    try {
-      const gl = document.createElement("canvas").getContext("webgl");
-      const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
-      name = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : "";
-    } catch { name = ""; }
-    ui.softwareGL = /swiftshader|llvmpipe|softpipe|software/i.test(name) ? name : "";
-  }
-  return ui.softwareGL;
-}
-
-// Drawn in software, the view also draws at most SOFT_FPS frames a second: the page serves its
-// frames with a cap it lifts or sets when told (app/api/view.py, FRAME_CAP).
-const SOFT_FPS = 10;
-$("viser").addEventListener("load", (e) => {
-  const fps = ui.viewPath && ui.viewOn && softwareGL() ? SOFT_FPS : 0;
-  e.target.contentWindow?.postMessage({ type: "sgm-frame-cap", fps }, "*");
-});
+capFrames($("viser")); // drawn in software, the view draws at most SOFT_FPS frames a second
 
 // Hide 3D view: this browser stops loading and drawing it (remembered); driving is unchanged.
 function showView() {
@@ -151,6 +131,7 @@ function showView() {
   toggle.setAttribute("aria-pressed", String(ui.viewOn));
   toggle.textContent = ui.viewOn ? "Hide 3D view" : "Show 3D view";
   const soft = ui.viewPath && ui.viewOn ? softwareGL() : "";
+  if (soft) ui.softwareGL = soft;
   $("view-warning").hidden = !soft;
   // drawn in software, the view renders a quarter of the pixels (half the size each way, scaled
   // up by the compositor): the rasterizer's cost goes with the pixel count

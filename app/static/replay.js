@@ -1,6 +1,7 @@
 // Replay of a recorded trial from samples.csv: tip path, desired point and cubes over time,
 // drawn from above and from the side (base frame, z down; the side view shows height).
 import { api, askToken, el, fmt, query } from "./experimenter.shared.js";
+import { capFrames } from "./view.frame.js";
 
 const $ = (id) => document.getElementById(id);
 const trialId = query.get("trial");
@@ -68,7 +69,7 @@ async function show3d() {
   await api(`/api/trials/${trialId}/replay`, { method: "POST" });
   replay3d = true;
   const frame = $("view3d");
-  if (!frame.src) frame.src = view.path;
+  if (!frame.src) { capFrames(frame); frame.src = view.path; }
   $("view3d-card").hidden = false;
   seek3d();
 }

@@ -1,0 +1,30 @@
+// The 3D view's frame on a page (the console, the replay): where the browser draws WebGL in
+// software, every frame of the view is rasterized on the CPU that driving needs, so there the
+// view draws at most SOFT_FPS frames a second. The view's page wraps requestAnimationFrame with
+// a cap that its parent posts (app/api/view.py, FRAME_CAP; docs/console.md, the browser bench).
+export const SOFT_FPS = 10;
+
+let renderer = null;
+
+// The name of the software WebGL renderer this browser uses (SwiftShader, llvmpipe), or "".
+export function softwareGL() {
+  if (renderer === null) {
+    let name = "";
+    try {
+      const gl = document.createElement("canvas").getContext("webgl");
+      const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
+      name = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : "";
+      gl?.getExtension("WEBGL_lose_context")?.loseContext(); // asked once; give it back
+    } catch { name = ""; }
+    renderer = /swiftshader|llvmpipe|softpipe|software/i.test(name) ? name : "";
+  }
+  return renderer;
+}
+
+// Each time `frame` loads, post it the cap: SOFT_FPS in software WebGL, else none (0).
+export function capFrames(frame) {
+  frame.addEventListener("load", () => {
+    const fps = softwareGL() ? SOFT_FPS : 0;
+    frame.contentWindow?.postMessage({ type: "sgm-frame-cap", fps }, "*");
+  });
+}
