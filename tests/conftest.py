@@ -19,6 +19,7 @@ suite does not make (shared 2-core machines and CI runners are slow at random mo
 
 from __future__ import annotations
 
+import json
 import os
 
 # the suite tests the pure code (what a fresh edit runs); tests/test_accel.py and the claims'
@@ -41,6 +42,7 @@ from hypothesis import settings as hypothesis_settings
 
 from app.api.app import create_app, server_config
 from app.config import Settings
+from app.core.scene import Scene
 from app.live.runtime import Runtime
 
 EXPERIMENTER_TOKEN = "test-experimenter-token"
@@ -159,6 +161,26 @@ def live_server_factory(tmp_path: Path) -> Iterator[Callable[..., LiveServer]]:
 @pytest.fixture
 def live_server(live_server_factory: Callable[..., LiveServer]) -> LiveServer:
     return live_server_factory()
+
+
+@dataclass(frozen=True)
+class SceneFile:
+    path: Path  # for live_server_factory(scene_file=str(path)) or sgm serve --scene
+    scene: Scene  # what the server loads from it
+
+
+@pytest.fixture
+def compact_scene(tmp_path: Path) -> SceneFile:
+    """One cube next to its target, the tip starting just above: a whole trial of any paradigm
+    takes a few seconds (for tests that run whole sessions through a server)."""
+    raw = {
+        "start_tip": [0.0, 0.0, 0.63],
+        "items": [{"name": "item_1", "xy": [-0.03, -0.02], "color": "#d62728"}],
+        "targets": [{"name": "target_1", "xy": [0.03, -0.02], "color": "#1f77b4"}],
+    }
+    path = tmp_path / "compact.json"
+    path.write_text(json.dumps(raw))
+    return SceneFile(path, Scene.model_validate(raw))
 
 
 @pytest.fixture(name="free_port")

@@ -16,23 +16,14 @@ from app.operators.profiles import load_profile, profile_dict
 from app.pilot import run_pilot
 
 if TYPE_CHECKING:
-    from conftest import LiveServer
-
-# one cube next to its target, the tip just above it: a trial takes a few seconds
-COMPACT = {
-    "start_tip": [0.0, 0.0, 0.63],
-    "items": [{"name": "item_1", "xy": [-0.03, -0.02], "color": "#d62728"}],
-    "targets": [{"name": "target_1", "xy": [0.03, -0.02], "color": "#1f77b4"}],
-}
+    from conftest import LiveServer, SceneFile
 
 
 @pytest.mark.slow
 async def test_a_pilot_session_is_recorded_like_a_person(
-    live_server_factory: Callable[..., LiveServer], tmp_path: Path
+    live_server_factory: Callable[..., LiveServer], compact_scene: SceneFile
 ) -> None:
-    scene = tmp_path / "compact.json"
-    scene.write_text(json.dumps(COMPACT))
-    server = live_server_factory(scene_file=str(scene))
+    server = live_server_factory(scene_file=str(compact_scene.path))
     profile = load_profile("expert")
     out = await run_pilot(
         server.url,

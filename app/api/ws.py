@@ -16,12 +16,13 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.websockets import WebSocketState
 
 from app.api.auth import Role, role_for
-from app.api.deps import viser_port_of
+from app.api.deps import refuse_switch_during_trial, viser_port_of
 from app.api.view import view_path
 from app.config import Settings
 from app.live import protocol as proto
 from app.live.broadcast import Subscriber
 from app.live.runtime import Runtime
+from app.study.errors import Conflict
 
 log = logging.getLogger("sgm.ws")
 router = APIRouter()
@@ -139,14 +140,10 @@ async def _serve(
                         raise proto.ProtocolError(
                             "forbidden", "switching paradigms needs the experimenter token"
                         )
-                    study = ws.app.state.study
-                    running = study.running_trial_id or study.recorder.paused_trial
-                    if running is not None and not study.switch_allowed:
-                        raise proto.ProtocolError(
-                            "trial_running",
-                            f"trial {running} is running under its own paradigm; stop or "
-                            "abort it first (a session with allow_paradigm_switch allows it)",
-                        )
+                    try:
+                        refuse_switch_during_trial(ws.app.state.study)
+                    except Conflict as exc:  # the REST route's 409, as this socket's error
+                        raise proto.ProtocolError("trial_running", str(exc)) from None
                     runtime.set_paradigm(proto.resolve_paradigm(msg), by=f"{role} (socket)")
             except proto.ProtocolError as exc:
                 sub.push_control(proto.error_frame(exc.code, exc.message, seq=exc.seq))

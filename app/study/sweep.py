@@ -311,6 +311,11 @@ def _n(v: Any, digits: int = 1) -> str:
     return "–" if v is None else f"{v:.{digits}f}"
 
 
+def _p(p: float | None) -> str:
+    """A p-value as the tables print it."""
+    return "–" if p is None else ("< 0.001" if p < 0.001 else f"{p:.3f}")
+
+
 def markdown(sweep: dict[str, Any], *, labels: Mapping[str, str], unit: str) -> list[str]:
     """The report's sweep section (findings tables); with a with/without factor, its contrast
     table first, then the findings at each of its levels."""
@@ -332,10 +337,9 @@ def markdown(sweep: dict[str, Any], *, labels: Mapping[str, str], unit: str) -> 
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in sweep["contrast"]:
-        p = "–" if r["p"] is None else ("< 0.001" if r["p"] < 0.001 else f"{r['p']:.3f}")
         lines.append(
             f"| {labels.get(r['metric'], r['metric'])} | {r['paradigm']} | {r[factor]:g}{u} | "
-            f"{_n(r['without'], 3)} | {_n(r['with'], 3)} | {_n(r['diff'], 3)} | {p} | "
+            f"{_n(r['without'], 3)} | {_n(r['with'], 3)} | {_n(r['diff'], 3)} | {_p(r['p'])} | "
             f"{ {True: 'yes', False: 'no', None: '–'}[r['identical']] } |"
         )
     lines.append("")
@@ -373,11 +377,10 @@ def _markdown(sweep: dict[str, Any], *, labels: Mapping[str, str], unit: str) ->
         "|---|---|---|---|---|---|---|---|",
     ]
     for d in sweep["degradation"]:
-        p = "–" if d["p"] is None else ("< 0.001" if d["p"] < 0.001 else f"{d['p']:.3f}")
         lines.append(
             f"| {labels.get(d['metric'], d['metric'])} | {d['operator']} | {d['paradigm']} | "
             f"{_n(d['at_low'])} | {_n(d['at_high'])} | {_n(d['change'])} | "
-            f"{_n(d['change_pct'], 0)} | {p} |"
+            f"{_n(d['change_pct'], 0)} | {_p(d['p'])} |"
         )
     lines.append("")
     for op, by_metric in sweep["least_degraded"].items():

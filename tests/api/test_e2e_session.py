@@ -6,10 +6,8 @@ from __future__ import annotations
 import asyncio
 import csv
 import io
-import json
 import zipfile
 from collections.abc import Callable
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import httpx
@@ -17,19 +15,11 @@ import pytest
 
 from app.client import run_simulated_operator
 from app.control.paradigms import SLUGS
-from app.core.scene import Scene
 from app.study.metrics import compute
 from app.study.samples import from_csv
 
 if TYPE_CHECKING:
-    from conftest import LiveServer  # the fixture's type (tests/conftest.py)
-
-# one cube next to its target, the tip starting just above: each trial takes a few seconds
-COMPACT = {
-    "start_tip": [0.0, 0.0, 0.63],
-    "items": [{"name": "item_1", "xy": [-0.03, -0.02], "color": "#d62728"}],
-    "targets": [{"name": "target_1", "xy": [0.03, -0.02], "color": "#1f77b4"}],
-}
+    from conftest import LiveServer, SceneFile  # the fixtures' types (tests/conftest.py)
 
 
 async def _wait_status(c: httpx.AsyncClient, trial_id: int, status: str) -> dict[str, object]:
@@ -43,11 +33,9 @@ async def _wait_status(c: httpx.AsyncClient, trial_id: int, status: str) -> dict
 
 @pytest.mark.slow
 async def test_a_session_of_all_six_paradigms(
-    live_server_factory: Callable[..., LiveServer], tmp_path: Path
+    live_server_factory: Callable[..., LiveServer], compact_scene: SceneFile
 ) -> None:
-    scene_file = tmp_path / "compact.json"
-    scene_file.write_text(json.dumps(COMPACT))
-    server = live_server_factory(scene_file=str(scene_file))
+    server = live_server_factory(scene_file=str(compact_scene.path))
     headers = {"Authorization": f"Bearer {server.experimenter_token}"}
     async with httpx.AsyncClient(base_url=server.url, headers=headers, timeout=30) as c:
         pid = (
@@ -79,7 +67,7 @@ async def test_a_session_of_all_six_paradigms(
             assert samples[0].t == 0.0 and samples[-1].phase == "done"
             assert {s.paradigm for s in samples} == {slot["paradigm"]}
             # the trial's metrics are those of its recorded samples, to the last digit
-            again = compute(samples, Scene.model_validate(COMPACT), completed=True).to_dict()
+            again = compute(samples, compact_scene.scene, completed=True).to_dict()
             assert {**again, "estops": 0} == metrics  # no emergency stop in these trials
             assert metrics["placement_error_mm"][0] is not None
 
@@ -112,9 +100,7 @@ async def test_a_session_of_all_six_paradigms(
         assert sorted(r["paradigm"] for r in summary) == sorted(SLUGS)
         for row in summary:
             name = next(n for n in z.namelist() if n.endswith(f"_{row['trial_id']}.csv"))
-            m = compute(
-                from_csv(z.read(name).decode()), Scene.model_validate(COMPACT), completed=True
-            )
+            m = compute(from_csv(z.read(name).decode()), compact_scene.scene, completed=True)
             assert float(row["execution_time_s"]) == m.execution_time_s
             assert float(row["assistance_mean_n"]) == m.assistance_mean_n
         ratings = list(csv.DictReader(io.StringIO(z.read("responses.csv").decode())))
