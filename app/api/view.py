@@ -50,21 +50,30 @@ _decoder = msgspec.msgpack.Decoder()
 
 # Put first in the page's <head>, before viser's own script: the console may cap how often the
 # view draws (``{"type": "sgm-frame-cap", "fps": n}`` posted by the parent page, 0 lifts it;
-# ``window.sgmFrameCap`` tells the cap in force).
-# Where the browser draws WebGL in software every frame is rasterized on the CPU that the
-# console's link needs (docs/console.md, the browser bench). Frames between two allowed ones are
-# passed over, not queued: several callbacks of one frame share its time stamp and all run.
+# ``window.sgmFrameCap`` tells the cap in force). Where the browser draws WebGL in software every
+# frame is rasterized on the CPU that the console's link needs (docs/console.md, the browser
+# bench). Frames between two allowed ones are passed over, not queued: several callbacks of one
+# frame share its time stamp and all run. A parent that shows the frame at half size, scaled up
+# (the console in software WebGL), also sends ``"ui_scale": 0.5``: viser's panel and toasts are
+# then drawn at half size, so that they look their usual size, and viser's own software-WebGL
+# toast is left out (the console says it).
 FRAME_CAP = """<script>(() => {
   const raf = window.requestAnimationFrame.bind(window);
   const caf = window.cancelAnimationFrame.bind(window);
   const pending = new Map();
-  let gap = 0, last = -Infinity, next = 1;
+  let gap = 0, last = -Infinity, next = 1, style = null;
+  window.sgmFrameCap = 0;
   window.addEventListener("message", (e) => {
     const d = e.data;
     if (e.source !== window.parent || !d || d.type !== "sgm-frame-cap") return;
-    const fps = Number(d.fps);
+    const fps = Number(d.fps), scale = Number(d.ui_scale);
     gap = fps > 0 && Number.isFinite(fps) ? 1000 / fps : 0;
     window.sgmFrameCap = gap ? fps : 0;
+    if (!style) { style = document.createElement("style"); document.head.append(style); }
+    style.textContent = scale > 0 && scale < 1
+      ? `.mantine-Paper-root, .mantine-Notifications-root { zoom: ${scale}; }
+         #webgl-software-rendering { display: none; }`
+      : "";
   });
   window.requestAnimationFrame = (cb) => {
     const id = next++;

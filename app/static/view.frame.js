@@ -21,10 +21,14 @@ export function softwareGL() {
   return renderer;
 }
 
-// Each time `frame` loads, post it the cap: SOFT_FPS in software WebGL, else none (0).
+// Each time `frame` loads, post it the cap: SOFT_FPS in software WebGL, else none (0). A frame
+// shown at half size and scaled up (class "lowres") has viser's panel drawn at half size too,
+// so that it looks its usual size.
 export function capFrames(frame) {
   frame.addEventListener("load", () => {
-    const fps = softwareGL() ? SOFT_FPS : 0;
-    frame.contentWindow?.postMessage({ type: "sgm-frame-cap", fps }, "*");
+    const soft = Boolean(softwareGL());
+    const msg = { type: "sgm-frame-cap", fps: soft ? SOFT_FPS : 0,
+      ui_scale: soft && frame.classList.contains("lowres") ? 0.5 : 1 };
+    frame.contentWindow?.postMessage(msg, "*");
   });
 }
