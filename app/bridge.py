@@ -31,6 +31,7 @@ from app.devices.haptic import DEVICES, DeviceError, HapticDevice, device_class
 from app.devices.haptic.mapping import BridgeMapping, button, load_mapping, to_protocol
 from app.devices.haptic.render import LocalRenderer
 from app.devices.haptic.simulated import SimulatedHapticDevice
+from app.operators.cli import operator_arg
 
 _HINTS = {
     "unauthorized": "check --token (the operator or experimenter token `sgm serve` printed)",
@@ -385,7 +386,13 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--seconds", type=positive, default=None, help="stop after S seconds")
     p.add_argument("--keep-going", action="store_true", help="do not stop when the task is done")
     p.add_argument("--no-passivity", action="store_true", help="render without the controller")
-    p.add_argument("--operator", default="expert", choices=("expert", "naive"))
+    p.add_argument(
+        "--operator",
+        type=operator_arg,
+        default="expert",
+        metavar="expert|naive|FILE.json",
+        help="the simulated device's hand: a built-in profile or a profile file (sgm operator)",
+    )
     p.add_argument("--seed", type=int, default=0, help="the simulated operator's seed")
     p.add_argument("--calibrate", action="store_true", help="print live readings, no server")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -14,6 +14,7 @@ import subprocess
 import sys
 from collections import deque
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -257,6 +258,24 @@ def test_missing_sdk_and_no_server_are_one_line(free_port: Callable[[], int]) ->
     url = f"http://127.0.0.1:{free_port()}"
     line = _one_line(_sgm("--device", "simulated", "--url", url, "--token", "t"))
     assert "sgm serve" in line
+
+
+def test_the_simulated_hand_takes_a_profile_file(
+    tmp_path: Path, free_port: Callable[[], int]
+) -> None:
+    """``--operator FILE.json`` as ``sgm simulate`` takes it; a bad field is one line naming it."""
+    import json
+
+    from app.operators import load_profile, profile_dict
+
+    good, bad = tmp_path / "fitted.json", tmp_path / "bad.json"
+    good.write_text(json.dumps({**profile_dict(load_profile("naive")), "name": "fitted"}))
+    bad.write_text(json.dumps({**profile_dict(load_profile("naive")), "hand_stiffness": 0}))
+    url = f"http://127.0.0.1:{free_port()}"  # nobody there: the file was taken
+    common = ("--device", "simulated", "--url", url, "--token", "t", "--operator")
+    assert "sgm serve" in _one_line(_sgm(*common, str(good)))
+    p = _sgm(*common, str(bad))
+    assert p.returncode == 2 and "field 'hand_stiffness': must be > 0" in p.stderr
 
 
 @pytest.mark.slow
