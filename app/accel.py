@@ -123,8 +123,16 @@ def build(directory: Path | None = None) -> Path:
         src = Path(tmp) / "app"
         shutil.copytree(APP_DIR, src, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
         files = [str(Path(*m.split(".")).with_suffix(".py")) for m in MODULES]
+        # the C compiler at -O1 unless told otherwise: it builds in 45 s instead of 63 s at
+        # mypyc's default -O3, and 6 trials ran in the same CPU time with either build
+        # (2026-12-17, the 2-core development VM); a build is part of every `make test`
+        env = {**os.environ, "MYPYC_OPT_LEVEL": os.environ.get("MYPYC_OPT_LEVEL", "1")}
         done = subprocess.run(
-            [sys.executable, "-m", "mypyc", *files], cwd=tmp, capture_output=True, text=True
+            [sys.executable, "-m", "mypyc", *files],
+            cwd=tmp,
+            capture_output=True,
+            text=True,
+            env=env,
         )
         if done.returncode != 0:
             raise RuntimeError(f"mypyc failed:\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}")

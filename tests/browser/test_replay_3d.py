@@ -33,10 +33,11 @@ def test_replay_page_shows_the_trial_in_the_3d_view(
     while view.replay is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert view.replay is not None and view.replay.trial_id == trial
-    # this Chromium draws WebGL in software: the replay's view, too, draws at most 10 frames a s
-    page.frame_locator("#view3d").locator("canvas").first.wait_for(timeout=60_000)
-    drawn = next(f for f in page.frames if "/view/" in f.url)
-    drawn.wait_for_function("window.sgmFrameCap === 10", timeout=30_000)
+    # this Chromium draws WebGL in software: the replay's view, too, draws at most 10 frames a
+    # second (the frame is this page's own site, so the page reads its cap)
+    page.wait_for_function(
+        "document.getElementById('view3d').contentWindow.sgmFrameCap === 10", timeout=60_000
+    )
     page.locator("#time").fill("80")  # the range input: sample 80 (0.8 s)
     page.locator("#time").dispatch_event("input")
     deadline = time.monotonic() + 60
