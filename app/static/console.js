@@ -1,7 +1,7 @@
 // The operator's console: keyboard and gamepad in, state out (protocol v1, docs/protocol.md).
 // The WebSocket and the 50 Hz send clock live in a Worker (link.worker.js), so the 3D view or a
 // busy page never delays a command: this page only posts input changes and draws what comes back.
-import { capFrames, softwareGL } from "./view.frame.js";
+import { SOFT_FPS, capFrames, softwareGL } from "./view.frame.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -19,7 +19,8 @@ const ui = {
   welcome: null, state: null, link: null, connected: false, role: null, gripper: false,
   grasped: false, held: new Set(), shift: false, device: "keyboard", pad: null, padButtons: [],
   lastError: "", rumble: localStorage.getItem("sgm-rumble") !== "off", rumbling: false,
-  viewOn: localStorage.getItem("sgm-view") !== "off", viewPath: null, softwareGL: null,
+  viewOn: localStorage.getItem("sgm-view") !== "off", viewPath: null,
+  get softwareGL() { return softwareGL(); }, // the software renderer's name, or ""
 };
 window.sgm = ui; // for the browser tests and for curious experimenters
 
@@ -131,7 +132,7 @@ function showView() {
   toggle.setAttribute("aria-pressed", String(ui.viewOn));
   toggle.textContent = ui.viewOn ? "Hide 3D view" : "Show 3D view";
   const soft = ui.viewPath && ui.viewOn ? softwareGL() : "";
-  if (soft) ui.softwareGL = soft;
+  $("soft-fps").textContent = String(SOFT_FPS);
   $("view-warning").hidden = !soft;
   // drawn in software, the view renders a quarter of the pixels (half the size each way, scaled
   // up by the compositor): the rasterizer's cost goes with the pixel count
