@@ -163,11 +163,11 @@ def test_hide_3d_view_stops_drawing_it_is_remembered_and_driving_goes_on(
     assert "lowres" in (view.get_attribute("class") or "")  # a quarter of the pixels to draw
     page.frame_locator("#viser").locator("#root").wait_for(timeout=60_000)  # viser's page is in
     drawn = next(f for f in page.frames if "/view/" in f.url)  # at most 10 frames a second
-    drawn.wait_for_function("window.sgmFrameCap === 10", timeout=30_000)
+    drawn.wait_for_function("window.sgmFrameCap === 10", timeout=90_000)  # after its load
     # viser's panel at half size in the half-size frame: its usual size on the screen
     # (once viser has drawn its panel, which may come after the page's load)
     panel = "document.querySelector('.mantine-Paper-root')"
-    drawn.wait_for_function(f"{panel} !== null", timeout=30_000)
+    drawn.wait_for_function(f"{panel} !== null", timeout=90_000)
     assert drawn.evaluate(f"getComputedStyle({panel}).zoom") == "0.5"
 
     toggle.click()

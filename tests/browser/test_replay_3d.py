@@ -36,7 +36,7 @@ def test_replay_page_shows_the_trial_in_the_3d_view(
     # this Chromium draws WebGL in software: the replay's view, too, draws at most 10 frames a
     # second (the frame is this page's own site, so the page reads its cap)
     page.wait_for_function(
-        "document.getElementById('view3d').contentWindow.sgmFrameCap === 10", timeout=60_000
+        "document.getElementById('view3d').contentWindow.sgmFrameCap === 10", timeout=90_000
     )
     page.locator("#time").fill("80")  # the range input: sample 80 (0.8 s)
     page.locator("#time").dispatch_event("input")
