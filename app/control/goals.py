@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from app.core import num
+from app.core.num import Flag
 from app.core.scene import Scene
 from app.core.vectors import Vec3
 
@@ -40,55 +42,85 @@ class GoalState:
 
 def lift_goal(tip: Vec3, height: float) -> Vec3:
     """A point back along the body (towards the base) ``height`` above the tip."""
-    if tip[2] <= height:
-        return (0.0, 0.0, max(tip[2] - height, 0.0))
-    s = 1.0 - height / tip[2]
-    return (tip[0] * s, tip[1] * s, tip[2] * s)
+    low = tip[2] <= height
+    if num.all_(low):
+        return (0.0, 0.0, num.maximum(tip[2] - height, 0.0))
+    s = 1.0 - height / num.where(low, 1.0, tip[2])
+    if not num.any_(low):
+        return (tip[0] * s, tip[1] * s, tip[2] * s)
+    return (
+        num.where(low, 0.0, tip[0] * s),
+        num.where(low, 0.0, tip[1] * s),
+        num.where(low, num.maximum(tip[2] - height, 0.0), tip[2] * s),
+    )
 
 
 def start(scene: Scene) -> GoalState:
     return GoalState("grasping", 0, scene.item_grasp_point(0))
 
 
+def _set(mask: Flag, new: Vec3, old: Vec3) -> Vec3:
+    return (num.where(mask, new[0], old[0]), num.where(mask, new[1], old[1]),
+            num.where(mask, new[2], old[2]))  # fmt: skip
+
+
 def step_goal(
     state: GoalState,
     *,
     tip: Vec3,
-    grasped: bool,
+    grasped: Flag,
     eversion_automated: bool,
     scene: Scene,
     params: GoalParams,
 ) -> GoalState:
-    """One transition check; phases may chain within a call (the reference loops until stable)."""
+    """One transition check; phases may chain within a call (the reference loops until stable).
+
+    Per run in a batch (:mod:`app.core.num`): the phases are then string arrays, the items int
+    arrays. ``eversion_automated`` is the paradigm's, one for the whole batch.
+    """
     phase, item, goal = state.phase, state.item, state.goal
     lifted_z = scene.table_z - params.lift_height_m
+    n = len(scene.items)
+    grasp_points = tuple(scene.item_grasp_point(i) for i in range(n))
+    place_points = tuple(scene.target_place_point(i) for i in range(n))
+    lifted = tip[2] <= lifted_z
     for _ in range(len(PHASES) + 1):
-        if phase == "grasping" and grasped:
-            if eversion_automated:
-                phase, goal = "lifting-with-item", lift_goal(tip, params.lift_height_m)
-            else:
-                phase, goal = "placing", scene.target_place_point(item)
-        elif phase == "lifting-with-item" and tip[2] <= lifted_z:
-            phase, goal = "placing", scene.target_place_point(item)
-        elif phase == "placing" and not grasped:
-            if item + 1 >= len(scene.items):  # the task ends with the last cube placed
-                phase, goal = "done", tip
-            elif eversion_automated:
-                phase, goal = "lifting-without-item", lift_goal(tip, params.lift_height_m)
-            else:
-                phase, item, goal = _next_item(item, scene, tip)
-        elif phase == "lifting-without-item" and tip[2] <= lifted_z:
-            phase, item, goal = _next_item(item, scene, tip)
-        else:
+        grab = (phase == "grasping") & grasped
+        up = (phase == "lifting-with-item") & lifted
+        drop = (phase == "placing") & num.not_(grasped)
+        clear = (phase == "lifting-without-item") & lifted
+        if not num.any_(grab | up | drop | clear):
             break
-    if phase == "done":
-        goal = tip
-    if phase == state.phase and item == state.item and goal == state.goal:
+        last = item + 1 >= n
+        finish = (drop | clear) & last  # the task ends with the last cube placed
+        if eversion_automated:
+            lift = grab | (drop & num.not_(last))
+            place = up
+            advance = clear & num.not_(last)
+        else:
+            lift = False
+            place = grab
+            advance = drop & num.not_(last)
+        if num.any_(lift):
+            was = phase
+            phase = num.where(lift, num.where(was == "grasping", "lifting-with-item",
+                                              "lifting-without-item"), phase)  # fmt: skip
+            goal = _set(lift, lift_goal(tip, params.lift_height_m), goal)
+        if num.any_(place):
+            phase = num.where(place, "placing", phase)
+            goal = _set(place, num.pick(place_points, num.minimum(item, n - 1)), goal)
+        if num.any_(advance):  # the next item (``finish`` covers the last)
+            nxt = num.minimum(item + 1, n - 1)
+            phase = num.where(advance, "grasping", phase)
+            goal = _set(advance, num.pick(grasp_points, nxt), goal)
+            item = num.where(advance, item + 1, item)
+        if num.any_(finish):
+            phase = num.where(finish, "done", phase)
+    done = phase == "done"
+    if num.any_(done):
+        goal = _set(done, tip, goal)
+    same = (phase == state.phase) & (item == state.item) & (goal[0] == state.goal[0])
+    same = same & (goal[1] == state.goal[1]) & (goal[2] == state.goal[2])
+    if num.all_(same):
         return state  # the common case: nothing happened this tick
     return GoalState(phase, item, goal)
-
-
-def _next_item(item: int, scene: Scene, tip: Vec3) -> tuple[Phase, int, Vec3]:
-    if item + 1 < len(scene.items):
-        return "grasping", item + 1, scene.item_grasp_point(item + 1)
-    return "done", item, tip

@@ -9,9 +9,9 @@ because the tracker's millimetre noise over a 10 ms tick is a large angle rate.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+from app.core import num
 from app.core.kinematics import motor_error_scalar
 from app.core.messages import MotorCommand
 from app.core.vectors import Vec3
@@ -51,10 +51,10 @@ def control_step(
 ) -> tuple[ControlState, MotorCommand, Vec4]:
     """One control period: returns the new state, the motor command and the error psi."""
     psi = motor_error_scalar(desired, tip, gains.epsilon)
-    length = math.sqrt(tip[0] ** 2 + tip[1] ** 2 + tip[2] ** 2)
+    length = num.sqrt(tip[0] ** 2 + tip[1] ** 2 + tip[2] ** 2)
     scale = length / gains.length_ref_m
-    if state.primed:
-        a = 1.0 - math.exp(-dt / gains.derivative_tau_s)
+    if state.primed:  # the runs of a batch tick together, so this is one bool for all
+        a = 1.0 - num.exp(-dt / gains.derivative_tau_s)
         p0, q0 = state.psi, state.dpsi
         inv = 1.0 / dt
         dpsi = (
@@ -65,7 +65,7 @@ def control_step(
     else:
         dpsi = (0.0, 0.0, 0.0)
     kp, kd = gains.kp_steer * scale, gains.kd_steer * scale
-    over = max(pressure - gains.pressure_yield_pa, 0.0)
+    over = num.maximum(pressure - gains.pressure_yield_pa, 0.0)
     cmd = MotorCommand(
         kp * psi[0] + kd * dpsi[0],
         kp * psi[1] + kd * dpsi[1],
@@ -83,8 +83,13 @@ def hold_brake(cmd: MotorCommand, *, tip: Vec3, velocity: Vec3, damping: float) 
     tip went on ~5 mm. Damping the growth the tracker measures reverses the reel from the first
     tick of the hold (DESIGN.md, "Safety"). Tracking leaves it out: it would lag the operator.
     """
-    length = math.sqrt(tip[0] * tip[0] + tip[1] * tip[1] + tip[2] * tip[2])
-    if length <= 0.0:
+    length = num.sqrt(tip[0] * tip[0] + tip[1] * tip[1] + tip[2] * tip[2])
+    grown = length > 0.0
+    if not num.any_(grown):
         return cmd
-    rate = (velocity[0] * tip[0] + velocity[1] * tip[1] + velocity[2] * tip[2]) / length
-    return MotorCommand(cmd.s1, cmd.s2, cmd.s3, cmd.reel - damping * rate)
+    rate = (velocity[0] * tip[0] + velocity[1] * tip[1] + velocity[2] * tip[2]) / num.where(
+        grown, length, 1.0
+    )
+    return MotorCommand(
+        cmd.s1, cmd.s2, cmd.s3, num.where(grown, cmd.reel - damping * rate, cmd.reel)
+    )

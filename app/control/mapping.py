@@ -8,9 +8,9 @@ forces go back through the transposed axis map, saturated at the device's f_MAX.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+from app.core import num
 from app.core.messages import Device
 from app.core.vectors import Vec3
 
@@ -43,7 +43,7 @@ def to_robot(vec: Vec3, m: DeviceMapping) -> Vec3:
     for i in range(3):
         v = vec[m.axes[i]]
         mag = abs(v) - m.deadzone
-        out[i] = m.signs[i] * math.copysign(mag, v) if mag > 0.0 else 0.0
+        out[i] = num.where(mag > 0.0, m.signs[i] * num.copysign(mag, v), 0.0)
     return (out[0], out[1], out[2])
 
 
@@ -52,8 +52,9 @@ def to_device_force(force: Vec3, m: DeviceMapping) -> Vec3:
     out = [0.0, 0.0, 0.0]
     for i in range(3):
         out[m.axes[i]] = m.signs[i] * force[i]
-    n = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
-    if n > m.f_max:
-        s = m.f_max / n
+    n = num.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+    over = n > m.f_max
+    if num.any_(over):
+        s = num.where(over, m.f_max / num.where(over, n, 1.0), 1.0)
         out = [o * s for o in out]
     return (out[0], out[1], out[2])

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal, get_args
 
+from app.core import num
 from app.core.vectors import Vec3
 
 Guidance = Literal["none", "assist-as-needed", "fixed"]
@@ -84,9 +85,9 @@ def blend(alpha: Vec3, auto: Vec3, cmd: Vec3) -> Vec3:
 def ramp(current: Vec3, target: Vec3, max_step: float) -> Vec3:
     """Move each weight toward its target by at most ``max_step`` (bumpless switching)."""
     return (
-        current[0] + max(-max_step, min(max_step, target[0] - current[0])),
-        current[1] + max(-max_step, min(max_step, target[1] - current[1])),
-        current[2] + max(-max_step, min(max_step, target[2] - current[2])),
+        current[0] + num.clamp(target[0] - current[0], -max_step, max_step),
+        current[1] + num.clamp(target[1] - current[1], -max_step, max_step),
+        current[2] + num.clamp(target[2] - current[2], -max_step, max_step),
     )
 
 
@@ -97,11 +98,13 @@ def autonomy_step(
 
     Steering (x, y) and eversion (z) are separate actuators, so each has its own speed bound.
     """
-    a = [auto[i] if alpha[i] > 0.0 else desired[i] for i in range(3)]
-    dx = goal[0] - a[0] if alpha[0] > 0.0 else 0.0
-    dy = goal[1] - a[1] if alpha[1] > 0.0 else 0.0
-    dz = goal[2] - a[2] if alpha[2] > 0.0 else 0.0
-    n = math.hypot(dx, dy)
-    s = 1.0 if n <= steer_step else steer_step / n
-    dz = max(-evert_step, min(evert_step, dz))
+    on = (alpha[0] > 0.0, alpha[1] > 0.0, alpha[2] > 0.0)
+    a = [num.where(on[i], auto[i], desired[i]) for i in range(3)]
+    dx = num.where(on[0], goal[0] - a[0], 0.0)
+    dy = num.where(on[1], goal[1] - a[1], 0.0)
+    dz = num.where(on[2], goal[2] - a[2], 0.0)
+    n = num.hypot(dx, dy)
+    near = n <= steer_step
+    s = num.where(near, 1.0, steer_step / num.where(near, 1.0, n))
+    dz = num.clamp(dz, -evert_step, evert_step)
     return (a[0] + s * dx, a[1] + s * dy, a[2] + dz)

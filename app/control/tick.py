@@ -9,7 +9,6 @@ hardware) is stepped with its motor command outside it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
@@ -23,6 +22,7 @@ from app.control.mapping import (
     to_robot,
 )
 from app.control.paradigms import PRESETS, Paradigm, autonomy_step, blend, ramp
+from app.core import num
 from app.core.messages import Device, Mode, MotorCommand
 from app.core.scene import Scene
 from app.core.vectors import ZERO, Vec3
@@ -165,19 +165,32 @@ def _replace(s: ControllerState, **kw: object) -> ControllerState:
 
 
 def _clamp(p: Vec3, ws: Workspace) -> Vec3:
-    r = math.hypot(p[0], p[1])
-    x, y = (p[0], p[1]) if r <= ws.xy_max else (p[0] * ws.xy_max / r, p[1] * ws.xy_max / r)
-    return (x, y, min(max(p[2], ws.z_min), ws.z_max))
+    r = num.hypot(p[0], p[1])
+    inside = r <= ws.xy_max
+    z = num.minimum(num.maximum(p[2], ws.z_min), ws.z_max)
+    if num.all_(inside):
+        return (p[0], p[1], z)
+    safe = num.where(inside, 1.0, r)
+    return (
+        num.where(inside, p[0], p[0] * ws.xy_max / safe),
+        num.where(inside, p[1], p[1] * ws.xy_max / safe),
+        z,
+    )
 
 
 def tick(
     state: ControllerState, inp: TickInput, dt: float, *, config: ControlConfig
 ) -> tuple[ControllerState, TickOutput]:
-    """One control period. Pure: the same (state, input, dt) always give the same result."""
+    """One control period. Pure: the same (state, input, dt) always give the same result.
+
+    Per run in a batch (:mod:`app.core.num`): the measurements, the operator's vector and
+    levels and any numeric parameter may be (N,) arrays; the paradigm, the device, the mode
+    and ``hold`` are the batch's.
+    """
     cfg = config
     tip = inp.tip
     # tip velocity (low-passed) for damping and the readouts
-    a_v = 1.0 - math.exp(-dt / cfg.velocity_tau_s)
+    a_v = 1.0 - num.exp(-dt / cfg.velocity_tau_s)
     v0 = state.velocity
     if state.tick:
         inv = 1.0 / dt
@@ -229,7 +242,12 @@ def tick(
         if inp.hold:
             clutch = (prev_d[0] - base[0], prev_d[1] - base[1], prev_d[2] - base[2])
         else:
-            clutch = tuple(prev_d[i] - base[i] if alpha[i] >= 1.0 else clutch[i] for i in range(3))  # type: ignore[assignment]
+            on = (alpha[0] >= 1.0, alpha[1] >= 1.0, alpha[2] >= 1.0)
+            clutch = (
+                num.where(on[0], prev_d[0] - base[0], clutch[0]),
+                num.where(on[1], prev_d[1] - base[1], clutch[1]),
+                num.where(on[2], prev_d[2] - base[2], clutch[2]),
+            )
         cmd = (base[0] + clutch[0], base[1] + clutch[1], base[2] + clutch[2])
     else:
         clutch = state.clutch
@@ -239,9 +257,9 @@ def tick(
             g = mapping.rate_gain * dt
             c = state.cmd
             cmd = (
-                (prev_d[0] if alpha[0] >= 1.0 else c[0]) + g * dev[0],
-                (prev_d[1] if alpha[1] >= 1.0 else c[1]) + g * dev[1],
-                (prev_d[2] if alpha[2] >= 1.0 else c[2]) + g * dev[2],
+                num.where(alpha[0] >= 1.0, prev_d[0], c[0]) + g * dev[0],
+                num.where(alpha[1] >= 1.0, prev_d[1], c[1]) + g * dev[1],
+                num.where(alpha[2] >= 1.0, prev_d[2], c[2]) + g * dev[2],
             )
     cmd = _clamp(cmd, cfg.workspace)
 
@@ -261,16 +279,18 @@ def tick(
 
     # guidance force toward the goal
     dx, dy, dz = goal[0] - tip[0], goal[1] - tip[1], goal[2] - tip[2]
-    m = math.sqrt(dx * dx + dy * dy + dz * dz)
+    m = num.sqrt(dx * dx + dy * dy + dz * dz)
     aan, fixed, magnitude = _NO_AAN, _NO_FIXED, 0.0
     if par.guidance == "assist-as-needed":
-        aan = state.aan if gstate.goal == state.goal.goal else assist.reset_slope(state.aan)
-        aan, magnitude = assist.aan_step(aan, m=m, t=state.t + dt, dt=dt, params=cfg.aan)
+        g0 = state.goal.goal
+        jumped = (goal[0] != g0[0]) | (goal[1] != g0[1]) | (goal[2] != g0[2])
+        aan, magnitude = assist.aan_step(
+            state.aan, m=m, t=state.t + dt, dt=dt, params=cfg.aan, fresh=jumped
+        )
     elif par.guidance == "fixed":
-        speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
+        speed = num.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
         fixed, magnitude = assist.fixed_step(state.fixed, m=m, speed=speed, dt=dt, params=cfg.fixed)
-    if gstate.phase == "done" or inp.hold:
-        magnitude = 0.0
+    magnitude = 0.0 if inp.hold else num.where(gstate.phase == "done", 0.0, magnitude)
     force = assist.toward(goal, tip, magnitude)
 
     # inverse kinematics and closed loop

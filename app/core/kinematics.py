@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from app.core import num
+from app.core.num import Real
 from app.core.vectors import Vec3
 
 SQRT3 = math.sqrt(3.0)
@@ -104,31 +106,41 @@ def motor_error(d: ArrayLike, a: ArrayLike, *, epsilon: float = 0.3) -> Array:
     return np.concatenate([angles, ld - la], axis=-1)
 
 
-# Scalar twins for the per-tick path ----------------------------------------------------------
+# The per-tick path: plain floats in one run, (N,) arrays in a batch (app.core.num) -------------
 
 
-def steering_inverse_scalar(x: float, y: float) -> Vec3:
-    """Scalar :func:`steering_inverse`."""
+def steering_inverse_scalar(x: Real, y: Real) -> Vec3:
+    """:func:`steering_inverse` of one point (floats, or per run of a batch)."""
     r = y * INV_SQRT3
-    if x >= abs(r):
-        return (x - r, x + r, 0.0)
-    if y >= 0.0:
-        return (0.0, 2.0 * r, r - x)
-    return (-2.0 * r, 0.0, -r - x)
+    if not num.is_batch(x) and not num.is_batch(y):  # one run: the plain branches
+        if x >= abs(r):
+            return (x - r, x + r, 0.0)
+        if y >= 0.0:
+            return (0.0, 2.0 * r, r - x)
+        return (-2.0 * r, 0.0, -r - x)
+    in12 = x >= abs(r)
+    upper = y >= 0.0
+    return (
+        num.where(in12, x - r, num.where(upper, 0.0, -2.0 * r)),
+        num.where(in12, x + r, num.where(upper, 2.0 * r, 0.0)),
+        num.where(in12, 0.0, num.where(upper, r - x, -r - x)),
+    )
 
 
-def motor_error_scalar(d: Vec3, a: Vec3, epsilon: float) -> tuple[float, float, float, float]:
-    """Scalar :func:`motor_error`: (psi_s1, psi_s2, psi_s3, eversion error)."""
-    la = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    ld = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    scale = la / ld if ld > 0.0 else 1.0
+def motor_error_scalar(d: Vec3, a: Vec3, epsilon: Real) -> tuple[Real, Real, Real, Real]:
+    """:func:`motor_error` of one pair: (psi_s1, psi_s2, psi_s3, eversion error)."""
+    la = num.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    ld = num.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    scale = num.where(ld > 0.0, la / num.where(ld > 0.0, ld, 1.0), 1.0)
     t1, t2, t3 = steering_inverse_scalar(d[0] * scale - a[0], d[1] * scale - a[1])
     a1, a2, a3 = steering_inverse_scalar(a[0], a[1])
     shares_null = (
-        (t1 == 0.0 and a1 == 0.0) or (t2 == 0.0 and a2 == 0.0) or (t3 == 0.0 and a3 == 0.0)
+        ((t1 == 0.0) & (a1 == 0.0)) | ((t2 == 0.0) & (a2 == 0.0)) | ((t3 == 0.0) & (a3 == 0.0))
     )
-    if not shares_null:
-        shift = epsilon * max(t1, t2, t3)
-        t1, t2, t3 = t1 - shift, t2 - shift, t3 - shift
-    inv = 1.0 / la if la > 0.0 else 1.0
+    if not num.all_(shares_null):
+        shift = epsilon * num.maximum(num.maximum(t1, t2), t3)
+        t1 = num.where(shares_null, t1, t1 - shift)
+        t2 = num.where(shares_null, t2, t2 - shift)
+        t3 = num.where(shares_null, t3, t3 - shift)
+    inv = num.where(la > 0.0, 1.0 / num.where(la > 0.0, la, 1.0), 1.0)
     return (t1 * inv, t2 * inv, t3 * inv, ld - la)

@@ -22,12 +22,14 @@ The model owns only the axes the paradigm leaves to it, and its randomness is on
 
 from __future__ import annotations
 
-import math
 import random
 from dataclasses import dataclass
 from typing import Literal
 
+from app.core import num
+from app.core.draws import Rng, Streams, expovariate, gauss, random01
 from app.core.messages import OperatorCommand, OperatorView
+from app.core.num import Flag
 from app.core.scene import Scene
 from app.core.vectors import Vec3
 
@@ -103,103 +105,141 @@ PROFILES: dict[str, OperatorProfile] = {
 _SIGHT = (0.0, 0.97, 0.243)
 
 
-@dataclass(slots=True)
-class _Move:
-    start: float
-    duration: float
-    delta: Vec3
+def _nothing(holding: object) -> Flag:
+    """No cube in the gripper: None in one run, -1 per run in a batch."""
+    if num.is_batch(holding):
+        return holding < 0  # type: ignore[operator]
+    return holding is None
 
 
 class SimulatedOperator:
     """An expert or naive operator (a :class:`~app.core.interfaces.Teleoperator`);
-    ``reset(seed=...)`` makes it deterministic."""
+    ``reset(seed=...)`` makes it deterministic.
+
+    One definition for one run and for a batch of runs (:mod:`app.core.num`): reset with
+    ``streams`` (:class:`app.core.draws.Streams`) and every per-run field below becomes an
+    (N,) array as the runs part; the paradigm's axes are the batch's.
+    """
 
     def __init__(self, profile: OperatorProfile, *, scene: Scene | None = None) -> None:
         self.profile = profile
         self.scene = scene or Scene()
-        self.rng = random.Random(0)
+        self.rng: Rng = random.Random(0)
         self.stage: Stage = "reach"
         self.item = 0
-        self.move: _Move | None = None
+        # the current submovement: while ``moving``, from ``move_start`` for ``move_duration``
+        self.moving: Flag = False
+        self.move_start = 0.0
+        self.move_duration = 1.0
+        self.move_delta: Vec3 = (0.0, 0.0, 0.0)
         self.busy_until = 0.0
-        self.gripper = self.grasped = self.premature = False
+        self.gripper: Flag = False
+        self.grasped: Flag = False
+        self.premature: Flag = False
         self.last_tip: Vec3 = self.scene.start_tip
 
-    def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> None:
+    def reset(
+        self, *, seed: int | None = None, scene: Scene | None = None, streams: Streams | None = None
+    ) -> None:
+        """Start a trial; ``streams``: a batch, one run per stream."""
         if scene is not None:
             self.scene = scene
-        self.rng = random.Random(seed)
-        self.stage, self.item, self.move = "reach", 0, None
+        self.rng = random.Random(seed) if streams is None else streams
+        self.stage, self.item, self.moving = "reach", 0, False
+        self.move_start, self.move_duration, self.move_delta = 0.0, 1.0, (0.0, 0.0, 0.0)
         self.busy_until = self._search(self._reaction(0.0))  # finds the first cube
         self.gripper = self.grasped = self.premature = False
         self.last_tip = self.scene.start_tip
 
     # -- perception and timing ---------------------------------------------------------
-    def _reaction(self, t: float) -> float:
+    def _reaction(self, t: float, where: Flag = True) -> float:
         p = self.profile
-        return t + p.reaction_s * math.exp(self.rng.gauss(0.0, p.reaction_spread))
+        return t + p.reaction_s * num.exp(gauss(self.rng, 0.0, p.reaction_spread, where=where))
 
-    def _search(self, t: float) -> float:
+    def _search(self, t: float, where: Flag = True) -> float:
         """When a new goal has been found in the view (no stereo: slow for a novice)."""
-        return t + self.profile.search_s * math.exp(self.rng.gauss(0.0, 0.4))
+        return t + self.profile.search_s * num.exp(gauss(self.rng, 0.0, 0.4, where=where))
 
-    def _perceive(self, point: Vec3, tip: Vec3) -> Vec3:
+    def _perceive(self, point: Vec3, tip: Vec3, where: Flag = True) -> Vec3:
         """``point`` as seen: lateral and (larger) line-of-sight error, growing with distance."""
         p = self.profile
-        dist = math.dist(point, tip)
+        dist = num.dist(point, tip)
         lat = p.lateral_sd_m + p.sd_per_m * dist
         dep = p.depth_sd_m + 3.0 * p.sd_per_m * dist
-        e = [self.rng.gauss(0.0, lat) for _ in range(3)]
+        e = [gauss(self.rng, 0.0, lat, where=where) for _ in range(3)]
         along = e[0] * _SIGHT[0] + e[1] * _SIGHT[1] + e[2] * _SIGHT[2]
-        extra = self.rng.gauss(0.0, dep)
-        return tuple(point[i] + e[i] - along * _SIGHT[i] + extra * _SIGHT[i] for i in range(3))  # type: ignore[return-value]
+        extra = gauss(self.rng, 0.0, dep, where=where)
+        x, y, z = (point[i] + e[i] - along * _SIGHT[i] + extra * _SIGHT[i] for i in range(3))
+        return (x, y, z)
 
     def _goal(self) -> Vec3:
-        if self.stage in ("reach", "grip", "confirm"):
-            return self.scene.item_grasp_point(self.item)
-        return self.scene.target_place_point(self.item)
+        n = len(self.scene.items)
+        at_cube = (self.stage == "reach") | (self.stage == "grip") | (self.stage == "confirm")
+        if not num.is_batch(at_cube):
+            return (
+                self.scene.item_grasp_point(self.item)
+                if at_cube
+                else self.scene.target_place_point(self.item)
+            )
+        cube = num.pick(tuple(self.scene.item_grasp_point(i) for i in range(n)), self.item)
+        target = num.pick(tuple(self.scene.target_place_point(i) for i in range(n)), self.item)
+        return (num.where(at_cube, cube[0], target[0]), num.where(at_cube, cube[1], target[1]),
+                num.where(at_cube, cube[2], target[2]))  # fmt: skip
 
-    def _plan(self, t: float, tip: Vec3, controls: tuple[bool, bool, bool]) -> None:
-        """A new (corrective) submovement toward the perceived goal, on the owned axes."""
+    def _plan(self, t: float, tip: Vec3, controls: tuple[bool, bool, bool], where: Flag) -> Flag:
+        """A new (corrective) submovement toward the perceived goal, on the owned axes;
+        returns where one was planned (none when the goal looks reached)."""
         p = self.profile
-        seen = self._perceive(self._goal(), tip)
+        seen = self._perceive(self._goal(), tip, where)
         delta = [(seen[i] - tip[i]) if controls[i] else 0.0 for i in range(3)]
-        amp = math.sqrt(sum(d * d for d in delta))
-        if amp < 1e-4:
-            self.move = None
-            return
+        amp = num.sqrt(sum(d * d for d in delta))
+        planned = where & (amp >= 1e-4)
+        if not num.any_(planned):
+            return planned
         noise = p.endpoint_sd * amp
         delta = [
-            d + self.rng.gauss(0.0, noise) if controls[i] else 0.0 for i, d in enumerate(delta)
+            d + gauss(self.rng, 0.0, noise, where=planned) if controls[i] else 0.0
+            for i, d in enumerate(delta)
         ]
-        duration = p.fitts_a + p.fitts_b * math.log2(1.0 + amp / p.fitts_width_m)
+        duration = p.fitts_a + p.fitts_b * num.log2(1.0 + amp / p.fitts_width_m)
         # the device travel limits the speed: stretch the move so its peak fits
-        peak = 1.875 * amp / duration
-        duration = max(duration, 1.875 * amp / (p.rate_gain * p.device_max))
-        del peak
-        self.move = _Move(t, duration, (delta[0], delta[1], delta[2]))
+        duration = num.maximum(duration, 1.875 * amp / (p.rate_gain * p.device_max))
+        self.moving = num.where(planned, True, self.moving)
+        self.move_start = num.where(planned, t, self.move_start)
+        self.move_duration = num.where(planned, duration, self.move_duration)
+        old = self.move_delta
+        self.move_delta = (num.where(planned, delta[0], old[0]),
+                           num.where(planned, delta[1], old[1]),
+                           num.where(planned, delta[2], old[2]))  # fmt: skip
+        return planned
 
     # -- the policy ----------------------------------------------------------------------
     def act(self, view: OperatorView, dt: float) -> OperatorCommand:
         p = self.profile
         t, tip = view.t, view.tip
-        speed = math.dist(tip, self.last_tip) / dt if dt > 0 else 0.0
+        speed = num.dist(tip, self.last_tip) / dt if dt > 0 else 0.0
         self.last_tip = tip
-        vel = [0.0, 0.0, 0.0]
-        if self.move is not None:
-            s = (t - self.move.start) / self.move.duration
-            if s >= 1.0:
-                self.move = None
-                self.busy_until = self._reaction(t) + self.rng.expovariate(1.0 / p.hesitation_s)
-            elif s >= 0.0:
-                shape = 30.0 * s * s * (1.0 - s) * (1.0 - s) / self.move.duration
-                vel = [d * shape for d in self.move.delta]
-        if self.move is None and t >= self.busy_until:
-            self._decide(view, speed)
+        vel: list[float] = [0.0, 0.0, 0.0]
+        if num.any_(self.moving):
+            s = (t - self.move_start) / self.move_duration
+            ends = self.moving & (s >= 1.0)
+            if num.any_(ends):
+                self.moving = self.moving & num.not_(ends)
+                rest = self._reaction(t, ends) + expovariate(
+                    self.rng, 1.0 / p.hesitation_s, where=ends
+                )
+                self.busy_until = num.where(ends, rest, self.busy_until)
+            on = self.moving & (s >= 0.0)
+            if num.any_(on):
+                shape = 30.0 * s * s * (1.0 - s) * (1.0 - s) / self.move_duration
+                vel = [num.where(on, d * shape, 0.0) for d in self.move_delta]
+        free = num.not_(self.moving) & (t >= self.busy_until)
+        if num.any_(free):
+            self._decide(view, speed, free)
         # hand: device travel for the intended velocity, plus the guidance pushing it
         k = p.hand_stiffness
         vec = tuple(
-            max(-p.device_max, min(p.device_max, vel[i] / p.rate_gain + view.force_device[i] / k))
+            num.clamp(vel[i] / p.rate_gain + view.force_device[i] / k, -p.device_max, p.device_max)
             for i in range(3)
         )
         return OperatorCommand(
@@ -210,59 +250,84 @@ class SimulatedOperator:
             grasped=self.grasped,
         )
 
-    def _decide(self, view: OperatorView, speed: float) -> None:
-        """Between movements: act on what the scene looks like now."""
+    def _decide(self, view: OperatorView, speed: float, where: Flag) -> None:
+        """Between movements: act on what the scene looks like now (the runs in ``where``)."""
         p = self.profile
         t, tip = view.t, view.tip
         any_axis = any(view.controls)
-        if self.stage == "done":
-            return
-        if self.stage in ("reach", "carry"):
-            seen = self._perceive(self._goal(), tip)
-            close = math.dist(seen, tip) <= p.accept_m
+        stage = self.stage
+        busy = self.busy_until
+        new_stage = stage
+        looking = where & ((stage == "reach") | (stage == "carry"))
+        if num.any_(looking):
+            seen = self._perceive(self._goal(), tip, looking)
+            off = num.dist(seen, tip)
+            close = off <= p.accept_m
             still = speed <= p.settle_speed
-            if self.stage == "carry" and not self.premature and close is False:
-                near = math.dist(seen, tip) <= 2.5 * p.accept_m
+            rushing = looking & (stage == "carry") & num.not_(self.premature) & num.not_(close)
+            if num.any_(rushing):
+                near = off <= 2.5 * p.accept_m
                 # fewer owned axes leave more attention for the release (workload)
                 load = 0.5 + sum(view.controls) / 6.0
-                rushed = self.rng.random() < p.premature_release * load
-                if near and speed > p.settle_speed and rushed:
-                    self.premature = True
-                    close = still = True
-            if close and still:
-                self.stage = "grip" if self.stage == "reach" else "release"
-                self.busy_until = self._reaction(t)
-            elif any_axis and (still or math.dist(seen, tip) > 4 * p.accept_m):
-                self._plan(t, tip, view.controls)
-                if self.move is None:
-                    self.busy_until = self._reaction(t)
-            else:
-                self.busy_until = t + 0.1  # watch the robot move
-        elif self.stage == "grip":
-            self.gripper = True
-            self.stage = "confirm"
-            self.busy_until = t + p.grasp_check_s + self._reaction(0.0)
-        elif self.stage == "confirm":
-            if view.holding == self.item:
-                self.grasped = True
-                self.stage, self.premature = "carry", False
-                self.busy_until = self._search(self._reaction(t))
-            else:  # the cube did not come along: look again and correct
-                self.stage = "reach"
-                self.busy_until = t
-        elif self.stage == "release":
-            self.gripper = False
-            self.stage = "unconfirm"
-            self.busy_until = t + p.grasp_check_s
-        elif self.stage == "unconfirm":
-            if view.holding is None:
-                self.busy_until = self._reaction(t)
-                self.grasped = False
-                if self.item + 1 < len(self.scene.items):
-                    self.item += 1
-                    self.stage = "reach"
-                    self.busy_until = self._search(self.busy_until)
-                else:
-                    self.stage = "done"
-            else:
-                self.busy_until = t + 0.1
+                rushed = random01(self.rng, where=rushing) < p.premature_release * load
+                hurry = rushing & near & (speed > p.settle_speed) & rushed
+                self.premature = self.premature | hurry
+                close = close | hurry
+                still = still | hurry
+            act = looking & close & still
+            if num.any_(act):
+                nxt = num.where(stage == "reach", "grip", "release")
+                new_stage = num.where(act, nxt, new_stage)
+                busy = num.where(act, self._reaction(t, act), busy)
+            aim = looking & num.not_(act)
+            aim = aim & (still | (off > 4 * p.accept_m)) & any_axis
+            if num.any_(aim):
+                planned = self._plan(t, tip, view.controls, aim)
+                idle = aim & num.not_(planned)
+                if num.any_(idle):
+                    busy = num.where(idle, self._reaction(t, idle), busy)
+            watch = looking & num.not_(act) & num.not_(aim)
+            if num.any_(watch):
+                busy = num.where(watch, t + 0.1, busy)  # watch the robot move
+        grip = where & (stage == "grip")
+        if num.any_(grip):
+            self.gripper = num.where(grip, True, self.gripper)
+            new_stage = num.where(grip, "confirm", new_stage)
+            busy = num.where(grip, t + p.grasp_check_s + self._reaction(0.0, grip), busy)
+        confirm = where & (stage == "confirm")
+        if num.any_(confirm):
+            came = confirm & (view.holding == self.item)
+            if num.any_(came):
+                self.grasped = num.where(came, True, self.grasped)
+                new_stage = num.where(came, "carry", new_stage)
+                self.premature = num.where(came, False, self.premature)
+                busy = num.where(came, self._search(self._reaction(t, came), came), busy)
+            again = confirm & num.not_(came)
+            if num.any_(again):  # the cube did not come along: look again and correct
+                new_stage = num.where(again, "reach", new_stage)
+                busy = num.where(again, t, busy)
+        release = where & (stage == "release")
+        if num.any_(release):
+            self.gripper = num.where(release, False, self.gripper)
+            new_stage = num.where(release, "unconfirm", new_stage)
+            busy = num.where(release, t + p.grasp_check_s, busy)
+        check = where & (stage == "unconfirm")
+        if num.any_(check):
+            gone = check & _nothing(view.holding)
+            if num.any_(gone):
+                after = self._reaction(t, gone)
+                self.grasped = num.where(gone, False, self.grasped)
+                more = gone & (self.item + 1 < len(self.scene.items))
+                if num.any_(more):
+                    after = num.where(more, self._search(after, more), after)
+                    self.item = num.where(more, self.item + 1, self.item)
+                    new_stage = num.where(more, "reach", new_stage)
+                finished = gone & num.not_(more)
+                if num.any_(finished):
+                    new_stage = num.where(finished, "done", new_stage)
+                busy = num.where(gone, after, busy)
+            held = check & num.not_(gone)
+            if num.any_(held):
+                busy = num.where(held, t + 0.1, busy)
+        self.stage = new_stage
+        self.busy_until = busy

@@ -21,8 +21,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from app.core import num
 from app.core.kinematics import AXES, steering_inverse_scalar
 from app.core.messages import MotorCommand
+from app.core.num import Real
 from app.core.vectors import Vec3
 
 _E = tuple((float(AXES[j, 0]), float(AXES[j, 1])) for j in range(3))
@@ -72,20 +74,22 @@ class RobotState:
     tip: Vec3
 
 
-def tip_position(tilt_x: float, tilt_y: float, length: float, table_z: float) -> Vec3:
+def tip_position(tilt_x: Real, tilt_y: Real, length: Real, table_z: float) -> Vec3:
     """Tip of a straight body of ``length`` tilted by (tilt_x, tilt_y); excess length lies
     flat on the table and slides the tip outward."""
-    ang = math.hypot(tilt_x, tilt_y)
-    if ang > 1e-12:
-        cx, cy = tilt_x / ang, tilt_y / ang
-    else:
-        cx, cy = 1.0, 0.0
-    s, c = math.sin(ang), math.cos(ang)
+    ang = num.hypot(tilt_x, tilt_y)
+    tilted = ang > 1e-12
+    safe = num.where(tilted, ang, 1.0)  # a batch divides every run (no division by zero)
+    cx, cy = num.where(tilted, tilt_x / safe, 1.0), num.where(tilted, tilt_y / safe, 0.0)
+    s, c = num.sin(ang), num.cos(ang)
     z = length * c
-    if z <= table_z:
+    free = z <= table_z
+    if num.all_(free):
         return (length * s * cx, length * s * cy, z)
     reach = table_z * s / c + (length - table_z / c)
-    return (reach * cx, reach * cy, table_z)
+    if num.any_(free):
+        reach = num.where(free, length * s, reach)
+    return (reach * cx, reach * cy, num.where(free, z, table_z))
 
 
 def pose_for_tip(tip: Vec3) -> tuple[float, float, float]:
@@ -116,50 +120,56 @@ def initial_state(tip: Vec3, *, params: RobotParams) -> RobotState:
     )
 
 
-def _lag(value: float, target: float, dt: float, tau: float) -> float:
-    return target + (value - target) * math.exp(-dt / tau)
+def _lag(value: Real, target: Real, dt: float, tau: Real) -> Real:
+    return target + (value - target) * num.exp(-dt / tau)
 
 
 def step(state: RobotState, cmd: MotorCommand, dt: float, *, params: RobotParams) -> RobotState:
-    """Advance the robot by ``dt`` seconds under ``cmd`` (exact first-order lags)."""
+    """Advance the robot by ``dt`` seconds under ``cmd`` (exact first-order lags); per run in
+    a batch (:mod:`app.core.num`)."""
     p = params
     length = state.length
     tau = p.motor_tau_s + p.motor_tau_per_m * length
     wmax = p.motor_speed_max / (1.0 + length / p.motor_speed_len_m)
-    decay = math.exp(-dt / tau)
-    u1 = max(-wmax, min(wmax, cmd.s1))
-    u2 = max(-wmax, min(wmax, cmd.s2))
-    u3 = max(-wmax, min(wmax, cmd.s3))
+    decay = num.exp(-dt / tau)
+    u1 = num.clamp(cmd.s1, -wmax, wmax)
+    u2 = num.clamp(cmd.s2, -wmax, wmax)
+    u3 = num.clamp(cmd.s3, -wmax, wmax)
     o1, o2, o3 = state.w
     w1, w2, w3 = u1 + (o1 - u1) * decay, u2 + (o2 - u2) * decay, u3 + (o3 - u3) * decay
     # motor travel this step (trapezoid of the velocity)
     h = 0.5 * dt
     d1, d2, d3 = (w1 + o1) * h, (w2 + o2) * h, (w3 + o3) * h
-    pulled = max(d1, 0.0) + max(d2, 0.0) + max(d3, 0.0)
-    released = max(-d1, 0.0) + max(-d2, 0.0) + max(-d3, 0.0)
+    pulled = num.maximum(d1, 0.0) + num.maximum(d2, 0.0) + num.maximum(d3, 0.0)
+    released = num.maximum(-d1, 0.0) + num.maximum(-d2, 0.0) + num.maximum(-d3, 0.0)
     wrinkle = state.wrinkle
-    if released <= 1e-9:
-        wrinkle += p.wrinkle_build * pulled
-    else:
-        wrinkle *= math.exp(-p.wrinkle_relief * released)
+    slack = released <= 1e-9
+    wrinkle = num.where(
+        slack,
+        wrinkle + p.wrinkle_build * pulled,
+        wrinkle if num.all_(slack) else wrinkle * num.exp(-p.wrinkle_relief * released),
+    )
     eff = 1.0 / (1.0 + (wrinkle / p.wrinkle_scale) ** 2)
     re = p.release_efficiency
-    g1 = d1 if d1 >= 0.0 else re * d1
-    g2 = d2 if d2 >= 0.0 else re * d2
-    g3 = d3 if d3 >= 0.0 else re * d3
+    g1 = num.where(d1 >= 0.0, d1, re * d1)
+    g2 = num.where(d2 >= 0.0, d2, re * d2)
+    g3 = num.where(d3 >= 0.0, d3, re * d3)
     tx = state.tilt_x + eff * (g1 * _E[0][0] + g2 * _E[1][0] + g3 * _E[2][0])
     ty = state.tilt_y + eff * (g1 * _E[0][1] + g2 * _E[1][1] + g3 * _E[2][1])
-    ang = math.hypot(tx, ty)
-    if ang > p.tilt_max_rad:
-        tx, ty = tx * p.tilt_max_rad / ang, ty * p.tilt_max_rad / ang
+    ang = num.hypot(tx, ty)
+    over_tilt = ang > p.tilt_max_rad
+    if num.any_(over_tilt):
+        safe = num.where(over_tilt, ang, 1.0)
+        tx = num.where(over_tilt, tx * p.tilt_max_rad / safe, tx)
+        ty = num.where(over_tilt, ty * p.tilt_max_rad / safe, ty)
 
     pressure = _lag(state.pressure, p.pressure_op_pa, dt, p.pressure_tau_s)
-    over = max(pressure - p.pressure_yield_pa, 0.0)
-    reel_cmd = max(-p.reel_speed_max, min(p.reel_speed_max, cmd.reel))
+    over = num.maximum(pressure - p.pressure_yield_pa, 0.0)
+    reel_cmd = num.clamp(cmd.reel, -p.reel_speed_max, p.reel_speed_max)
     reel = _lag(state.reel, reel_cmd, dt, p.reel_tau_s)
     free = p.growth_per_pa * over / (1.0 + length / p.growth_len_m)
-    rate = min(reel + p.passive_per_pa * over, free)
-    length = max(p.length_min, min(p.length_max, length + rate * dt))
+    rate = num.minimum(reel + p.passive_per_pa * over, free)
+    length = num.clamp(length + rate * dt, p.length_min, p.length_max)
 
     return RobotState(
         t=state.t + dt,

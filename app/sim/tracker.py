@@ -7,9 +7,9 @@ one tracker period old, with millimetre-level noise, like the paper's 270 Hz Pha
 from __future__ import annotations
 
 import math
-import random
 from dataclasses import dataclass
 
+from app.core.draws import Rng, normal3
 from app.core.vectors import Vec3
 
 
@@ -27,9 +27,13 @@ def sample(
     tip0: Vec3,
     tip1: Vec3,
     params: TrackerParams,
-    rng: random.Random,
+    rng: Rng,
 ) -> Vec3:
-    """The latest sample in (t0, t0 + dt], interpolating the true tip; ``last`` if none."""
+    """The latest sample in (t0, t0 + dt], interpolating the true tip; ``last`` if none.
+
+    The runs of a batch share the clock, so they sample at the same instants; each draws its
+    own noise (:mod:`app.core.draws`).
+    """
     k1 = math.floor((t0 + dt) * params.rate_hz + 1e-9)
     if k1 <= math.floor(t0 * params.rate_hz + 1e-9):
         return last
@@ -41,15 +45,3 @@ def sample(
         tip0[1] + a * (tip1[1] - tip0[1]) + ey,
         tip0[2] + a * (tip1[2] - tip0[2]) + ez,
     )
-
-
-def normal3(rng: random.Random, sd: float) -> Vec3:
-    """Three independent N(0, sd^2) draws by Box-Muller from four uniforms.
-
-    ``random.Random.gauss`` is written in Python; this is the tracker's per-sample hot path.
-    """
-    r1 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
-    a1 = 2.0 * math.pi * rng.random()
-    r2 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
-    a2 = 2.0 * math.pi * rng.random()
-    return (r1 * math.cos(a1), r1 * math.sin(a1), r2 * math.cos(a2))

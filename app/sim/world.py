@@ -10,6 +10,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, field, replace
 
+from app.core.draws import Rng, Streams
 from app.core.messages import GripperEvent, MotorCommand, Observation
 from app.core.scene import Scene
 from app.core.vectors import Vec3
@@ -33,14 +34,18 @@ class SimWorld:
     def __init__(self, *, scene: Scene | None = None, params: SimParams | None = None) -> None:
         self.scene = scene or Scene()
         self.params = params or SimParams()
-        self._rng = random.Random(0)
+        self._rng: Rng = random.Random(0)
         self.estop = False  # latched until released; survives reset() as the hardware's does
         self.reset(seed=0)
 
-    def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> Observation:
+    def reset(
+        self, *, seed: int | None = None, scene: Scene | None = None, streams: Streams | None = None
+    ) -> Observation:
+        """Start again at the scene's start. ``streams``: run a batch, one run per stream
+        (:mod:`app.core.draws`); the state's numbers become (N,) arrays as the runs part."""
         if scene is not None:
             self.scene = scene
-        self._rng = random.Random(seed)
+        self._rng = random.Random(seed) if streams is None else streams
         rp = replace(self.params.robot, table_z=self.scene.table_z)
         self.params = replace(self.params, robot=rp)
         self.robot = rb.initial_state(self.scene.start_tip, params=rp)
@@ -122,5 +127,8 @@ class SimWorld:
         return self._status
 
     def all_settled(self) -> bool:
-        """No cube in the gripper or in the air."""
-        return all(it.status == "table" for it in self.items)
+        """No cube in the gripper or in the air (per run in a batch)."""
+        settled: bool = True
+        for it in self.items:
+            settled = settled & (it.status == "table")
+        return settled

@@ -1,0 +1,130 @@
+"""Random draws for one run (``random.Random``) or for N runs at once (:class:`Streams`).
+
+The core draws through these functions, so that one definition serves both:
+
+* one run passes its ``random.Random``, and the draws are the very calls the scalar code made
+  (same method, same order), so a single run's numbers do not change;
+* a batch passes :class:`Streams`: N independent streams, one per run, each a function of its
+  run's seed only. Draw ``k`` of run ``i`` is a hash of (run ``i``'s key, ``k``) (SplitMix64's
+  output function over a counter), and a run's counter moves only when that run draws
+  (``where``), so a run gives the same numbers in any batch, beside any other runs, and alone.
+
+A batch cannot repeat ``random.Random``'s stream draw for draw, so a run in a batch and the same
+run alone on the scalar path follow the same distributions, not the same numbers
+(tests/study/test_batch_trial.py compares them over many seeds).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_TWO_PI = 2.0 * math.pi
+
+
+def _mix(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """SplitMix64's output function (a bijection of 64-bit words that mixes every bit)."""
+    z = (z ^ (z >> np.uint64(30))) * _M1
+    z = (z ^ (z >> np.uint64(27))) * _M2
+    return z ^ (z >> np.uint64(31))
+
+
+def _key(seed: int, site: str) -> int:
+    """A 64-bit stream key from a run's seed and the stream's name."""
+    h = 0
+    for ch in site.encode():
+        h = (h * 131 + ch) % (1 << 64)
+    word = np.array([(seed * 0x9E3779B1 + h) % (1 << 64)], dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        return int(_mix(_mix(word))[0])
+
+
+class Streams:
+    """N independent random streams, one per run (see the module docstring).
+
+    Args:
+        seeds: one seed per run.
+        site: the stream's name, so that two streams of one run (the world's, the operator's)
+            are independent.
+    """
+
+    def __init__(self, seeds: Sequence[int], *, site: str) -> None:
+        if len(seeds) < 1:
+            raise ValueError("seeds: need one seed per run, at least one run")
+        self.keys = np.array([_key(int(s), site) for s in seeds], dtype=np.uint64)
+        self.count = np.zeros(len(seeds), dtype=np.uint64)
+        self._cols: dict[int, NDArray[np.uint64]] = {}
+
+    @property
+    def n(self) -> int:
+        return int(self.keys.shape[0])
+
+    def uniforms(self, k: int, where: Any = True) -> NDArray[np.float64]:
+        """(N, k) uniforms in [0, 1); only the runs in ``where`` use up their ``k`` draws."""
+        cols = self._cols.get(k)
+        if cols is None:
+            cols = self._cols[k] = np.arange(k, dtype=np.uint64)
+        with np.errstate(over="ignore"):
+            z = _mix(self.keys[:, None] + (self.count[:, None] + cols) * _GOLDEN)
+            self.count += np.asarray(where, dtype=np.uint64) * np.uint64(k)
+        return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+    def normals(self, k: int, where: Any = True) -> NDArray[np.float64]:
+        """(N, k) standard normals (Box-Muller on 2k uniforms)."""
+        u = self.uniforms(2 * k, where)
+        r = np.sqrt(-2.0 * np.log(1.0 - u[:, :k]))
+        return r * np.cos(_TWO_PI * u[:, k:])
+
+
+Rng = random.Random | Streams
+
+
+def gauss(rng: Rng, mu: Any, sigma: Any, *, where: Any = True) -> Any:
+    """``rng.gauss(mu, sigma)``; in a batch, per run (the runs in ``where`` draw)."""
+    if isinstance(rng, Streams):
+        return mu + sigma * rng.normals(1, where)[:, 0]
+    return rng.gauss(mu, sigma)
+
+
+def random01(rng: Rng, *, where: Any = True) -> Any:
+    """``rng.random()``; in a batch, per run."""
+    if isinstance(rng, Streams):
+        return rng.uniforms(1, where)[:, 0]
+    return rng.random()
+
+
+def uniform(rng: Rng, a: Any, b: Any, *, where: Any = True) -> Any:
+    """``rng.uniform(a, b)``; in a batch, per run."""
+    if isinstance(rng, Streams):
+        return a + (b - a) * rng.uniforms(1, where)[:, 0]
+    return rng.uniform(a, b)
+
+
+def expovariate(rng: Rng, lambd: Any, *, where: Any = True) -> Any:
+    """``rng.expovariate(lambd)``; in a batch, per run."""
+    if isinstance(rng, Streams):
+        return -np.log(1.0 - rng.uniforms(1, where)[:, 0]) / lambd
+    return rng.expovariate(lambd)
+
+
+def normal3(rng: Rng, sd: Any) -> tuple[Any, Any, Any]:
+    """Three independent N(0, sd^2) draws by Box-Muller from four uniforms.
+
+    ``random.Random.gauss`` is written in Python; this is the tracker's per-sample hot path.
+    """
+    if isinstance(rng, Streams):
+        z = rng.normals(3)
+        return (sd * z[:, 0], sd * z[:, 1], sd * z[:, 2])
+    r1 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
+    a1 = _TWO_PI * rng.random()
+    r2 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
+    a2 = _TWO_PI * rng.random()
+    return (r1 * math.cos(a1), r1 * math.sin(a1), r2 * math.cos(a2))
