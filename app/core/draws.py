@@ -94,6 +94,14 @@ def gauss(rng: Rng, mu: Any, sigma: Any, *, where: Any = True) -> Any:
     return rng.gauss(mu, sigma)
 
 
+def gausses(rng: Rng, sigmas: Sequence[Any], *, where: Any = True) -> list[Any]:
+    """``[rng.gauss(0.0, s) for s in sigmas]``; in a batch, per run, in one draw."""
+    if isinstance(rng, Streams):
+        z = rng.normals(len(sigmas), where)
+        return [0.0 + s * z[:, j] for j, s in enumerate(sigmas)]
+    return [rng.gauss(0.0, s) for s in sigmas]
+
+
 def random01(rng: Rng, *, where: Any = True) -> Any:
     """``rng.random()``; in a batch, per run."""
     if isinstance(rng, Streams):

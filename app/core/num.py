@@ -140,3 +140,21 @@ def dist(a: Any, b: Any) -> Any:
     if any(isinstance(v, np.ndarray) for v in (*a, *b)):
         return np.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
     return math.dist(a, b)
+
+
+def where_vec(c: Any, a: Any, b: Any) -> Any:
+    """:func:`where` of two 3-vectors, per component."""
+    if not isinstance(c, np.ndarray):
+        return a if c else b
+    return (np.where(c, a[0], b[0]), np.where(c, a[1], b[1]), np.where(c, a[2], b[2]))
+
+
+def where_vec_tuple(c: Any, a: Any, b: Any) -> Any:
+    """:func:`where_vec` over a tuple of 3-vectors."""
+    if not isinstance(c, np.ndarray):
+        return a if c else b
+    return tuple(where_vec(c, x, y) for x, y in zip(a, b, strict=True))
+
+
+def isnan(x: Any) -> Any:
+    return np.isnan(x) if isinstance(x, np.ndarray) else math.isnan(x)

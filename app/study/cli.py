@@ -52,6 +52,13 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="output folder (default: $SGM_STUDIES_DIR or var/studies, /NAME)",
     )
     p.add_argument("--fresh", action="store_true", help="ignore (and replace) the run cache")
+    p.add_argument(
+        "--engine",
+        choices=("batch", "pool"),
+        default="batch",
+        help="batch: trials N at a time (default); pool: one trial per process at a time, "
+        "on the random streams of sgm simulate",
+    )
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -282,6 +289,7 @@ def _run_power(args: argparse.Namespace, design: Any, population: Any, runs: lis
     cache = out / "cache.jsonl"
     if args.fresh:
         cache.unlink(missing_ok=True)
+    runs = engine.with_engine(runs, batch=args.engine == "batch" and not args.scheduler)
     cached = engine.load_cache(cache)
     todo = {r.key(): r for r in runs if r.key() not in cached}
     compiled = accel.active is not None
@@ -294,6 +302,8 @@ def _run_power(args: argparse.Namespace, design: Any, population: Any, runs: lis
             f"{workers} process{'es' if workers > 1 else ''}, about {_duration(cpu / workers)} wall"
         )
     core = "compiled core" if compiled else "pure Python; sgm accel build makes it ~2.4x faster"
+    if any(r.engine == "batch" for r in todo.values()):
+        core = "the pool's estimate; the batch engine runs them N at a time"
     people = len(design.participants())
     analysis = power.estimate_analysis_s(design)
     print(
@@ -376,6 +386,7 @@ def _run(args: argparse.Namespace, runs: Any, cache: Path) -> Any:
             scheduler=args.scheduler,
             cache=cache,
             progress=not args.no_progress,
+            batch=getattr(args, "engine", "pool") == "batch",
         )
     except OSError as exc:
         raise CliError(f"cannot run the study: {exc}") from None

@@ -15,7 +15,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,7 @@ class RunSpec:
     params: tuple[tuple[str, Value], ...] = ()  # parameter path -> value (fixed + factors)
     levels: tuple[tuple[str, Value], ...] = ()  # the factor part of ``params``
     profile: OperatorProfile | None = None  # a profile file's values; None: the built-in
+    engine: str = "scalar"  # "batch": run N at a time (app/study/batch.py), its own streams
 
     def key(self) -> str:
         """Content hash: the same trial gets the same key in any study, at any position."""
@@ -56,6 +57,8 @@ class RunSpec:
         body.append(sorted([p, v] for p, v in self.params))
         if self.profile is not None:  # (a built-in's keys stay what they were)
             body.append(profile_dict(self.profile))
+        if self.engine != "scalar":  # other random streams, so other numbers: not the same run
+            body.append(self.engine)
         text = json.dumps(body, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:24]
 
@@ -102,6 +105,101 @@ def execute(run: RunSpec) -> Record:
         port=port,
     )
     return {"key": run.key(), "run": asdict(run), "summary": result.summary()}
+
+
+def batchable(run: RunSpec) -> bool:
+    """Whether the batch engine can run it: a direct link with the static hand (a simulated
+    network or device port runs on the scalar path)."""
+    params, network = split_network(dict(run.params))
+    _, port = split_port(params)
+    return (network is None or not network.active) and port is None
+
+
+def with_engine(runs: Iterable[RunSpec], *, batch: bool) -> list[RunSpec]:
+    """The runs on the batch engine where it can run them (``batch``), else as they are; do it
+    before looking runs up in a cache, as the engine is part of a run's key."""
+    return [replace(r, engine="batch") if batch and batchable(r) else r for r in runs]
+
+
+def _setup(run: RunSpec) -> tuple[ControlConfig, SimParams, OperatorProfile, float, float]:
+    from app.operators.human import PROFILES
+
+    params, _ = split_network(dict(run.params))
+    params, _ = split_port(params)
+    config, sim, fields = apply(ControlConfig(), SimParams(), params)
+    profile = run.profile or PROFILES[run.operator]
+    return config, sim, profile, float(fields["rate_hz"]), float(fields["max_time_s"])
+
+
+def batch_groups(runs: Sequence[RunSpec]) -> list[list[RunSpec]]:
+    """The runs in groups that can share a batch (same paradigm, structure, rate, length)."""
+    from app.study.batch import batch_key
+
+    groups: dict[tuple[object, ...], list[RunSpec]] = {}
+    for r in runs:
+        config, sim, profile, rate, length = _setup(r)
+        key = (r.alpha, r.guidance, rate, length, batch_key(config, sim, profile))
+        groups.setdefault(key, []).append(r)
+    return list(groups.values())
+
+
+def execute_batch(runs: Sequence[RunSpec]) -> list[Record]:
+    """Run a group of :func:`batch_groups` at once (top-level, for process pools)."""
+    from app.study.batch import run_batch, stack
+    from app.study.trial import TrialResult
+
+    setups = [_setup(r) for r in runs]
+    first = runs[0]
+    paradigm = blended(list(first.alpha), first.guidance)
+    rate, length = setups[0][3], setups[0][4]
+    metrics = run_batch(
+        paradigm,
+        operator=stack([s[2] for s in setups]),
+        seeds=[r.seed for r in runs],
+        rate_hz=rate,
+        max_time_s=length,
+        config=stack([s[0] for s in setups]),
+        sim=stack([s[1] for s in setups]),
+    )
+    out = []
+    for r, (_, _, profile, _, _), m in zip(runs, setups, metrics, strict=True):
+        summary = TrialResult(paradigm, profile.name, r.seed, rate, m, []).summary()
+        out.append({"key": r.key(), "run": asdict(r), "summary": summary})
+    return out
+
+
+def _run_batches(todo: Sequence[RunSpec], workers: int, done: Callable[[Record], None]) -> None:
+    """The batch engine: each group split in ``workers`` parts, one process each.
+
+    The workers run the pure Python core (``SGM_ACCEL=0``): the compiled one holds floats only.
+    """
+    chunks: list[list[RunSpec]] = []
+    for group in batch_groups(todo):
+        parts = max(1, min(workers, len(group) // 8))
+        chunks.extend(group[i::parts] for i in range(parts))
+    before = os.environ.get("SGM_ACCEL")
+    os.environ["SGM_ACCEL"] = "0"  # for the spawned workers, which import app afresh
+    pool = ProcessPoolExecutor(
+        max_workers=max(1, min(workers, len(chunks))),
+        mp_context=multiprocessing.get_context("spawn"),
+    )
+    try:
+        pending: set[Future[list[Record]]] = {pool.submit(execute_batch, c) for c in chunks}
+        if before is None:
+            os.environ.pop("SGM_ACCEL", None)
+        else:
+            os.environ["SGM_ACCEL"] = before
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                for rec in fut.result():
+                    done(rec)
+    finally:
+        if before is None:
+            os.environ.pop("SGM_ACCEL", None)
+        else:
+            os.environ["SGM_ACCEL"] = before
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 # --- cache -------------------------------------------------------------------------------------
@@ -208,15 +306,19 @@ def run(
     cache: Path | None = None,
     progress: bool = False,
     on_result: Callable[[Record], None] | None = None,
+    batch: bool = False,
 ) -> Outcome:
     """Execute the runs not already in ``cache``; returns every record in run order.
 
     ``scheduler`` is a Dask scheduler address (``tcp://host:port``) or a ``dask.distributed``
     Client; without it, ``workers`` processes (default: the CPU count) run the trials.
     ``on_result`` sees each new record after it is cached (an exception there stops the study,
-    with everything finished so far kept).
+    with everything finished so far kept). ``batch``: run the local runs that allow it N at a time
+    (:mod:`app.study.batch`; their own random streams, so their own cache keys), the others on
+    the process pool.
     """
     runs = list(runs)
+    runs = with_engine(runs, batch=batch and scheduler is None)
     cached = load_cache(cache) if cache is not None else {}
     by_key = {r.key(): cached[r.key()] for r in runs if r.key() in cached}
     unique: dict[str, RunSpec] = {}  # duplicate specs (same content, other index) run once
@@ -243,7 +345,13 @@ def run(
             backend = "dask"
             _run_dask(list(unique.values()), scheduler, done)
         else:
-            _run_local(list(unique.values()), workers or os.cpu_count() or 1, done)
+            todo = list(unique.values())
+            n = workers or os.cpu_count() or 1
+            batched = [r for r in todo if r.engine == "batch"]
+            if batched:
+                backend = "batch"
+                _run_batches(batched, n, done)
+            _run_local([r for r in todo if r.engine != "batch"], n, done)
     finally:
         bar.close()
         store.close()

@@ -25,7 +25,7 @@ class Step:
     state: ControllerState
     out: TickOutput
     sample: Sample
-    done: bool  # the goal sequence is finished and no item is still in flight
+    done: bool  # the goal sequence is finished and no item is still in flight (per run)
     obs: Observation
 
 
@@ -62,6 +62,6 @@ def step(
         item_status=backend.item_status(),
         lateness_ms=lateness_ms,
     )
-    done = out.phase == "done" and backend.all_settled()
+    done = (out.phase == "done") & backend.all_settled()  # per run in a batch
     nxt = backend.step(out.motor, gripper_on=gripper, dt=dt)
     return Step(state=state, out=out, sample=sample, done=done, obs=nxt)

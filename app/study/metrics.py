@@ -11,11 +11,13 @@ final cube positions to their targets (m).
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
+from typing import Any
 
+from app.core import num
+from app.core.num import Flag
 from app.core.scene import Scene
 from app.core.vectors import Vec3
 from app.study.samples import Sample
@@ -67,53 +69,123 @@ def path_length(samples: Sequence[Sample]) -> float:
     return sum(math.dist(pts[i], pts[i - 1]) for i in range(1, len(pts)))
 
 
+_OPEN_PHASES = ("grasping", "lifting-with-item", "placing", "lifting-without-item")
+
+
+class Tally:
+    """The metrics' running sums, fed one sample at a time: :func:`compute` for one trial, and
+    the batch runner (:mod:`app.study.batch`) for N runs at once, where a sample holds one tick
+    of every run ((N,) arrays, :mod:`app.core.num`) and ``active`` marks the runs still going.
+    """
+
+    def __init__(self, n_items: int) -> None:
+        self.n = n_items
+        self.first: Sample | None = None
+        self.last: Sample | None = None
+        self.count: Any = 0
+        self.t_end: Any = 0.0
+        self.final: Any = None  # the last active sample's cube positions
+        self.released: list[Any] = [False] * n_items
+        self.has_rest: list[Any] = [False] * n_items
+        self.rest: list[Any] = [(0.0, 0.0, 0.0)] * n_items
+        self.force: Any = 0
+        self.path: Any = 0
+        self.true_path = True  # every tip_true is a number (the simulator's)
+        self.phases: list[dict[str, Any]] = [{} for _ in range(n_items)]
+
+    def add(self, s: Sample, active: Flag = True) -> None:
+        prev = self.last
+        self.last = s
+        self.count = self.count + num.where(active, 1, 0)
+        self.t_end = num.where(active, s.t, self.t_end)
+        self.final = (
+            s.items if self.final is None else num.where_vec_tuple(active, s.items, self.final)
+        )
+        for i in range(self.n):
+            st = s.item_status[i]
+            moving = (st == "held") | (st == "falling")
+            self.released[i] = self.released[i] | (moving & active)
+            take = active & num.not_(moving) & self.released[i] & num.not_(self.has_rest[i])
+            self.has_rest[i] = num.where(active & moving, False, self.has_rest[i] | take)
+            if num.any_(take):
+                self.rest[i] = num.where_vec(take, s.items[i], self.rest[i])
+        f = num.sqrt(s.force[0] ** 2 + s.force[1] ** 2 + s.force[2] ** 2)
+        self.force = self.force + num.where(active, f, 0.0)
+        if self.true_path and num.any_(num.isnan(s.tip_true[0])):
+            self.true_path = False
+        if prev is None:
+            self.first = s
+            return
+        if self.true_path:
+            self.path = self.path + num.where(active, num.dist(s.tip_true, prev.tip_true), 0.0)
+        step = s.t - prev.t
+        if not num.is_batch(active):  # one run: the phase it was in
+            if prev.phase != "done" and active:
+                d = self.phases[prev.item - 1]
+                d[prev.phase] = d.get(prev.phase, 0.0) + step
+            return
+        for i in range(self.n):
+            here = active & (prev.item - 1 == i)
+            for phase in _OPEN_PHASES:
+                m = here & (prev.phase == phase)
+                if num.any_(m):
+                    t0, seen = self.phases[i].get(phase, (0.0, False))
+                    self.phases[i][phase] = (num.where(m, t0 + step, t0), seen | m)
+
+    def metrics(self, scene: Scene, *, completed: bool, run: int | None = None) -> Metrics:
+        """The metrics of the trial (``run``: of that run of a batch)."""
+
+        def at(v: Any) -> Any:
+            return v if run is None or not num.is_batch(v) else v[run].item()
+
+        n = self.n
+        if self.first is None:
+            return Metrics(False, 0.0, [None] * n, None, 0.0, 0.0, None, [])
+        duration = at(self.t_end) - self.first.t
+        rest: list[Vec3 | None] = [
+            (at(self.rest[i][0]), at(self.rest[i][1]), at(self.rest[i][2]))
+            if at(self.has_rest[i])
+            else None
+            for i in range(n)
+        ]
+        errors: list[float | None] = [
+            None if rest[i] is None else 1000.0 * _xy(rest[i], scene.targets[i].xy)  # type: ignore[arg-type]
+            for i in range(n)
+        ]
+        valid = [e for e in errors if e is not None]
+        final = [(at(p[0]), at(p[1]), at(p[2])) for p in self.final]
+        precision = (
+            sum(_xy(final[i], scene.targets[i].xy) for i in range(n)) / n if completed else None
+        )
+        per_item: list[dict[str, float]] = []
+        for d in self.phases:
+            if run is None and not any(isinstance(v, tuple) for v in d.values()):
+                out = dict(d)
+            else:
+                out = {p: at(v[0]) for p, v in d.items() if at(v[1])}
+            out["total"] = sum(out.values())
+            per_item.append(out)
+        return Metrics(
+            completed=completed,
+            execution_time_s=duration,
+            placement_error_mm=errors,
+            placement_error_mean_mm=sum(valid) / len(valid) if valid else None,
+            trajectory_length_m=float(at(self.path)),
+            assistance_mean_n=at(self.force) / at(self.count),
+            precision_m=precision,
+            phase_times_s=per_item,
+        )
+
+
 def compute(samples: Sequence[Sample], scene: Scene, *, completed: bool | None = None) -> Metrics:
     """Metrics of one trial. ``completed`` defaults to: the task reached its end."""
-    n = len(scene.items)
-    if not samples:
-        return Metrics(False, 0.0, [None] * n, None, 0.0, 0.0, None, [])
-    done = samples[-1].phase == "done" if completed is None else completed
-    t0 = samples[0].t
-    duration = samples[-1].t - t0
-
-    # placement: where each cube came to rest after its last release
-    rest: list[Vec3 | None] = [None] * n
-    released = [False] * n
+    tally = Tally(len(scene.items))
     for s in samples:
-        for i in range(n):
-            st = s.item_status[i]
-            if st in ("held", "falling"):
-                released[i] = True
-                rest[i] = None
-            elif released[i] and rest[i] is None:
-                rest[i] = s.items[i]
-    errors: list[float | None] = [
-        None if rest[i] is None else 1000.0 * _xy(rest[i], scene.targets[i].xy)  # type: ignore[arg-type]
-        for i in range(n)
-    ]
-    valid = [e for e in errors if e is not None]
-    final = samples[-1].items
-    precision = sum(_xy(final[i], scene.targets[i].xy) for i in range(n)) / n if done else None
-
-    force = [math.sqrt(s.force[0] ** 2 + s.force[1] ** 2 + s.force[2] ** 2) for s in samples]
-    assistance = sum(force) / len(force)
-
-    # time spent per item in each phase
-    per_item: list[dict[str, float]] = [{} for _ in range(n)]
-    for prev, cur in itertools.pairwise(samples):
-        if prev.phase != "done":
-            d = per_item[prev.item - 1]
-            d[prev.phase] = d.get(prev.phase, 0.0) + (cur.t - prev.t)
-    for d in per_item:
-        d["total"] = sum(d.values())
-
-    return Metrics(
-        completed=done,
-        execution_time_s=duration,
-        placement_error_mm=errors,
-        placement_error_mean_mm=sum(valid) / len(valid) if valid else None,
-        trajectory_length_m=path_length(samples),
-        assistance_mean_n=assistance,
-        precision_m=precision,
-        phase_times_s=per_item,
-    )
+        tally.add(s)
+    if not samples:
+        return tally.metrics(scene, completed=False)
+    done = samples[-1].phase == "done" if completed is None else completed
+    m = tally.metrics(scene, completed=done)
+    if not tally.true_path:
+        m = replace(m, trajectory_length_m=path_length(samples))
+    return m
