@@ -28,6 +28,8 @@ from typing import Any
 
 MODULES = (
     "app.core.vectors",
+    "app.core.num",
+    "app.core.draws",
     "app.core.kinematics",
     "app.core.messages",
     "app.control.lowlevel",

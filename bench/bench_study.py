@@ -1,65 +1,77 @@
-"""Wall time of one headless trial, of a batch of 192 trials and of the default tuning study.
+"""Wall time of the paper's tuning study on each engine, beside single ``sgm simulate`` runs.
 
 The tuning study is the paper's 2^6 x 3 = 192 assist-as-needed runs with the naive operator,
-through the study engine (process pool, no cache) and the whole analysis (ANOVA, findings); the
-target is 30 s on a 2-core machine.
+through the study engine (no cache) and the whole analysis (ANOVA, findings). Its cost is
+quoted in single runs: ``sgm simulate`` processes of the same paradigm and operator, timed in
+this same bench run (the machine's speed changes from day to day; the ratio much less). The
+target of the batch engine (app/study/batch.py) is at most 10 single runs.
 """
 
 from __future__ import annotations
 
 import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
-from app.control.paradigms import PRESETS, SLUGS
 from app.study import engine, reports
 from app.study.spec import builtin
-from app.study.trial import run_trial
+
+
+def _single(seed: int) -> float:
+    """One whole ``sgm simulate`` process (start-up included), as a user runs it."""
+    cmd = [sys.executable, "-m", "app.cli", "simulate", "--paradigm", "assist-as-needed"]
+    cmd += ["--operator", "naive", "--seed", str(seed), "--json"]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - t0
 
 
 def run(*, quick: bool = False) -> list[tuple[str, str]]:
     rows: list[tuple[str, str]] = []
     workers = os.cpu_count() or 1
-    t0 = time.perf_counter()
-    r = run_trial(PRESETS["assist-as-needed"], operator="naive", seed=0)
-    one = time.perf_counter() - t0
-    rows.append(
-        (
-            f"one headless trial (assist-as-needed, naive, {r.metrics.execution_time_s:.0f} s sim)",
-            f"{one:.2f} s",
-        )
-    )
-
     spec = builtin("tune")
     if quick:
         spec = spec.model_copy(update={"reps": 1})
     runs = engine.run_specs(spec)
-    # a batch of as many trials over all six paradigms and both operators, paired seeds
-    batch = [
-        engine.RunSpec(i, i, 0, p.name, p.alpha, p.guidance, op, i)
-        for i, (p, op) in enumerate(
-            (PRESETS[SLUGS[k % 6]], ("expert", "naive")[k // 6 % 2]) for k in range(len(runs))
+    before = [_single(s) for s in range(3)]
+    engines = [("batch", True)] if quick else [("batch", True), ("pool", False)]
+    timed: dict[str, float] = {}
+    for name, batch in engines:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            out = engine.run(runs, workers=workers, batch=batch, cache=Path(tmp) / "c.jsonl")
+            t_runs = time.perf_counter() - t0
+        result = reports.analyse(spec, out.records)
+        timed[name] = time.perf_counter() - t0
+        held = sum(bool(f["holds"]) for f in result.findings)
+        rows.append(
+            (
+                f"tuning study, {len(runs)} runs, {name} engine, {workers} processes: runs, "
+                "+ analysis",
+                f"{t_runs:.1f} s, {timed[name]:.1f} s ({held}/{len(result.findings)} claims hold)",
+            )
         )
-    ]
-    t0 = time.perf_counter()
-    engine.run(batch, workers=workers)
+    after = [_single(s) for s in range(3)]
+    single = statistics.median(before + after)
     rows.append(
         (
-            f"batch of {len(batch)} trials, 6 paradigms x 2 operators, {workers} processes",
-            f"{time.perf_counter() - t0:.1f} s",
+            "one sgm simulate process (assist-as-needed, naive), median of 6 around the studies",
+            f"{single:.2f} s (before {min(before):.2f}-{max(before):.2f}, "
+            f"after {min(after):.2f}-{max(after):.2f})",
         )
     )
-
-    t0 = time.perf_counter()
-    out = engine.run(runs, workers=workers)
-    t_runs = time.perf_counter() - t0
-    result = reports.analyse(spec, out.records)
-    total = time.perf_counter() - t0
-    rows.append(
-        (f"default tuning study: {len(runs)} runs on {workers} processes", f"{t_runs:.1f} s")
-    )
-    rows.append(("  ... plus ANOVA and findings (target: 30 s)", f"{total:.1f} s"))
-    held = sum(bool(f["holds"]) for f in result.findings)
-    rows.append(("  paper's tuning claims that hold", f"{held} of {len(result.findings)}"))
+    for name, total in timed.items():
+        target = " (target: at most 10)" if name == "batch" else ""
+        rows.append(
+            (
+                f"  tuning study on the {name} engine, in single runs{target}",
+                f"{total / single:.1f}",
+            )
+        )
     return rows
 
 

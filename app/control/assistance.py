@@ -85,6 +85,9 @@ def _front(history: tuple[tuple[float, Real], ...], since: Real) -> tuple[Real, 
                 return t0, m0
         return history[-1]
     runs = np.asarray(since)
+    old = runs <= history[0][0]
+    if old.all():  # no goal jumped within the window: the window's front for every run
+        return history[0][0], np.broadcast_to(history[0][1], runs.shape)  # type: ignore[return-value]
     times = np.array([h[0] for h in history])
     j = np.minimum(np.searchsorted(times, runs, side="left"), len(history) - 1)
     ms = np.stack([np.broadcast_to(h[1], runs.shape) for h in history])

@@ -59,6 +59,22 @@ def start(scene: Scene) -> GoalState:
     return GoalState("grasping", 0, scene.item_grasp_point(0))
 
 
+_POINTS: dict[int, tuple[Scene, tuple[Vec3, ...], tuple[Vec3, ...]]] = {}
+
+
+def _points(scene: Scene) -> tuple[tuple[Vec3, ...], tuple[Vec3, ...]]:
+    """The scene's grasp and place points, computed once per scene."""
+    hit = _POINTS.get(id(scene))
+    if hit is None or hit[0] is not scene:
+        n = len(scene.items)
+        grasp = tuple(scene.item_grasp_point(i) for i in range(n))
+        place = tuple(scene.target_place_point(i) for i in range(n))
+        if len(_POINTS) > 64:
+            _POINTS.clear()
+        hit = _POINTS[id(scene)] = (scene, grasp, place)
+    return hit[1], hit[2]
+
+
 def _set(mask: Flag, new: Vec3, old: Vec3) -> Vec3:
     return (num.where(mask, new[0], old[0]), num.where(mask, new[1], old[1]),
             num.where(mask, new[2], old[2]))  # fmt: skip
@@ -81,8 +97,7 @@ def step_goal(
     phase, item, goal = state.phase, state.item, state.goal
     lifted_z = scene.table_z - params.lift_height_m
     n = len(scene.items)
-    grasp_points = tuple(scene.item_grasp_point(i) for i in range(n))
-    place_points = tuple(scene.target_place_point(i) for i in range(n))
+    grasp_points, place_points = _points(scene)
     lifted = tip[2] <= lifted_z
     for _ in range(len(PHASES) + 1):
         grab = (phase == "grasping") & grasped
@@ -108,11 +123,10 @@ def step_goal(
             goal = _set(lift, lift_goal(tip, params.lift_height_m), goal)
         if num.any_(place):
             phase = num.where(place, "placing", phase)
-            goal = _set(place, num.pick(place_points, num.minimum(item, n - 1)), goal)
+            goal = _set(place, num.pick(place_points, item), goal)
         if num.any_(advance):  # the next item (``finish`` covers the last)
-            nxt = num.minimum(item + 1, n - 1)
             phase = num.where(advance, "grasping", phase)
-            goal = _set(advance, num.pick(grasp_points, nxt), goal)
+            goal = _set(advance, num.pick(grasp_points, item + 1), goal)
             item = num.where(advance, item + 1, item)
         if num.any_(finish):
             phase = num.where(finish, "done", phase)

@@ -62,6 +62,8 @@ class Streams:
         self.keys = np.array([_key(int(s), site) for s in seeds], dtype=np.uint64)
         self.count = np.zeros(len(seeds), dtype=np.uint64)
         self._cols: dict[int, NDArray[np.uint64]] = {}
+        self._block: dict[int, NDArray[np.float64]] = {}
+        self._block_at: dict[int, int] = {}
 
     @property
     def n(self) -> int:
@@ -76,6 +78,20 @@ class Streams:
             z = _mix(self.keys[:, None] + (self.count[:, None] + cols) * _GOLDEN)
             self.count += np.asarray(where, dtype=np.uint64) * np.uint64(k)
         return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+    def normals_block(self, k: int, *, block: int = 64) -> NDArray[np.float64]:
+        """(k, N) standard normals that every run draws: the numbers of ``normals(k)``, made
+        ``block`` calls at a time (one stream per run, so only the whole batch may share it)."""
+        buf = self._block.get(k)
+        if buf is None or self._block_at[k] >= block:
+            u = self.uniforms(2 * k * block).reshape(self.n, block, 2 * k)
+            r = np.sqrt(-2.0 * np.log(1.0 - u[:, :, :k]))
+            z = r * np.cos(_TWO_PI * u[:, :, k:])
+            buf = self._block[k] = np.ascontiguousarray(z.transpose(1, 2, 0))
+            self._block_at[k] = 0
+        i = self._block_at[k]
+        self._block_at[k] = i + 1
+        return buf[i]
 
     def normals(self, k: int, where: Any = True) -> NDArray[np.float64]:
         """(N, k) standard normals (Box-Muller on 2k uniforms)."""
@@ -129,8 +145,8 @@ def normal3(rng: Rng, sd: Any) -> tuple[Any, Any, Any]:
     ``random.Random.gauss`` is written in Python; this is the tracker's per-sample hot path.
     """
     if isinstance(rng, Streams):
-        z = rng.normals(3)
-        return (sd * z[:, 0], sd * z[:, 1], sd * z[:, 2])
+        z = rng.normals_block(3)
+        return (sd * z[0], sd * z[1], sd * z[2])
     r1 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
     a1 = _TWO_PI * rng.random()
     r2 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))

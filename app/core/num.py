@@ -11,7 +11,9 @@ single run it is the plain ``if``; in a batch it runs when any run takes it, and
 masked with :func:`where`.
 
 Typing: a batch passes arrays where the annotations say ``float`` (numpy's arithmetic follows
-float's). ``Real`` names the places that take both.
+float's). ``Real`` and ``Flag`` name the places that take both; they say ``float`` and ``bool``
+so that the compiled core (``app.accel``), which only ever runs one trial, keeps its numbers
+unboxed. A batch runs on the pure Python core.
 """
 
 from __future__ import annotations
@@ -30,116 +32,154 @@ def is_batch(x: object) -> bool:
 
 
 def where(c: Any, a: Any, b: Any) -> Any:
-    """``a if c else b``, per run."""
+    """``a if c else b``, per run (names become :class:`Codes` in a batch)."""
     if isinstance(c, np.ndarray):
+        if isinstance(a, str | Codes) or isinstance(b, str | Codes):
+            return np.where(c, _code(a), _code(b)).view(Codes)
         return np.where(c, a, b)
     return a if c else b
 
 
-def any_(c: Any) -> bool:
+_CODE: dict[str, int] = {}
+
+
+def _code(x: Any) -> Any:
+    if isinstance(x, str):
+        code = _CODE.get(x)
+        if code is None:
+            code = _CODE[x] = len(_CODE)
+        return code
+    if isinstance(x, Codes):
+        return x.view(np.ndarray)
+    return x
+
+
+def codes(x: Any) -> Any:
+    """A name's integer code, or a batch's :class:`Codes` as plain integers."""
+    return _code(x)
+
+
+class Codes(np.ndarray):
+    """Names (a phase, a stage, a cube's status) per run of a batch, held as small integers:
+    it compares equal to the names, as a string would, at the cost of an integer compare."""
+
+    def __eq__(self, other: object) -> Any:
+        return np.equal(self.view(np.ndarray), _code(other))
+
+    def __ne__(self, other: object) -> Any:
+        return np.not_equal(self.view(np.ndarray), _code(other))
+
+    __hash__ = None
+
+
+def any_(c: Flag) -> bool:
     """Whether any run has ``c`` (in one run: ``c``)."""
     if isinstance(c, np.ndarray):
-        return bool(c.any())
+        return bool(np.count_nonzero(c))  # (a C loop: ndarray.any is a ufunc reduction)
     return bool(c)
 
 
-def all_(c: Any) -> bool:
+def all_(c: Flag) -> bool:
     """Whether every run has ``c`` (in one run: ``c``)."""
     if isinstance(c, np.ndarray):
-        return bool(c.all())
+        return int(np.count_nonzero(c)) == c.size
     return bool(c)
 
 
-def not_(c: Any) -> Any:
+def not_(c: Flag) -> Flag:
     """``not c``, per run (``~`` is wrong on a Python bool)."""
     if isinstance(c, np.ndarray):
         return np.logical_not(c)
     return not c
 
 
-def minimum(a: Any, b: Any) -> Any:
+def minimum(a: Real, b: Real) -> Real:
     """``min(a, b)``, per run."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.minimum(a, b)
     return min(a, b)
 
 
-def maximum(a: Any, b: Any) -> Any:
+def maximum(a: Real, b: Real) -> Real:
     """``max(a, b)``, per run."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.maximum(a, b)
     return max(a, b)
 
 
-def clamp(x: Any, lo: Any, hi: Any) -> Any:
+def clamp(x: Real, lo: Real, hi: Real) -> Real:
     """``max(lo, min(hi, x))``, per run (that order, as the scalar code has it)."""
     return maximum(lo, minimum(hi, x))
 
 
-def sqrt(x: Any) -> Any:
+def sqrt(x: Real) -> Real:
     return np.sqrt(x) if isinstance(x, np.ndarray) else math.sqrt(x)
 
 
-def exp(x: Any) -> Any:
+def exp(x: Real) -> Real:
     return np.exp(x) if isinstance(x, np.ndarray) else math.exp(x)
 
 
-def log(x: Any) -> Any:
+def log(x: Real) -> Real:
     return np.log(x) if isinstance(x, np.ndarray) else math.log(x)
 
 
-def log2(x: Any) -> Any:
+def log2(x: Real) -> Real:
     return np.log2(x) if isinstance(x, np.ndarray) else math.log2(x)
 
 
-def sin(x: Any) -> Any:
+def sin(x: Real) -> Real:
     return np.sin(x) if isinstance(x, np.ndarray) else math.sin(x)
 
 
-def cos(x: Any) -> Any:
+def cos(x: Real) -> Real:
     return np.cos(x) if isinstance(x, np.ndarray) else math.cos(x)
 
 
-def hypot(x: Any, y: Any) -> Any:
+def hypot(x: Real, y: Real) -> Real:
     if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
         return np.hypot(x, y)
     return math.hypot(x, y)
 
 
-def atan2(y: Any, x: Any) -> Any:
+def atan2(y: Real, x: Real) -> Real:
     if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
         return np.arctan2(y, x)
     return math.atan2(y, x)
 
 
-def copysign(x: Any, y: Any) -> Any:
+def copysign(x: Real, y: Real) -> Real:
     if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
         return np.copysign(x, y)
     return math.copysign(x, y)
 
 
-def isinf(x: Any) -> Any:
+def isinf(x: Real) -> Flag:
     return np.isinf(x) if isinstance(x, np.ndarray) else math.isinf(x)
-
-
-def floor(x: Any) -> Any:
-    return np.floor(x) if isinstance(x, np.ndarray) else math.floor(x)
 
 
 def pick(table: Any, index: Any) -> Any:
     """``table[index]`` per run: a tuple of 3-vectors indexed by an int (one run) or by an (N,)
     int array (a batch: a 3-vector of (N,) arrays)."""
-    if isinstance(index, np.ndarray):
-        rows = np.asarray(table, dtype=float)[index]
+    if isinstance(index, np.ndarray):  # (clipped: the runs a mask leaves out may point past)
+        rows = np.asarray(table, dtype=float)[np.minimum(index, len(table) - 1)]
         return (rows[:, 0], rows[:, 1], rows[:, 2])
     return table[index]
 
 
 def dist(a: Any, b: Any) -> Any:
     """``math.dist`` of two 3-vectors, per run."""
-    if any(isinstance(v, np.ndarray) for v in (*a, *b)):
-        return np.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
+    for v in a:
+        if isinstance(v, np.ndarray):
+            return _dist(a, b)
+    for v in b:
+        if isinstance(v, np.ndarray):
+            return _dist(a, b)
     return math.dist(a, b)
+
+
+def _dist(a: Any, b: Any) -> Any:
+    return np.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
 
 
 def where_vec(c: Any, a: Any, b: Any) -> Any:
@@ -156,5 +196,5 @@ def where_vec_tuple(c: Any, a: Any, b: Any) -> Any:
     return tuple(where_vec(c, x, y) for x, y in zip(a, b, strict=True))
 
 
-def isnan(x: Any) -> Any:
+def isnan(x: Real) -> Flag:
     return np.isnan(x) if isinstance(x, np.ndarray) else math.isnan(x)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from app.core import num
-from app.core.draws import Rng, Streams, expovariate, gauss, random01
+from app.core.draws import Rng, Streams, expovariate, gauss, gausses, random01
 from app.core.messages import OperatorCommand, OperatorView
 from app.core.num import Flag
 from app.core.scene import Scene
@@ -166,9 +166,8 @@ class SimulatedOperator:
         dist = num.dist(point, tip)
         lat = p.lateral_sd_m + p.sd_per_m * dist
         dep = p.depth_sd_m + 3.0 * p.sd_per_m * dist
-        e = [gauss(self.rng, 0.0, lat, where=where) for _ in range(3)]
+        *e, extra = gausses(self.rng, (lat, lat, lat, dep), where=where)
         along = e[0] * _SIGHT[0] + e[1] * _SIGHT[1] + e[2] * _SIGHT[2]
-        extra = gauss(self.rng, 0.0, dep, where=where)
         x, y, z = (point[i] + e[i] - along * _SIGHT[i] + extra * _SIGHT[i] for i in range(3))
         return (x, y, z)
 

@@ -58,6 +58,10 @@ def _stack(values: list[Any], where: str) -> Any:
             for f in dataclasses.fields(first)
         }
         return dataclasses.replace(first, **changes)
+    if isinstance(first, tuple) and all(
+        isinstance(v, tuple) and len(v) == len(first) for v in values
+    ):
+        return tuple(_stack([v[j] for v in values], f"{where}[{j}]") for j in range(len(first)))
     last = where.rsplit(".", 1)[-1]
     numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
     if not numeric or last in _STRUCTURAL:

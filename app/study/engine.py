@@ -173,10 +173,17 @@ def _run_batches(todo: Sequence[RunSpec], workers: int, done: Callable[[Record],
 
     The workers run the pure Python core (``SGM_ACCEL=0``): the compiled one holds floats only.
     """
+    from app import accel
+
     chunks: list[list[RunSpec]] = []
     for group in batch_groups(todo):
         parts = max(1, min(workers, len(group) // 8))
         chunks.extend(group[i::parts] for i in range(parts))
+    if accel.active is None and (workers <= 1 or len(chunks) <= 1):  # no process to start
+        for chunk in chunks:
+            for rec in execute_batch(chunk):
+                done(rec)
+        return
     before = os.environ.get("SGM_ACCEL")
     os.environ["SGM_ACCEL"] = "0"  # for the spawned workers, which import app afresh
     pool = ProcessPoolExecutor(

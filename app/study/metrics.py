@@ -16,6 +16,8 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from app.core import num
 from app.core.num import Flag
 from app.core.scene import Scene
@@ -72,6 +74,15 @@ def path_length(samples: Sequence[Sample]) -> float:
 _OPEN_PHASES = ("grasping", "lifting-with-item", "placing", "lifting-without-item")
 
 
+def _phase_column(codes: Any) -> Any:
+    """A batch's phase codes (:class:`app.core.num.Codes`) to their index in the open phases
+    (-1: done)."""
+    lut = np.full(max(num.codes(p) for p in (*_OPEN_PHASES, "done")) + 1, -1)
+    for j, p in enumerate(_OPEN_PHASES):
+        lut[num.codes(p)] = j
+    return lut[codes]
+
+
 class Tally:
     """The metrics' running sums, fed one sample at a time: :func:`compute` for one trial, and
     the batch runner (:mod:`app.study.batch`) for N runs at once, where a sample holds one tick
@@ -92,14 +103,22 @@ class Tally:
         self.path: Any = 0
         self.true_path = True  # every tip_true is a number (the simulator's)
         self.phases: list[dict[str, Any]] = [{} for _ in range(n_items)]
+        self._times: Any = None  # a batch's (N, items x phases) times, see add
 
     def add(self, s: Sample, active: Flag = True) -> None:
         prev = self.last
         self.last = s
-        self.count = self.count + num.where(active, 1, 0)
-        self.t_end = num.where(active, s.t, self.t_end)
+        everyone = num.all_(active)  # (a batch's runs all go on until the first is done)
+
+        def only(x: Any, old: Any = 0.0) -> Any:
+            return x if everyone else num.where(active, x, old)
+
+        self.count = self.count + only(1, 0)
+        self.t_end = only(s.t, self.t_end)
         self.final = (
-            s.items if self.final is None else num.where_vec_tuple(active, s.items, self.final)
+            s.items
+            if self.final is None or everyone
+            else num.where_vec_tuple(active, s.items, self.final)
         )
         for i in range(self.n):
             st = s.item_status[i]
@@ -110,27 +129,31 @@ class Tally:
             if num.any_(take):
                 self.rest[i] = num.where_vec(take, s.items[i], self.rest[i])
         f = num.sqrt(s.force[0] ** 2 + s.force[1] ** 2 + s.force[2] ** 2)
-        self.force = self.force + num.where(active, f, 0.0)
+        self.force = self.force + only(f)
         if self.true_path and num.any_(num.isnan(s.tip_true[0])):
             self.true_path = False
         if prev is None:
             self.first = s
             return
         if self.true_path:
-            self.path = self.path + num.where(active, num.dist(s.tip_true, prev.tip_true), 0.0)
+            self.path = self.path + only(num.dist(s.tip_true, prev.tip_true))
         step = s.t - prev.t
         if not num.is_batch(active):  # one run: the phase it was in
             if prev.phase != "done" and active:
                 d = self.phases[prev.item - 1]
                 d[prev.phase] = d.get(prev.phase, 0.0) + step
             return
-        for i in range(self.n):
-            here = active & (prev.item - 1 == i)
-            for phase in _OPEN_PHASES:
-                m = here & (prev.phase == phase)
-                if num.any_(m):
-                    t0, seen = self.phases[i].get(phase, (0.0, False))
-                    self.phases[i][phase] = (num.where(m, t0 + step, t0), seen | m)
+        # a batch: each run's time per (item, phase) in one table, added where the run is
+        runs = np.asarray(active).shape[0]
+        if self._times is None:
+            self._times = np.zeros((runs, self.n * len(_OPEN_PHASES)))
+        phase = np.broadcast_to(np.asarray(num.codes(prev.phase)), (runs,))
+        col = _phase_column(phase)
+        item = np.broadcast_to(np.asarray(prev.item), (runs,)) - 1
+        ok = np.asarray(active) & (col >= 0)
+        if ok.any():
+            rows = np.nonzero(ok)[0]
+            np.add.at(self._times, (rows, item[rows] * len(_OPEN_PHASES) + col[rows]), step)
 
     def metrics(self, scene: Scene, *, completed: bool, run: int | None = None) -> Metrics:
         """The metrics of the trial (``run``: of that run of a batch)."""
@@ -158,11 +181,12 @@ class Tally:
             sum(_xy(final[i], scene.targets[i].xy) for i in range(n)) / n if completed else None
         )
         per_item: list[dict[str, float]] = []
-        for d in self.phases:
-            if run is None and not any(isinstance(v, tuple) for v in d.values()):
+        for i, d in enumerate(self.phases):
+            if run is None or self._times is None:
                 out = dict(d)
-            else:
-                out = {p: at(v[0]) for p, v in d.items() if at(v[1])}
+            else:  # every step is > 0, so a phase the run was in has a time > 0
+                row = self._times[run, i * len(_OPEN_PHASES) : (i + 1) * len(_OPEN_PHASES)]
+                out = {p: float(v) for p, v in zip(_OPEN_PHASES, row, strict=True) if v > 0.0}
             out["total"] = sum(out.values())
             per_item.append(out)
         return Metrics(

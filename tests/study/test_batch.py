@@ -1,0 +1,179 @@
+"""Trials N at a time (app/study/batch.py): the same logic as one trial, on (N,) arrays."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from app.control.paradigms import PRESETS
+from app.control.tick import ControlConfig, TickInput, initial, tick
+from app.core.draws import Streams
+from app.core.messages import MotorCommand
+from app.core.scene import Scene
+from app.operators.human import PROFILES
+from app.sim import robot as rb
+from app.study import engine
+from app.study.batch import run_batch, stack
+from app.study.engine import RunSpec
+from app.study.trial import run_trial
+
+if TYPE_CHECKING:
+    from conftest import SceneFile  # the fixture's type (tests/conftest.py)
+
+N = 6
+
+
+def _close(batch: object, runs: list[object], *, tol: float) -> None:
+    """Run ``i`` of the batch value is the scalar value of run ``i`` (to rounding)."""
+    got = np.broadcast_to(np.asarray(batch, dtype=float), (len(runs),))
+    assert np.allclose(got, np.array(runs, dtype=float), rtol=tol, atol=tol)
+
+
+def test_a_run_gives_the_same_numbers_in_any_batch_and_alone(compact_scene: SceneFile) -> None:
+    cfg = ControlConfig(scene=compact_scene.scene)
+    par = PRESETS["assist-as-needed"]
+    many = run_batch(par, operator=PROFILES["expert"], seeds=[11, 12, 13], config=cfg)
+    alone = run_batch(par, operator=PROFILES["expert"], seeds=[12], config=cfg)
+    assert many[1] == alone[0]
+    assert many[0] != many[1]  # the seeds do matter
+    assert all(m.completed for m in many)
+
+
+def test_one_robot_step_of_n_runs_is_n_steps_of_one() -> None:
+    rng = np.random.default_rng(5)
+    p = rb.RobotParams()
+    tips = [(0.2 * rng.uniform(-1, 1), 0.2 * rng.uniform(-1, 1), 0.5) for _ in range(N)]
+    states = [rb.initial_state(t, params=p) for t in tips]
+    cmds = [MotorCommand(*rng.uniform(-1.0, 1.0, 3), rng.uniform(-0.2, 0.2)) for _ in range(N)]
+    batch = stack(states)
+    command = stack(cmds)
+    singles = list(states)
+    for _ in range(50):
+        batch = rb.step(batch, command, 0.01, params=p)
+        singles = [rb.step(s, c, 0.01, params=p) for s, c in zip(singles, cmds, strict=True)]
+    for k in range(3):
+        _close(batch.tip[k], [s.tip[k] for s in singles], tol=1e-12)
+        _close(batch.q[k], [s.q[k] for s in singles], tol=1e-12)
+    _close(batch.wrinkle, [s.wrinkle for s in singles], tol=1e-12)
+    _close(batch.length, [s.length for s in singles], tol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["assist-as-needed", "fixed-assistance", "mostly-autonomous"])
+def test_one_tick_of_n_runs_is_n_ticks_of_one(name: str) -> None:
+    """Random operator inputs and tips, 80 ticks: every output of the batch's tick is the
+    scalar tick's, run by run. The assist-as-needed factors differ per run."""
+    rng = np.random.default_rng(7)
+    par = PRESETS[name]
+    configs = [
+        ControlConfig(aan=replace(ControlConfig().aan, k_max=float(k), delta=float(d)))
+        for k, d in zip(rng.uniform(40, 100, N), rng.uniform(10, 30, N), strict=True)
+    ]
+    cfg = stack(configs)
+    tip0 = Scene().start_tip
+    singles = [initial(c, tip=tip0, paradigm=par) for c in configs]
+    batch = initial(configs[0], tip=tip0, paradigm=par)
+    tip = [np.full(N, tip0[k]) for k in range(3)]
+    for _ in range(80):
+        tip = [tip[k] + rng.normal(0.0, 0.002, N) for k in range(3)]
+        vec = [rng.normal(0.0, 0.03, N) for _ in range(3)]
+        grasped = rng.random(N) < 0.5
+        inp = TickInput(
+            vector=(vec[0], vec[1], vec[2]),
+            grasped=grasped,  # type: ignore[arg-type]
+            tip=(tip[0], tip[1], tip[2]),
+            pressure=10000.0,
+        )
+        batch, out = tick(batch, inp, 0.01, config=cfg)
+        outs = []
+        for i in range(N):
+            one = TickInput(
+                vector=(float(vec[0][i]), float(vec[1][i]), float(vec[2][i])),
+                grasped=bool(grasped[i]),
+                tip=(float(tip[0][i]), float(tip[1][i]), float(tip[2][i])),
+                pressure=10000.0,
+            )
+            singles[i], o = tick(singles[i], one, 0.01, config=configs[i])
+            outs.append(o)
+        for k in range(3):
+            _close(out.desired[k], [o.desired[k] for o in outs], tol=1e-9)
+            _close(out.force[k], [o.force[k] for o in outs], tol=1e-9)
+            _close(out.goal[k], [o.goal[k] for o in outs], tol=1e-9)
+        _close(out.stiffness, [o.stiffness for o in outs], tol=1e-9)
+        _close(out.motor.reel, [o.motor.reel for o in outs], tol=1e-9)
+        _close(out.item, [o.item for o in outs], tol=0.0)
+        assert list(np.broadcast_to(out.phase == "placing", (N,))) == [
+            o.phase == "placing" for o in outs
+        ]
+
+
+def test_streams_depend_on_their_own_seed_and_draws_only() -> None:
+    a = Streams([1, 2, 3], site="x")
+    b = Streams([2], site="x")
+    a.uniforms(2, where=np.array([True, False, True]))  # run 2 (seed 2) does not draw
+    first = a.uniforms(1)[1, 0]
+    assert first == b.uniforms(1)[0, 0]
+    assert Streams([2], site="y").uniforms(1)[0, 0] != first
+    u = Streams(list(range(2000)), site="u").uniforms(8).ravel()
+    assert u.min() >= 0.0 and u.max() < 1.0
+    assert stats.kstest(u, "uniform").pvalue > 0.001  # fixed seeds: the same p on every run
+
+
+def test_batch_and_scalar_trials_follow_the_same_distributions(compact_scene: SceneFile) -> None:
+    """40 seeds on each path (the batch's streams are not random.Random's, so the numbers
+    differ run by run): a two-sample Kolmogorov-Smirnov test per metric finds no difference.
+    The seeds are fixed, so the p-values are the same on every run."""
+    cfg = ControlConfig(scene=compact_scene.scene)
+    par = PRESETS["assist-as-needed"]
+    seeds = list(range(40))
+    scalar = [run_trial(par, operator="naive", seed=s, config=cfg).metrics for s in seeds]
+    batch = run_batch(par, operator=PROFILES["naive"], seeds=[s + 1000 for s in seeds], config=cfg)
+    for name in ("execution_time_s", "trajectory_length_m", "assistance_mean_n"):
+        x = [getattr(m, name) for m in scalar]
+        y = [getattr(m, name) for m in batch]
+        assert stats.ks_2samp(x, y).pvalue > 0.01, name
+    err_s = [m.placement_error_mean_mm for m in scalar if m.placement_error_mean_mm is not None]
+    err_b = [m.placement_error_mean_mm for m in batch if m.placement_error_mean_mm is not None]
+    assert stats.ks_2samp(err_s, err_b).pvalue > 0.01
+    assert sum(m.completed for m in scalar) == pytest.approx(sum(m.completed for m in batch), abs=4)
+
+
+def test_stack_refuses_what_a_batch_cannot_share() -> None:
+    a = ControlConfig()
+    b = replace(a, aan=replace(a.aan, slope_window_s=0.2))
+    with pytest.raises(ValueError, match="slope_window_s"):
+        stack([a, b])
+    assert stack([a, a]) is a
+
+
+def test_a_bad_batch_is_refused() -> None:
+    with pytest.raises(ValueError, match="seeds"):
+        run_batch(PRESETS["msae"], operator=PROFILES["naive"], seeds=[])
+    with pytest.raises(ValueError, match="rate_hz"):
+        run_batch(PRESETS["msae"], operator=PROFILES["naive"], seeds=[1], rate_hz=0.0)
+
+
+def test_the_engine_keeps_batch_and_pool_runs_apart(tmp_path: Path) -> None:
+    """A batch run is another run than the pool's of the same spec: its own key, never taken
+    from the other's cache; and a cached batch run is not run again."""
+    runs = [
+        RunSpec(i, 0, i, "msae", (0.0, 0.0, 1.0), "none", "expert", 40 + i, (("max_time_s", 4.0),))
+        for i in range(3)
+    ]
+    cache = tmp_path / "cache.jsonl"
+    first = engine.run(runs, workers=1, batch=True, cache=cache)
+    assert first.executed == 3 and first.backend == "batch"
+    assert {r["run"]["engine"] for r in first.records} == {"batch"}
+    assert engine.run(runs, workers=1, batch=True, cache=cache).executed == 0
+    pool = engine.run(runs, workers=1, batch=False, cache=cache)
+    assert pool.executed == 3
+    assert {r["run"]["engine"] for r in pool.records} == {"scalar"}
+    assert {r["key"] for r in pool.records}.isdisjoint(r["key"] for r in first.records)
+    # a run over a simulated network stays on the pool
+    net = replace(runs[0], params=(("max_time_s", 4.0), ("network.delay_ms", 50.0)))
+    assert engine.with_engine([net, runs[1]], batch=True)[0].engine == "scalar"
+    assert engine.with_engine([net, runs[1]], batch=True)[1].engine == "batch"
