@@ -45,7 +45,8 @@ def stack(values: Sequence[T]) -> T:
     return _stack(list(values), "config")
 
 
-_STRUCTURAL = {"slope_window_s", "window_s", "rate_hz", "name"}
+_STRUCTURAL = {"slope_window_s", "window_s", "rate_hz"}
+_LABELS = {"name"}  # a profile's name labels results only: each run's stays in its record
 
 
 def _stack(values: list[Any], where: str) -> Any:
@@ -63,6 +64,8 @@ def _stack(values: list[Any], where: str) -> Any:
     ):
         return tuple(_stack([v[j] for v in values], f"{where}[{j}]") for j in range(len(first)))
     last = where.rsplit(".", 1)[-1]
+    if last in _LABELS:
+        return first
     numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
     if not numeric or last in _STRUCTURAL:
         raise ValueError(f"{where}: differs between the runs of a batch; run them apart")
@@ -77,6 +80,8 @@ def batch_key(config: ControlConfig, sim: SimParams, profile: OperatorProfile) -
         if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
             for f in dataclasses.fields(obj):
                 walk(getattr(obj, f.name), f"{path}.{f.name}")
+        elif path.rsplit(".", 1)[-1] in _LABELS:
+            return
         elif (
             isinstance(obj, bool)
             or not isinstance(obj, int | float)

@@ -74,13 +74,18 @@ def path_length(samples: Sequence[Sample]) -> float:
 _OPEN_PHASES = ("grasping", "lifting-with-item", "placing", "lifting-without-item")
 
 
+_LUT: list[Any] = []
+
+
 def _phase_column(codes: Any) -> Any:
     """A batch's phase codes (:class:`app.core.num.Codes`) to their index in the open phases
     (-1: done)."""
-    lut = np.full(max(num.codes(p) for p in (*_OPEN_PHASES, "done")) + 1, -1)
-    for j, p in enumerate(_OPEN_PHASES):
-        lut[num.codes(p)] = j
-    return lut[codes]
+    if not _LUT:
+        lut = np.full(max(num.codes(p) for p in (*_OPEN_PHASES, "done")) + 1, -1)
+        for j, p in enumerate(_OPEN_PHASES):
+            lut[num.codes(p)] = j
+        _LUT.append(lut)
+    return _LUT[0][codes]
 
 
 class Tally:

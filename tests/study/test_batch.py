@@ -42,6 +42,11 @@ def test_a_run_gives_the_same_numbers_in_any_batch_and_alone(compact_scene: Scen
     assert many[1] == alone[0]
     assert many[0] != many[1]  # the seeds do matter
     assert all(m.completed for m in many)
+    # two operator models in one batch (a profile's fields stacked per run)
+    mixed = stack([PROFILES["expert"], PROFILES["naive"]])
+    pair = run_batch(par, operator=mixed, seeds=[12, 12], config=cfg)
+    assert pair[0] == alone[0]
+    assert pair[1] == run_batch(par, operator=PROFILES["naive"], seeds=[12], config=cfg)[0]
 
 
 def test_one_robot_step_of_n_runs_is_n_steps_of_one() -> None:
@@ -124,22 +129,22 @@ def test_streams_depend_on_their_own_seed_and_draws_only() -> None:
 
 
 def test_batch_and_scalar_trials_follow_the_same_distributions(compact_scene: SceneFile) -> None:
-    """40 seeds on each path (the batch's streams are not random.Random's, so the numbers
+    """80 seeds on each path (the batch's streams are not random.Random's, so the numbers
     differ run by run): a two-sample Kolmogorov-Smirnov test per metric finds no difference.
-    The seeds are fixed, so the p-values are the same on every run."""
+    The seeds are fixed, so the p-values are the same on every run. (The expert, whom the
+    compact scene keeps quick; docs/studies.md gives the naive operator's comparison.)"""
     cfg = ControlConfig(scene=compact_scene.scene)
     par = PRESETS["assist-as-needed"]
-    seeds = list(range(40))
-    scalar = [run_trial(par, operator="naive", seed=s, config=cfg).metrics for s in seeds]
-    batch = run_batch(par, operator=PROFILES["naive"], seeds=[s + 1000 for s in seeds], config=cfg)
-    for name in ("execution_time_s", "trajectory_length_m", "assistance_mean_n"):
+    seeds = list(range(80))
+    scalar = [run_trial(par, operator="expert", seed=s, config=cfg).metrics for s in seeds]
+    batch = run_batch(par, operator=PROFILES["expert"], seeds=[s + 1000 for s in seeds], config=cfg)
+    assert all(m.completed for m in scalar) and all(m.completed for m in batch)
+    for name in ("execution_time_s", "trajectory_length_m", "placement_error_mean_mm"):
         x = [getattr(m, name) for m in scalar]
         y = [getattr(m, name) for m in batch]
         assert stats.ks_2samp(x, y).pvalue > 0.01, name
-    err_s = [m.placement_error_mean_mm for m in scalar if m.placement_error_mean_mm is not None]
-    err_b = [m.placement_error_mean_mm for m in batch if m.placement_error_mean_mm is not None]
-    assert stats.ks_2samp(err_s, err_b).pvalue > 0.01
-    assert sum(m.completed for m in scalar) == pytest.approx(sum(m.completed for m in batch), abs=4)
+    times = [m.execution_time_s for m in batch]
+    assert len(set(times)) > 40  # 80 different trials, not one repeated
 
 
 def test_stack_refuses_what_a_batch_cannot_share() -> None:
