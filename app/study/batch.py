@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
@@ -104,11 +104,14 @@ def run_batch(
     max_time_s: float = 300.0,
     config: ControlConfig | None = None,
     sim: SimParams | None = None,
+    on_done: Callable[[int, Metrics], None] | None = None,
 ) -> list[Metrics]:
     """Run ``len(seeds)`` whole trials at once; the metrics of each, in ``seeds`` order.
 
     ``config``, ``sim`` and ``operator`` may hold (N,) arrays in numeric fields, one value per
-    run (:func:`stack`); the seeds seed each run's world and operator streams.
+    run (:func:`stack`); the seeds seed each run's world and operator streams. ``on_done(i,
+    metrics)`` hears of run ``i`` as soon as it ends (a study caches it and moves its progress
+    bar), while the others go on.
     """
     if rate_hz <= 0 or not math.isfinite(rate_hz):
         raise ValueError("rate_hz must be a finite number > 0")
@@ -127,6 +130,13 @@ def run_batch(
     tally = Tally(len(cfg.scene.items))
     active = np.ones(n, dtype=bool)
     completed = np.zeros(n, dtype=bool)
+    results: list[Metrics | None] = [None] * n
+
+    def report(i: int) -> None:
+        results[i] = tally.metrics(cfg.scene, completed=bool(completed[i]), run=i)
+        if on_done is not None:
+            on_done(i, results[i])  # type: ignore[arg-type]
+
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for k in range(int(max_time_s * rate_hz) + 1):
             t = k * dt
@@ -145,10 +155,14 @@ def run_batch(
             )
             tally.add(r.sample, active)  # type: ignore[arg-type]  # per run (app.core.num)
             done = np.broadcast_to(np.asarray(r.done, dtype=bool), (n,))
-            completed |= active & done
+            ended = active & done
+            completed |= ended
             active &= ~done
+            for i in np.flatnonzero(ended):
+                report(int(i))
             if not active.any():
                 break
             state, obs, force_device = r.state, r.obs, r.out.force_device
-    scene = cfg.scene
-    return [tally.metrics(scene, completed=bool(completed[i]), run=i) for i in range(n)]
+    for i in np.flatnonzero(active):  # out of time
+        report(int(i))
+    return [m for m in results if m is not None]

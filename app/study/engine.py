@@ -13,6 +13,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import queue
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
@@ -28,6 +29,7 @@ from app.operators.human import OperatorProfile
 from app.operators.profiles import profile_dict
 from app.sim.world import SimParams
 from app.study.design import plan
+from app.study.metrics import Metrics
 from app.study.spec import StudySpec, Value, apply, split_network, split_port
 
 Record = dict[str, Any]
@@ -143,8 +145,12 @@ def batch_groups(runs: Sequence[RunSpec]) -> list[list[RunSpec]]:
     return list(groups.values())
 
 
-def execute_batch(runs: Sequence[RunSpec]) -> list[Record]:
-    """Run a group of :func:`batch_groups` at once (top-level, for process pools)."""
+def execute_batch(runs: Sequence[RunSpec], sink: Any = None) -> list[Record]:
+    """Run a group of :func:`batch_groups` at once (top-level, for process pools).
+
+    ``sink``: a callable or a queue (``put``) that gets each run's record as soon as the run
+    ends; the records are then not returned.
+    """
     from app.study.batch import run_batch, stack
     from app.study.trial import TrialResult
 
@@ -152,7 +158,20 @@ def execute_batch(runs: Sequence[RunSpec]) -> list[Record]:
     first = runs[0]
     paradigm = blended(list(first.alpha), first.guidance)
     rate, length = setups[0][3], setups[0][4]
-    metrics = run_batch(
+    out: list[Record] = []
+
+    def record(i: int, m: Metrics) -> None:
+        r, profile = runs[i], setups[i][2]
+        summary = TrialResult(paradigm, profile.name, r.seed, rate, m, []).summary()
+        rec = {"key": r.key(), "run": asdict(r), "summary": summary}
+        if sink is None:
+            out.append(rec)
+        elif callable(sink):
+            sink(rec)
+        else:
+            sink.put(rec)
+
+    run_batch(
         paradigm,
         operator=stack([s[2] for s in setups]),
         seeds=[r.seed for r in runs],
@@ -160,11 +179,8 @@ def execute_batch(runs: Sequence[RunSpec]) -> list[Record]:
         max_time_s=length,
         config=stack([s[0] for s in setups]),
         sim=stack([s[1] for s in setups]),
+        on_done=record,
     )
-    out = []
-    for r, (_, _, profile, _, _), m in zip(runs, setups, metrics, strict=True):
-        summary = TrialResult(paradigm, profile.name, r.seed, rate, m, []).summary()
-        out.append({"key": r.key(), "run": asdict(r), "summary": summary})
     return out
 
 
@@ -181,32 +197,45 @@ def _run_batches(todo: Sequence[RunSpec], workers: int, done: Callable[[Record],
         chunks.extend(group[i::parts] for i in range(parts))
     if accel.active is None and (workers <= 1 or len(chunks) <= 1):  # no process to start
         for chunk in chunks:
-            for rec in execute_batch(chunk):
-                done(rec)
+            execute_batch(chunk, done)
         return
     before = os.environ.get("SGM_ACCEL")
     os.environ["SGM_ACCEL"] = "0"  # for the spawned workers, which import app afresh
-    pool = ProcessPoolExecutor(
-        max_workers=max(1, min(workers, len(chunks))),
-        mp_context=multiprocessing.get_context("spawn"),
-    )
+    ctx = multiprocessing.get_context("spawn")
+    manager = ctx.Manager()  # each run's record comes back as soon as the run ends
+    records = manager.Queue()
+    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(chunks))), mp_context=ctx)
     try:
-        pending: set[Future[list[Record]]] = {pool.submit(execute_batch, c) for c in chunks}
-        if before is None:
-            os.environ.pop("SGM_ACCEL", None)
-        else:
-            os.environ["SGM_ACCEL"] = before
+        pending: set[Future[list[Record]]] = {
+            pool.submit(execute_batch, c, records) for c in chunks
+        }
+        _restore("SGM_ACCEL", before)
         while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            _drain(records, done)
             for fut in finished:
-                for rec in fut.result():
-                    done(rec)
+                fut.result()  # a worker's exception stops the study (what ended is cached)
+        _drain(records, done)
     finally:
-        if before is None:
-            os.environ.pop("SGM_ACCEL", None)
-        else:
-            os.environ["SGM_ACCEL"] = before
+        _restore("SGM_ACCEL", before)
         pool.shutdown(wait=True, cancel_futures=True)
+        manager.shutdown()
+
+
+def _drain(records: Any, done: Callable[[Record], None]) -> None:
+    while True:
+        try:
+            rec = records.get_nowait()
+        except queue.Empty:
+            return
+        done(rec)
+
+
+def _restore(name: str, value: str | None) -> None:
+    if value is None:
+        os.environ.pop(name, None)
+    else:
+        os.environ[name] = value
 
 
 # --- cache -------------------------------------------------------------------------------------
