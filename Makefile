@@ -15,7 +15,7 @@ help:
 	@echo "make run    - start the console (simulator + SQLite) at http://$(HOST):$(PORT)/"
 	@echo "make test   - ruff, mypy and the whole test suite (installs Chromium/PostgreSQL if missing)"
 	@echo "make bench  - print the benchmark figures (builds the compiled core first)"
-	@echo "make accel  - compile the core with mypyc (headless studies run 2-3x faster); once per source change"
+	@echo "make accel  - compile the core with mypyc (single runs and the study pool run ~2x faster); once per source change"
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)

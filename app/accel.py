@@ -1,6 +1,8 @@
 """Optional compiled core: the tick, the simulator and the simulated operator built with mypyc.
 
-Headless studies run the same Python code 2-3 times faster when it is compiled. ``make accel``
+Single headless runs (``sgm simulate``, the study pool) run the same Python code about twice as
+fast when it is compiled; the batch engine (app/study/batch.py) runs the pure code, as it puts
+arrays where the compiled code holds floats. ``make accel``
 (``python -m app.accel build``) compiles the modules below into ``.venv/sgm-accel``; on import,
 ``app`` activates that build only if it was made from exactly the current sources (a digest
 over the core packages, the Python and the mypyc version), so an edited module is never shadowed

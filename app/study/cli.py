@@ -301,7 +301,7 @@ def _run_power(args: argparse.Namespace, design: Any, population: Any, runs: lis
         where = (
             f"{workers} process{'es' if workers > 1 else ''}, about {_duration(cpu / workers)} wall"
         )
-    core = "compiled core" if compiled else "pure Python; sgm accel build makes it ~2.4x faster"
+    core = "compiled core" if compiled else "pure Python; sgm accel build makes it ~2x faster"
     if any(r.engine == "batch" for r in todo.values()):
         core = "the pool's estimate; the batch engine runs them N at a time"
     people = len(design.participants())
