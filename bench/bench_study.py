@@ -38,12 +38,12 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
         spec = spec.model_copy(update={"reps": 1})
     runs = engine.run_specs(spec)
     before = [_single(s) for s in range(3)]
-    engines = [("batch", True)] if quick else [("batch", True), ("pool", False)]
+    engines = ["batch"] if quick else ["batch", "pool"]
     timed: dict[str, float] = {}
-    for name, batch in engines:
+    for name in engines:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            out = engine.run(runs, workers=workers, batch=batch, cache=Path(tmp) / "c.jsonl")
+            out = engine.run(runs, workers=workers, engine=name, cache=Path(tmp) / "c.jsonl")
             t_runs = time.perf_counter() - t0
         result = reports.analyse(spec, out.records)
         timed[name] = time.perf_counter() - t0

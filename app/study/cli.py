@@ -54,10 +54,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fresh", action="store_true", help="ignore (and replace) the run cache")
     p.add_argument(
         "--engine",
-        choices=("batch", "pool"),
-        default="batch",
-        help="batch: trials N at a time (default); pool: one trial per process at a time, "
-        "on the random streams of sgm simulate",
+        choices=("auto", "batch", "pool"),
+        default="auto",
+        help="batch: trials N at a time; pool: one trial per process at a time, on the random "
+        "streams of sgm simulate; auto (default): batch for groups of 64 runs or more",
     )
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -289,7 +289,7 @@ def _run_power(args: argparse.Namespace, design: Any, population: Any, runs: lis
     cache = out / "cache.jsonl"
     if args.fresh:
         cache.unlink(missing_ok=True)
-    runs = engine.with_engine(runs, batch=args.engine == "batch" and not args.scheduler)
+    runs = engine.with_engine(runs, engine="pool" if args.scheduler else args.engine)
     cached = engine.load_cache(cache)
     todo = {r.key(): r for r in runs if r.key() not in cached}
     compiled = accel.active is not None
@@ -386,7 +386,7 @@ def _run(args: argparse.Namespace, runs: Any, cache: Path) -> Any:
             scheduler=args.scheduler,
             cache=cache,
             progress=not args.no_progress,
-            batch=getattr(args, "engine", "pool") == "batch",
+            engine=getattr(args, "engine", "pool"),
         )
     except OSError as exc:
         raise CliError(f"cannot run the study: {exc}") from None

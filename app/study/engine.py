@@ -117,10 +117,29 @@ def batchable(run: RunSpec) -> bool:
     return (network is None or not network.active) and port is None
 
 
-def with_engine(runs: Iterable[RunSpec], *, batch: bool) -> list[RunSpec]:
-    """The runs on the batch engine where it can run them (``batch``), else as they are; do it
-    before looking runs up in a cache, as the engine is part of a run's key."""
-    return [replace(r, engine="batch") if batch and batchable(r) else r for r in runs]
+ENGINES = ("auto", "batch", "pool")
+AUTO_MIN_GROUP = 64  # runs per batch group from which the batch engine beats the pool
+
+
+def with_engine(runs: Iterable[RunSpec], *, engine: str = "pool") -> list[RunSpec]:
+    """The runs marked for the engine that will run them; do it before looking runs up in a
+    cache, as the engine is part of a run's key.
+
+    ``pool``: all on the pool. ``batch``: all that it can run on the batch engine. ``auto``: the
+    batch engine for groups (:func:`batch_groups`) of at least :data:`AUTO_MIN_GROUP` runs, where
+    its fixed cost per tick is shared widely enough to beat the pool (docs/studies.md); the pool
+    for the rest.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine: choose one of {', '.join(ENGINES)}, got {engine!r}")
+    runs = list(runs)
+    if engine == "pool":
+        return runs
+    ok = [r for r in runs if batchable(r)]
+    chosen = {id(r) for r in ok}
+    if engine == "auto":
+        chosen = {id(r) for g in batch_groups(ok) if len(g) >= AUTO_MIN_GROUP for r in g}
+    return [replace(r, engine="batch") if id(r) in chosen else r for r in runs]
 
 
 def _setup(run: RunSpec) -> tuple[ControlConfig, SimParams, OperatorProfile, float, float]:
@@ -342,19 +361,19 @@ def run(
     cache: Path | None = None,
     progress: bool = False,
     on_result: Callable[[Record], None] | None = None,
-    batch: bool = False,
+    engine: str = "pool",
 ) -> Outcome:
     """Execute the runs not already in ``cache``; returns every record in run order.
 
     ``scheduler`` is a Dask scheduler address (``tcp://host:port``) or a ``dask.distributed``
     Client; without it, ``workers`` processes (default: the CPU count) run the trials.
     ``on_result`` sees each new record after it is cached (an exception there stops the study,
-    with everything finished so far kept). ``batch``: run the local runs that allow it N at a time
-    (:mod:`app.study.batch`; their own random streams, so their own cache keys), the others on
-    the process pool.
+    with everything finished so far kept). ``engine`` (:func:`with_engine`): ``batch`` runs the
+    local runs that allow it N at a time (:mod:`app.study.batch`; their own random streams, so
+    their own cache keys), ``auto`` does so for the large groups only, ``pool`` for none.
     """
     runs = list(runs)
-    runs = with_engine(runs, batch=batch and scheduler is None)
+    runs = with_engine(runs, engine="pool" if scheduler is not None else engine)
     cached = load_cache(cache) if cache is not None else {}
     by_key = {r.key(): cached[r.key()] for r in runs if r.key() in cached}
     unique: dict[str, RunSpec] = {}  # duplicate specs (same content, other index) run once

@@ -170,18 +170,27 @@ def test_the_engine_keeps_batch_and_pool_runs_apart(tmp_path: Path) -> None:
         for i in range(3)
     ]
     cache = tmp_path / "cache.jsonl"
-    first = engine.run(runs, workers=1, batch=True, cache=cache)
+    first = engine.run(runs, workers=1, engine="batch", cache=cache)
     assert first.executed == 3 and first.backend == "batch"
     assert {r["run"]["engine"] for r in first.records} == {"batch"}
-    assert engine.run(runs, workers=1, batch=True, cache=cache).executed == 0
-    pool = engine.run(runs, workers=1, batch=False, cache=cache)
+    assert engine.run(runs, workers=1, engine="batch", cache=cache).executed == 0
+    pool = engine.run(runs, workers=1, engine="pool", cache=cache)
     assert pool.executed == 3
     assert {r["run"]["engine"] for r in pool.records} == {"scalar"}
     assert {r["key"] for r in pool.records}.isdisjoint(r["key"] for r in first.records)
     # a run over a simulated network stays on the pool
     net = replace(runs[0], params=(("max_time_s", 4.0), ("network.delay_ms", 50.0)))
-    assert engine.with_engine([net, runs[1]], batch=True)[0].engine == "scalar"
-    assert engine.with_engine([net, runs[1]], batch=True)[1].engine == "batch"
+    assert engine.with_engine([net, runs[1]], engine="batch")[0].engine == "scalar"
+    assert engine.with_engine([net, runs[1]], engine="batch")[1].engine == "batch"
+    # auto: the batch engine only for a group big enough to share its cost per tick
+    assert {r.engine for r in engine.with_engine(runs, engine="auto")} == {"scalar"}
+    many = [replace(runs[0], index=i, seed=i) for i in range(engine.AUTO_MIN_GROUP)]
+    assert {r.engine for r in engine.with_engine([*many, net], engine="auto")} == {
+        "batch",
+        "scalar",
+    }
+    with pytest.raises(ValueError, match="engine"):
+        engine.with_engine(runs, engine="gpu")
 
 
 def _drive(op: SimulatedOperator, n: int, ticks: int) -> tuple[np.ndarray, np.ndarray]:
