@@ -407,11 +407,15 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
     cache = out / "cache.jsonl"
     if args.fresh:
         cache.unlink(missing_ok=True)
-    runs = engine.run_specs(spec)
+    runs = engine.with_engine(
+        engine.run_specs(spec), engine="pool" if args.scheduler else args.engine
+    )
+    batched = sum(r.engine == "batch" for r in runs)
     where = (
         f"Dask at {args.scheduler}"
         if args.scheduler
         else f"{args.workers or os.cpu_count()} processes"
+        + (f", {batched} of them N at a time (batch engine)" if batched else "")
     )
     if not args.json:
         print(f"study {spec.name}: {len(runs)} runs on {where}; results in {out}", file=sys.stderr)
