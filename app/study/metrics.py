@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from app.control.goals import PHASES
 from app.core import num
 from app.core.num import Flag
 from app.core.scene import Scene
@@ -71,7 +72,7 @@ def path_length(samples: Sequence[Sample]) -> float:
     return sum(math.dist(pts[i], pts[i - 1]) for i in range(1, len(pts)))
 
 
-_OPEN_PHASES = ("grasping", "lifting-with-item", "placing", "lifting-without-item")
+_OPEN_PHASES = tuple(p for p in PHASES if p != "done")  # goal selection's, in order
 
 
 _LUT: list[Any] = []
