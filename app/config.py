@@ -104,6 +104,13 @@ class Settings(BaseSettings):
         description="worker processes for exports, CSV/MCAP, replays, plots and scans (off the "
         "control loop's GIL; lowest CPU priority); 0: the server's own threads",
     )
+    work_nice: int = Field(
+        default=19,
+        ge=0,
+        le=19,
+        description="CPU priority (nice) of the worker processes: 19, the lowest, so a build "
+        "waits for the control loop; lower it only where nothing else needs the CPUs first",
+    )
     require_consent: bool = Field(
         default=True,
         description="no trial of a session before its participant's consent is recorded",

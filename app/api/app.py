@@ -178,7 +178,9 @@ def create_app(
     app.state.study = study  # study storage, recorder and trial lifecycle
     extra = (settings.questionnaire_dir,) if settings.questionnaire_dir else ()
     db = Database(settings.database_url, extra)
-    offload.install(app, db, study, processes=settings.work_processes)  # app.state.offload
+    offload.install(  # app.state.offload
+        app, db, study, processes=settings.work_processes, nice=settings.work_nice
+    )
     app.add_exception_handler(StudyError, study_error)  # its kinds -> 404, 409, 422
     app.add_exception_handler(RequestValidationError, validation_error)  # never a 500
     app.add_middleware(JsonGuard)  # NaN, 2**70, lone surrogates: 422

@@ -34,7 +34,7 @@ from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from app.api.worker_priority import lower_priority_of_thread, start_worker
+from app.api.worker_priority import WORKER_NICE, lower_priority_of_thread, start_worker
 from app.study import builds
 from app.study.builds import Database
 from app.study.service import StudyService
@@ -50,9 +50,12 @@ CHUNK = 1024 * 1024
 class Offload:
     """The worker pool of one app (``app.state.offload``)."""
 
-    def __init__(self, db: Database, study: StudyService, *, processes: int) -> None:
+    def __init__(
+        self, db: Database, study: StudyService, *, processes: int, nice: int = WORKER_NICE
+    ) -> None:
         self.db = db
         self.processes = processes if db.shareable else 0
+        self.nice = nice
         self._pool: ProcessPoolExecutor | None = None
         self._spawned = False
         self._spawning: asyncio.Future[None] | None = None
@@ -71,6 +74,7 @@ class Offload:
                 max_workers=self.processes,
                 mp_context=multiprocessing.get_context("spawn"),
                 initializer=start_worker,
+                initargs=(self.nice,),
             )
             self._spawned, self._spawning = False, None
 
@@ -83,7 +87,7 @@ class Offload:
 
         def spawn() -> None:
             try:
-                lower_priority_of_thread()
+                lower_priority_of_thread(self.nice)
                 for _ in range(self.processes):  # one process per job while none is idle
                     pool.submit(builds.ready)
                 loop.call_soon_threadsafe(done.set_result, None)
@@ -156,9 +160,11 @@ def get_offload(request: Request) -> Offload:
 OffloadDep = Annotated[Offload, Depends(get_offload)]
 
 
-def install(app: FastAPI, db: Database, study: StudyService, *, processes: int) -> Offload:
+def install(
+    app: FastAPI, db: Database, study: StudyService, *, processes: int, nice: int = WORKER_NICE
+) -> Offload:
     """Give ``app`` its :class:`Offload` (started and stopped by the lifespan)."""
-    offload = Offload(db, study, processes=processes)
+    offload = Offload(db, study, processes=processes, nice=nice)
     app.state.offload = offload
     return offload
 

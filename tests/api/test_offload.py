@@ -23,6 +23,8 @@ import pytest
 
 from app.api.offload import Offload
 from app.api.uploads import MAX_CAMERA_FILE_BYTES, MAX_FILES, MAX_IMAGE_BYTES, MAX_UPLOAD_BYTES
+from app.api.worker_priority import WORKER_NICE
+from app.config import Settings
 from app.control.paradigms import PRESETS
 from app.study import builds
 from app.study.db import Trial, insert_samples, transaction
@@ -65,14 +67,17 @@ def _offload(server: LiveServer) -> Offload:
 def test_builds_run_in_a_worker_process_and_stream(
     live_server_factory: Callable[..., LiveServer],
 ) -> None:
-    live_server = live_server_factory(work_processes=1)  # the default of sgm serve
+    # sgm serve's one worker, at nice 1 rather than its default 19: at 19 it starves behind the
+    # other test worker's processes (a CI run waited over 60 s for one plot); the lowering is
+    # what is checked here, and the default is 19 (test_the_workers_default_to_the_lowest_priority)
+    live_server = live_server_factory(work_processes=1, work_nice=1)
     samples = _samples()
     session_id, trial_id = _recorded(live_server, samples)
     offload = _offload(live_server)
     assert offload.in_processes
     worker_pid = asyncio.run(offload.run(builds.ready))
     assert worker_pid != os.getpid()  # the job ran in another process
-    assert asyncio.run(offload.run(os.nice, 0)) == 19  # behind the server on the CPUs
+    assert asyncio.run(offload.run(os.nice, 0)) == 1  # behind the server (nice 0) on the CPUs
 
     with httpx.Client(
         base_url=live_server.url, headers=live_server.experimenter_headers, timeout=60
@@ -109,6 +114,10 @@ def test_builds_run_in_a_worker_process_and_stream(
         assert c.get(f"/api/sessions/{session_id}/plots/nope.png").status_code == 404
     assert offload.build_dir is not None
     assert os.listdir(offload.build_dir) == []  # every build's file went with its response
+
+
+def test_the_workers_default_to_the_lowest_priority() -> None:
+    assert Settings.model_fields["work_nice"].default == WORKER_NICE == 19
 
 
 def test_the_thread_fallback_gives_the_same_files(live_server_factory) -> None:  # type: ignore[no-untyped-def]
