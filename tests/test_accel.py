@@ -130,3 +130,27 @@ def test_a_profile_file_crosses_to_a_pool_worker_on_the_compiled_core(
     )
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == str(build)
+
+
+def test_the_compiled_core_sees_no_batch_and_the_batch_engine_says_so(build: Path) -> None:
+    """Compiled, the numeric helpers are the scalar code alone (``num.BATCHES`` false), so a
+    batch on that core would be wrong: the batch engine refuses it with the remedy."""
+    code = (
+        "from app import accel; assert accel.activate(); from app.core import num; "
+        "from app.control.paradigms import PRESETS; from app.operators.human import PROFILES; "
+        "from app.study.batch import run_batch; assert not num.BATCHES\n"
+        "try: run_batch(PRESETS['assist-as-needed'], operator=PROFILES['naive'], seeds=[1, 2])\n"
+        "except RuntimeError as e: print(e)"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "SGM_ACCEL_DIR": str(build), "SGM_ACCEL": "1"},
+    )
+    assert r.returncode == 0, r.stderr
+    assert "SGM_ACCEL=0" in r.stdout, r.stdout
+    from app.core import num
+
+    assert num.BATCHES  # this test process runs the pure core (pytest imports it first)

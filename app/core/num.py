@@ -19,7 +19,7 @@ unboxed. A batch runs on the pure Python core.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -28,12 +28,17 @@ Flag = bool  # a bool in one run, an (N,) bool array in a batch
 
 
 def is_batch(x: object) -> bool:
-    return isinstance(x, np.ndarray)
+    return BATCHES and isinstance(x, np.ndarray)
+
+
+# Whether this module can see a batch: not when compiled (app.accel), which runs one trial only;
+# there every helper below is the plain scalar code, with no array check and its numbers unboxed.
+BATCHES: Final = type(is_batch).__name__ == "function"
 
 
 def where(c: Any, a: Any, b: Any) -> Any:
     """``a if c else b``, per run (names become :class:`Codes` in a batch)."""
-    if isinstance(c, np.ndarray):
+    if BATCHES and isinstance(c, np.ndarray):
         if isinstance(a, str | Codes) or isinstance(b, str | Codes):
             return np.where(c, _code(a), _code(b)).view(Codes)
         return np.where(c, a, b)
@@ -74,37 +79,37 @@ class Codes(np.ndarray):
 
 def any_(c: Flag) -> bool:
     """Whether any run has ``c`` (in one run: ``c``)."""
-    if isinstance(c, np.ndarray):
+    if BATCHES and isinstance(c, np.ndarray):
         return bool(np.count_nonzero(c))  # (a C loop: ndarray.any is a ufunc reduction)
     return bool(c)
 
 
 def all_(c: Flag) -> bool:
     """Whether every run has ``c`` (in one run: ``c``)."""
-    if isinstance(c, np.ndarray):
+    if BATCHES and isinstance(c, np.ndarray):
         return int(np.count_nonzero(c)) == c.size
     return bool(c)
 
 
 def not_(c: Flag) -> Flag:
     """``not c``, per run (``~`` is wrong on a Python bool)."""
-    if isinstance(c, np.ndarray):
+    if BATCHES and isinstance(c, np.ndarray):
         return np.logical_not(c)
     return not c
 
 
 def minimum(a: Real, b: Real) -> Real:
     """``min(a, b)``, per run."""
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+    if BATCHES and (isinstance(a, np.ndarray) or isinstance(b, np.ndarray)):
         return np.minimum(a, b)
-    return min(a, b)
+    return b if b < a else a  # min(a, b) to the bit (NaN and signed zeros included)
 
 
 def maximum(a: Real, b: Real) -> Real:
     """``max(a, b)``, per run."""
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+    if BATCHES and (isinstance(a, np.ndarray) or isinstance(b, np.ndarray)):
         return np.maximum(a, b)
-    return max(a, b)
+    return b if b > a else a  # max(a, b) to the bit
 
 
 def clamp(x: Real, lo: Real, hi: Real) -> Real:
@@ -113,55 +118,56 @@ def clamp(x: Real, lo: Real, hi: Real) -> Real:
 
 
 def sqrt(x: Real) -> Real:
-    return np.sqrt(x) if isinstance(x, np.ndarray) else math.sqrt(x)
+    return np.sqrt(x) if BATCHES and isinstance(x, np.ndarray) else math.sqrt(x)
 
 
 def exp(x: Real) -> Real:
-    return np.exp(x) if isinstance(x, np.ndarray) else math.exp(x)
+    return np.exp(x) if BATCHES and isinstance(x, np.ndarray) else math.exp(x)
 
 
 def log(x: Real) -> Real:
-    return np.log(x) if isinstance(x, np.ndarray) else math.log(x)
+    return np.log(x) if BATCHES and isinstance(x, np.ndarray) else math.log(x)
 
 
 def log2(x: Real) -> Real:
-    return np.log2(x) if isinstance(x, np.ndarray) else math.log2(x)
+    return np.log2(x) if BATCHES and isinstance(x, np.ndarray) else math.log2(x)
 
 
 def sin(x: Real) -> Real:
-    return np.sin(x) if isinstance(x, np.ndarray) else math.sin(x)
+    return np.sin(x) if BATCHES and isinstance(x, np.ndarray) else math.sin(x)
 
 
 def cos(x: Real) -> Real:
-    return np.cos(x) if isinstance(x, np.ndarray) else math.cos(x)
+    return np.cos(x) if BATCHES and isinstance(x, np.ndarray) else math.cos(x)
 
 
 def hypot(x: Real, y: Real) -> Real:
-    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+    if BATCHES and (isinstance(x, np.ndarray) or isinstance(y, np.ndarray)):
         return np.hypot(x, y)
     return math.hypot(x, y)
 
 
 def atan2(y: Real, x: Real) -> Real:
-    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+    if BATCHES and (isinstance(x, np.ndarray) or isinstance(y, np.ndarray)):
         return np.arctan2(y, x)
     return math.atan2(y, x)
 
 
 def copysign(x: Real, y: Real) -> Real:
-    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+    if BATCHES and (isinstance(x, np.ndarray) or isinstance(y, np.ndarray)):
         return np.copysign(x, y)
     return math.copysign(x, y)
 
 
 def isinf(x: Real) -> Flag:
-    return np.isinf(x) if isinstance(x, np.ndarray) else math.isinf(x)
+    return np.isinf(x) if BATCHES and isinstance(x, np.ndarray) else math.isinf(x)
 
 
 def pick(table: Any, index: Any) -> Any:
     """``table[index]`` per run: a tuple of 3-vectors indexed by an int (one run) or by an (N,)
     int array (a batch: a 3-vector of (N,) arrays)."""
-    if isinstance(index, np.ndarray):  # (clipped: the runs a mask leaves out may point past)
+    if BATCHES and isinstance(index, np.ndarray):
+        # (clipped: the runs a mask leaves out may point past the end)
         rows = np.asarray(table, dtype=float)[np.minimum(index, len(table) - 1)]
         return (rows[:, 0], rows[:, 1], rows[:, 2])
     return table[index]
@@ -169,6 +175,8 @@ def pick(table: Any, index: Any) -> Any:
 
 def dist(a: Any, b: Any) -> Any:
     """``math.dist`` of two 3-vectors, per run."""
+    if not BATCHES:
+        return math.dist(a, b)
     for v in a:
         if isinstance(v, np.ndarray):
             return _dist(a, b)
@@ -184,17 +192,17 @@ def _dist(a: Any, b: Any) -> Any:
 
 def where_vec(c: Any, a: Any, b: Any) -> Any:
     """:func:`where` of two 3-vectors, per component."""
-    if not isinstance(c, np.ndarray):
+    if not (BATCHES and isinstance(c, np.ndarray)):
         return a if c else b
     return (np.where(c, a[0], b[0]), np.where(c, a[1], b[1]), np.where(c, a[2], b[2]))
 
 
 def where_vec_tuple(c: Any, a: Any, b: Any) -> Any:
     """:func:`where_vec` over a tuple of 3-vectors."""
-    if not isinstance(c, np.ndarray):
+    if not (BATCHES and isinstance(c, np.ndarray)):
         return a if c else b
     return tuple(where_vec(c, x, y) for x, y in zip(a, b, strict=True))
 
 
 def isnan(x: Real) -> Flag:
-    return np.isnan(x) if isinstance(x, np.ndarray) else math.isnan(x)
+    return np.isnan(x) if BATCHES and isinstance(x, np.ndarray) else math.isnan(x)

@@ -24,6 +24,7 @@ import numpy as np
 
 from app.control.paradigms import Paradigm
 from app.control.tick import ControlConfig, initial
+from app.core import num
 from app.core.draws import Streams
 from app.core.messages import OperatorView
 from app.operators.human import OperatorProfile, SimulatedOperator
@@ -113,6 +114,8 @@ def run_batch(
     metrics)`` hears of run ``i`` as soon as it ends (a study caches it and moves its progress
     bar), while the others go on.
     """
+    if not num.BATCHES:
+        raise RuntimeError("the batch engine runs on the pure Python core: SGM_ACCEL=0")
     if rate_hz <= 0 or not math.isfinite(rate_hz):
         raise ValueError("rate_hz must be a finite number > 0")
     n = len(seeds)
