@@ -11,7 +11,9 @@ The core draws through these functions, so that one definition serves both:
 
 A batch cannot repeat ``random.Random``'s stream draw for draw, so a run in a batch and the same
 run alone on the scalar path follow the same distributions, not the same numbers
-(tests/study/test_batch_trial.py compares them over many seeds).
+(tests/study/test_batch.py compares them over many seeds). The scalar path can draw a batch
+run's numbers instead (:class:`RunStream`): then the two paths must agree draw for draw, which
+checks the batch's masks and branches over whole trials (tests/study/test_batch.py).
 """
 
 from __future__ import annotations
@@ -100,13 +102,28 @@ class Streams:
         return r * np.cos(_TWO_PI * u[:, k:])
 
 
-Rng = random.Random | Streams
+class RunStream:
+    """One run's :class:`Streams` stream, for the scalar path: every draw is the float that run
+    ``seed`` of a batch draws there (a slow path, for checking the batch against one run).
+
+    Args:
+        seed: the run's seed.
+        site: the stream's name, as for :class:`Streams`.
+    """
+
+    def __init__(self, seed: int, *, site: str) -> None:
+        self.streams = Streams([seed], site=site)
+
+
+Rng = random.Random | Streams | RunStream
 
 
 def gauss(rng: Rng, mu: Any, sigma: Any, *, where: Any = True) -> Any:
     """``rng.gauss(mu, sigma)``; in a batch, per run (the runs in ``where`` draw)."""
     if isinstance(rng, Streams):
         return mu + sigma * rng.normals(1, where)[:, 0]
+    if isinstance(rng, RunStream):
+        return mu + sigma * float(rng.streams.normals(1)[0, 0])
     return rng.gauss(mu, sigma)
 
 
@@ -115,6 +132,9 @@ def gausses(rng: Rng, sigmas: Sequence[Any], *, where: Any = True) -> list[Any]:
     if isinstance(rng, Streams):
         z = rng.normals(len(sigmas), where)
         return [0.0 + s * z[:, j] for j, s in enumerate(sigmas)]
+    if isinstance(rng, RunStream):
+        zs = rng.streams.normals(len(sigmas))[0]
+        return [0.0 + s * float(zs[j]) for j, s in enumerate(sigmas)]
     return [rng.gauss(0.0, s) for s in sigmas]
 
 
@@ -122,6 +142,8 @@ def random01(rng: Rng, *, where: Any = True) -> Any:
     """``rng.random()``; in a batch, per run."""
     if isinstance(rng, Streams):
         return rng.uniforms(1, where)[:, 0]
+    if isinstance(rng, RunStream):
+        return float(rng.streams.uniforms(1)[0, 0])
     return rng.random()
 
 
@@ -129,6 +151,8 @@ def uniform(rng: Rng, a: Any, b: Any, *, where: Any = True) -> Any:
     """``rng.uniform(a, b)``; in a batch, per run."""
     if isinstance(rng, Streams):
         return a + (b - a) * rng.uniforms(1, where)[:, 0]
+    if isinstance(rng, RunStream):
+        return a + (b - a) * float(rng.streams.uniforms(1)[0, 0])
     return rng.uniform(a, b)
 
 
@@ -136,6 +160,8 @@ def expovariate(rng: Rng, lambd: Any, *, where: Any = True) -> Any:
     """``rng.expovariate(lambd)``; in a batch, per run."""
     if isinstance(rng, Streams):
         return -np.log(1.0 - rng.uniforms(1, where)[:, 0]) / lambd
+    if isinstance(rng, RunStream):
+        return float(-np.log(1.0 - rng.streams.uniforms(1)[:, 0])[0]) / lambd
     return rng.expovariate(lambd)
 
 
@@ -147,6 +173,9 @@ def normal3(rng: Rng, sd: Any) -> tuple[Any, Any, Any]:
     if isinstance(rng, Streams):
         z = rng.normals_block(3)
         return (sd * z[0], sd * z[1], sd * z[2])
+    if isinstance(rng, RunStream):
+        z = rng.streams.normals_block(3)
+        return (sd * float(z[0, 0]), sd * float(z[1, 0]), sd * float(z[2, 0]))
     r1 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
     a1 = _TWO_PI * rng.random()
     r2 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from app.core import num
-from app.core.draws import Rng, Streams, expovariate, gauss, gausses, random01
+from app.core.draws import Rng, RunStream, Streams, expovariate, gauss, gausses, random01
 from app.core.messages import OperatorCommand, OperatorView
 from app.core.num import Flag
 from app.core.scene import Scene
@@ -139,9 +139,14 @@ class SimulatedOperator:
         self.last_tip: Vec3 = self.scene.start_tip
 
     def reset(
-        self, *, seed: int | None = None, scene: Scene | None = None, streams: Streams | None = None
+        self,
+        *,
+        seed: int | None = None,
+        scene: Scene | None = None,
+        streams: Streams | RunStream | None = None,
     ) -> None:
-        """Start a trial; ``streams``: a batch, one run per stream."""
+        """Start a trial; ``streams``: a batch, one run per stream (a :class:`RunStream`: one
+        run drawing a batch run's numbers)."""
         if scene is not None:
             self.scene = scene
         self.rng = random.Random(seed) if streams is None else streams

@@ -10,7 +10,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, field, replace
 
-from app.core.draws import Rng, Streams
+from app.core.draws import Rng, RunStream, Streams
 from app.core.messages import GripperEvent, MotorCommand, Observation
 from app.core.scene import Scene
 from app.core.vectors import Vec3
@@ -39,10 +39,15 @@ class SimWorld:
         self.reset(seed=0)
 
     def reset(
-        self, *, seed: int | None = None, scene: Scene | None = None, streams: Streams | None = None
+        self,
+        *,
+        seed: int | None = None,
+        scene: Scene | None = None,
+        streams: Streams | RunStream | None = None,
     ) -> Observation:
         """Start again at the scene's start. ``streams``: run a batch, one run per stream
-        (:mod:`app.core.draws`); the state's numbers become (N,) arrays as the runs part."""
+        (:mod:`app.core.draws`); the state's numbers become (N,) arrays as the runs part (a
+        ``RunStream``: one run, drawing a batch run's numbers)."""
         if scene is not None:
             self.scene = scene
         self._rng = random.Random(seed) if streams is None else streams

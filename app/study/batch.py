@@ -10,7 +10,9 @@ profile's fields) may differ per run (:func:`stack`).
 Each run draws from its own stream (:class:`app.core.draws.Streams`), a function of its seed
 only: a run gives the same numbers in any batch, beside any other runs, and alone. Those
 streams are not ``random.Random``'s, so a run here and the same seed on the scalar path
-(:func:`app.study.trial.run_trial`) follow the same distributions, not the same numbers.
+(:func:`app.study.trial.run_trial`) follow the same distributions, not the same numbers; with
+``run_trial(..., batch_streams=True)`` the scalar path draws this run's numbers and gives the
+same trial.
 """
 
 from __future__ import annotations

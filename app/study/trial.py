@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from app.control.haptics import NO_LAW, ForceLaw, law_of
 from app.control.paradigms import Paradigm
 from app.control.tick import ControlConfig, initial
+from app.core.draws import RunStream
 from app.core.messages import OperatorCommand, OperatorView
 from app.operators.human import PROFILES, OperatorProfile, SimulatedOperator
 from app.sim.network import Network, NetworkSpec
@@ -78,6 +79,7 @@ def run_trial(
     sim: SimParams | None = None,
     network: NetworkSpec | None = None,
     port: PortSpec | None = None,
+    batch_streams: bool = False,
 ) -> TrialResult:
     """Run one whole two-item trial; deterministic given its arguments.
 
@@ -86,16 +88,23 @@ def run_trial(
     channel (holding still until the first one arrives). ``operator`` is a built-in profile's
     name or a profile (from a file); the result carries its name. With ``port`` the operator
     drives a simulated haptic device (:mod:`app.study.port`) instead of the static hand.
+    ``batch_streams``: the world and the operator draw the numbers that run ``seed`` draws in
+    :func:`app.study.batch.run_batch` (:class:`app.core.draws.RunStream`), so the two paths
+    can be compared draw for draw.
     """
     if rate_hz <= 0:
         raise ValueError("rate_hz must be positive")
     cfg = config or ControlConfig()
     dt = 1.0 / rate_hz
     world = SimWorld(scene=cfg.scene, params=sim)
-    obs = world.reset(seed=seed)
     profile = PROFILES[operator] if isinstance(operator, str) else operator
     human = SimulatedOperator(profile, scene=cfg.scene)
-    human.reset(seed=seed + OPERATOR_SEED_OFFSET)
+    if batch_streams:
+        obs = world.reset(streams=RunStream(seed, site="world"))
+        human.reset(streams=RunStream(seed + OPERATOR_SEED_OFFSET, site="operator"))
+    else:
+        obs = world.reset(seed=seed)
+        human.reset(seed=seed + OPERATOR_SEED_OFFSET)
     dev: HeadlessPort | None = None
     if port is not None:  # the same operator stream, now deciding for the hand on the device
         dev = HeadlessPort(

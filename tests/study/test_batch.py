@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -13,9 +14,9 @@ from scipy import stats
 from app.control.paradigms import PRESETS
 from app.control.tick import ControlConfig, TickInput, initial, tick
 from app.core.draws import Streams
-from app.core.messages import MotorCommand, OperatorView
+from app.core.messages import MotorCommand
 from app.core.scene import Scene
-from app.operators.human import PROFILES, SimulatedOperator
+from app.operators.human import PROFILES
 from app.sim import robot as rb
 from app.study import engine
 from app.study.batch import run_batch, stack
@@ -193,44 +194,41 @@ def test_the_engine_keeps_batch_and_pool_runs_apart(tmp_path: Path) -> None:
         engine.with_engine(runs, engine="gpu")
 
 
-def _drive(op: SimulatedOperator, n: int, ticks: int) -> tuple[np.ndarray, np.ndarray]:
-    """The operator alone on a scripted world: the tip goes where the device commands (rate
-    mode, no robot), the cube comes along while the gripper attracts. When the gripper first
-    closes, and the device travel, per run."""
-    scene = Scene()
-    cube, target = scene.item_grasp_point(0), scene.target_place_point(0)
-    tip = [np.full(n, cube[k]) for k in range(3)]
-    grip_on = np.full(n, np.nan)
-    travel = np.zeros(n)
-    for k in range(ticks):
-        t = k * 0.01
-        grip = np.broadcast_to(np.asarray(op.gripper), (n,))
-        holding: Any = np.where(grip, 0, -1) if n > 1 else (0 if grip[0] else None)
-        now = tip if n > 1 else [float(x[0]) for x in tip]
-        view = OperatorView(t, tuple(now), (cube, target), holding, (True, True, True), (0.0,) * 3)
-        cmd = op.act(view, 0.01)
-        vec = [np.broadcast_to(np.asarray(cmd.vector[j], dtype=float), (n,)) for j in range(3)]
-        tip = [tip[j] + 2.0 * vec[j] * 0.01 for j in range(3)]
-        grip_on = np.where(np.isnan(grip_on) & np.broadcast_to(cmd.gripper, (n,)), t, grip_on)
-        travel += np.abs(vec[0]) + np.abs(vec[1])
-    return grip_on, travel
+def _same(a: object, b: object) -> bool:
+    """Equal, floats to rounding (the batch adds and takes square roots in numpy)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    return a == b
 
 
-def test_the_operator_alone_follows_the_same_distributions() -> None:
-    """The simulated operator of a batch and of single runs, on the same scripted world, over
-    80 seeds each: when it first grips and how far it moves the device."""
-    n = 80
-    batch = SimulatedOperator(PROFILES["naive"])
-    batch.reset(streams=Streams(list(range(n)), site="operator"))
-    on_b, travel_b = _drive(batch, n, 1500)
-    on_s, travel_s = [], []
-    for seed in range(n):
-        one = SimulatedOperator(PROFILES["naive"])
-        one.reset(seed=seed)
-        on, travel = _drive(one, 1, 1500)
-        on_s.append(on[0])
-        travel_s.append(travel[0])
-    x, y = np.array(on_s), on_b
-    assert np.isnan(x).sum() < n // 4 and np.isnan(y).sum() < n // 4  # most runs gripped
-    assert stats.ks_2samp(x[~np.isnan(x)], y[~np.isnan(y)]).pvalue > 0.01
-    assert stats.ks_2samp(travel_s, travel_b).pvalue > 0.01
+# full teleoperation is assist-as-needed's tick with no guidance: the other five cover it
+@pytest.mark.parametrize("name", [p for p in PRESETS if p != "full-teleoperation"])
+def test_whole_trials_of_a_batch_are_single_runs_with_the_batchs_draws(
+    name: str, compact_scene: SceneFile
+) -> None:
+    """Every draw of a batch run, made on the scalar path (``batch_streams``), gives the very
+    trial: so each mask and branch of the batch (operator, goal selection, guidance, gripper,
+    cubes, tracker, metrics) does what the scalar ``if`` does, over whole trials. Both
+    operators in one batch; the naive one's trials end at 25 s if not before."""
+    cfg = ControlConfig(scene=compact_scene.scene)
+    par = PRESETS[name]
+    ops = ["expert", "expert", "naive", "naive"]
+    seeds = [0, 1, 1, 2]
+    batch = run_batch(
+        par, operator=stack([PROFILES[o] for o in ops]), seeds=seeds, config=cfg, max_time_s=25.0
+    )
+    for got, op, seed in zip(batch, ops, seeds, strict=True):
+        alone = run_trial(
+            par, operator=op, seed=seed, config=cfg, max_time_s=25.0, batch_streams=True
+        ).metrics
+        diff = {
+            f: (getattr(got, f), getattr(alone, f))
+            for f in alone.__dataclass_fields__
+            if not _same(getattr(got, f), getattr(alone, f))
+        }
+        assert not diff, (op, seed, diff)
+    assert any(m.completed for m in batch)
