@@ -43,11 +43,13 @@ def test_a_run_gives_the_same_numbers_in_any_batch_and_alone(compact_scene: Scen
     assert many[1] == alone[0]
     assert many[0] != many[1]  # the seeds do matter
     assert all(m.completed for m in many)
-    # two operator models in one batch (a profile's fields stacked per run)
+    # two operator models in one batch (a profile's fields stacked per run); the naive run is
+    # cut at 12 s, once the expert's has ended (a batch ticks as long as its longest run)
     mixed = stack([PROFILES["expert"], PROFILES["naive"]])
-    pair = run_batch(par, operator=mixed, seeds=[12, 12], config=cfg)
+    pair = run_batch(par, operator=mixed, seeds=[12, 12], config=cfg, max_time_s=12.0)
     assert pair[0] == alone[0]
-    assert pair[1] == run_batch(par, operator=PROFILES["naive"], seeds=[12], config=cfg)[0]
+    naive = run_batch(par, operator=PROFILES["naive"], seeds=[12], config=cfg, max_time_s=12.0)
+    assert pair[1] == naive[0]
 
 
 def test_one_robot_step_of_n_runs_is_n_steps_of_one() -> None:
