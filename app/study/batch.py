@@ -75,8 +75,14 @@ def _stack(values: list[Any], where: str) -> Any:
     return np.array([float(v) for v in values])
 
 
-def batch_key(config: ControlConfig, sim: SimParams, profile: OperatorProfile) -> str:
-    """Runs with the same key can share a batch: they differ in numbers :func:`stack` allows."""
+def batch_key(
+    *,
+    config: ControlConfig | None = None,
+    sim: SimParams | None = None,
+    profile: OperatorProfile | None = None,
+) -> str:
+    """Runs with the same key can share a batch: they differ in numbers :func:`stack` allows.
+    (The key of the parts given; the engine keys parameters and profiles apart.)"""
     parts: list[str] = []
 
     def walk(obj: Any, path: str) -> None:
@@ -92,9 +98,9 @@ def batch_key(config: ControlConfig, sim: SimParams, profile: OperatorProfile) -
         ):
             parts.append(f"{path}={obj!r}")
 
-    walk(config, "config")
-    walk(sim, "sim")
-    walk(profile, "operator")
+    for part, path in ((config, "config"), (sim, "sim"), (profile, "operator")):
+        if part is not None:
+            walk(part, path)
     return "\n".join(parts)
 
 

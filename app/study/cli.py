@@ -293,17 +293,20 @@ def _run_power(args: argparse.Namespace, design: Any, population: Any, runs: lis
     cached = engine.load_cache(cache)
     todo = {r.key(): r for r in runs if r.key() not in cached}
     compiled = accel.active is not None
-    cpu = power.estimate_cpu_s(list(todo.values()), compiled=compiled)
+    workers = 1 if args.scheduler else args.workers or os.cpu_count() or 1
+    cpu = power.estimate_cpu_s(list(todo.values()), compiled=compiled, workers=workers)
     if args.scheduler:
         where = f"Dask at {args.scheduler}"
     else:
-        workers = args.workers or os.cpu_count() or 1
         where = (
             f"{workers} process{'es' if workers > 1 else ''}, about {_duration(cpu / workers)} wall"
         )
     core = "compiled core" if compiled else "pure Python; sgm accel build makes it ~2x faster"
-    if any(r.engine == "batch" for r in todo.values()):
-        core = "the pool's estimate; the batch engine runs them N at a time"
+    batched = sum(r.engine == "batch" for r in todo.values())
+    if batched == len(todo) and todo:
+        core = "all N at a time on the batch engine"
+    elif batched:
+        core += f"; {batched} of them N at a time on the batch engine"
     people = len(design.participants())
     analysis = power.estimate_analysis_s(design)
     print(

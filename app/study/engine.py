@@ -9,6 +9,7 @@ crash resumes with only the missing runs; a torn last line is ignored.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import multiprocessing
@@ -145,23 +146,60 @@ def with_engine(runs: Iterable[RunSpec], *, engine: str = "pool") -> list[RunSpe
 def _setup(run: RunSpec) -> tuple[ControlConfig, SimParams, OperatorProfile, float, float]:
     from app.operators.human import PROFILES
 
-    params, _ = split_network(dict(run.params))
-    params, _ = split_port(params)
-    config, sim, fields = apply(ControlConfig(), SimParams(), params)
-    profile = run.profile or PROFILES[run.operator]
-    return config, sim, profile, float(fields["rate_hz"]), float(fields["max_time_s"])
+    config, sim, rate, length = _configured(run.params)
+    return config, sim, run.profile or PROFILES[run.operator], rate, length
+
+
+def _configured(
+    params: tuple[tuple[str, Value], ...],
+) -> tuple[ControlConfig, SimParams, float, float]:
+    """A parameter set applied: the configuration, the simulator's, the rate and the length."""
+    chosen, _ = split_network(dict(params))
+    chosen, _ = split_port(chosen)
+    config, sim, fields = apply(ControlConfig(), SimParams(), chosen)
+    return config, sim, float(fields["rate_hz"]), float(fields["max_time_s"])
 
 
 def batch_groups(runs: Sequence[RunSpec]) -> list[list[RunSpec]]:
-    """The runs in groups that can share a batch (same paradigm, structure, rate, length)."""
-    from app.study.batch import batch_key
+    """The runs in groups that can share a batch (same paradigm, structure, rate, length).
+
+    A run's group is worked out once per distinct parameter set and profile: a power study's
+    48,000 runs have a few of each, and walking every run's configuration took minutes."""
+    from app.operators.human import PROFILES
 
     groups: dict[tuple[object, ...], list[RunSpec]] = {}
     for r in runs:
-        config, sim, profile, rate, length = _setup(r)
-        key = (r.alpha, r.guidance, rate, length, batch_key(config, sim, profile))
+        profile = r.profile or PROFILES[r.operator]
+        key = (r.alpha, r.guidance, _params_group(r.params), _profile_group(profile))
         groups.setdefault(key, []).append(r)
     return list(groups.values())
+
+
+@functools.lru_cache(maxsize=4096)
+def _params_group(params: tuple[tuple[str, Value], ...]) -> tuple[float, float, str]:
+    """What of a parameter set decides a batch: the rate, the length, the structure."""
+    from app.study.batch import batch_key
+
+    config, sim, rate, length = _configured(params)
+    return rate, length, batch_key(config=config, sim=sim)
+
+
+@functools.lru_cache(maxsize=4096)
+def _profile_group(profile: OperatorProfile) -> str:
+    """What of an operator profile decides a batch (its structure, not its numbers)."""
+    from app.study.batch import batch_key
+
+    return batch_key(profile=profile)
+
+
+def batch_chunks(runs: Sequence[RunSpec], workers: int) -> list[list[RunSpec]]:
+    """The batches the batch engine runs: each group of :func:`batch_groups` split in up to
+    ``workers`` parts (of 8 runs or more), one process each."""
+    chunks: list[list[RunSpec]] = []
+    for group in batch_groups(runs):
+        parts = max(1, min(workers, len(group) // 8))
+        chunks.extend(group[i::parts] for i in range(parts))
+    return chunks
 
 
 def execute_batch(runs: Sequence[RunSpec], sink: Any = None) -> list[Record]:
@@ -210,10 +248,7 @@ def _run_batches(todo: Sequence[RunSpec], workers: int, done: Callable[[Record],
     """
     from app import accel
 
-    chunks: list[list[RunSpec]] = []
-    for group in batch_groups(todo):
-        parts = max(1, min(workers, len(group) // 8))
-        chunks.extend(group[i::parts] for i in range(parts))
+    chunks = batch_chunks(todo, workers)
     if accel.active is None and (workers <= 1 or len(chunks) <= 1):  # no process to start
         for chunk in chunks:
             execute_batch(chunk, done)

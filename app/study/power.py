@@ -32,7 +32,7 @@ from app.operators.human import OperatorProfile
 from app.operators.profiles import FIELDS, check_profile, profile_dict
 from app.study import findings, plots
 from app.study.design import derive_seed
-from app.study.engine import Record, RunSpec
+from app.study.engine import Record, RunSpec, batch_chunks
 from app.study.schedule import Order, schedule
 from app.study.spec import Value
 
@@ -56,6 +56,13 @@ TRIAL_CPU_S: dict[str, float] = {
 }
 ANALYSIS_CPU_S = 0.5  # one study's comparison at one count, same run (in the main process)
 ACCEL_SPEEDUP = 2.4
+TICK_CPU_S = 100e-6  # the per-tick figure of TRIAL_CPU_S: its trial's mean ticks are the ratio
+# The batch engine (pure Python core, same machine, 2026-12-17): about 1.5 ms a tick whatever the
+# batch's size and 7 us a tick per run, for every tick of its longest run, which was about twice
+# the mean (the tuning study's 192 runs: longest 216 s, median 110 s; docs/studies.md).
+BATCH_TICK_S = 1.5e-3
+BATCH_RUN_TICK_S = 7e-6
+BATCH_LONGEST = 2.0
 
 
 class PowerError(ValueError):
@@ -241,10 +248,15 @@ def runs(design: Design, population: Population) -> list[RunSpec]:
     return out
 
 
-def estimate_cpu_s(todo: Sequence[RunSpec], *, compiled: bool) -> float:
-    """Rough CPU seconds for the trials ``todo`` (per-paradigm figures of a naive trial)."""
-    total = sum(TRIAL_CPU_S.get(r.paradigm, 1.5) for r in todo)
-    return total if compiled else total * ACCEL_SPEEDUP
+def estimate_cpu_s(todo: Sequence[RunSpec], *, compiled: bool, workers: int = 1) -> float:
+    """Rough CPU seconds for the trials ``todo`` (per-paradigm figures of a naive trial): one
+    at a time on the pool, and N at a time on the batch engine (split as ``workers`` would)."""
+    single = [TRIAL_CPU_S.get(r.paradigm, 1.5) for r in todo if r.engine != "batch"]
+    total = sum(single) if compiled else sum(single) * ACCEL_SPEEDUP
+    for chunk in batch_chunks([r for r in todo if r.engine == "batch"], workers):
+        mean = sum(TRIAL_CPU_S.get(r.paradigm, 1.5) for r in chunk) / len(chunk) / TICK_CPU_S
+        total += BATCH_LONGEST * mean * (BATCH_TICK_S + BATCH_RUN_TICK_S * len(chunk))
+    return total
 
 
 def estimate_analysis_s(design: Design) -> float:
