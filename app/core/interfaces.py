@@ -42,7 +42,8 @@ class RobotBackend(Protocol):
 
     def emergency_stop(self, on: bool) -> None:
         """Latch (``True``) or release the backend's own stop, at once and apart from ``step``:
-        the hardware sends its stop line to the microcontroller (docs/hardware.md)."""
+        the hardware sends its stop line to the microcontroller (docs/hardware.md). Called from
+        any thread, also during ``step`` or ``reset`` (a reset then moves the robot no more)."""
         ...
 
     def close(self) -> None:

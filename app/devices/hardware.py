@@ -16,6 +16,7 @@ import contextlib
 import dataclasses
 import logging
 import math
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -135,6 +136,8 @@ class HardwareRobot(RobotBackend):
         self.stats = LinkStats()
         self.errors: deque[link.McuError] = deque(maxlen=32)
         self._seq = 0
+        # whole lines, each with the next number, from the loop's thread and the stop's
+        self._port_lock = threading.Lock()
         self._telemetry: link.Telemetry | None = None
         self._telemetry_at = -math.inf
         self._t0 = clock()
@@ -218,21 +221,24 @@ class HardwareRobot(RobotBackend):
         return "; ".join(problems) or None
 
     # -- serial ----------------------------------------------------------------------------
-    def _write(self, msg: link.Message) -> None:
-        data = link.encode(msg)
-        if self.link_lost is not None:
-            self.stats.write_dropped += 1
-            return
-        try:
-            n = self._port.write(data)
-        except (serial.SerialException, OSError) as exc:
-            self.stats.write_dropped += 1
-            self._lose("write", exc)
-            return
-        if n is not None and n < len(data):
-            # the OS buffer is full; the MCU sees a truncated line and drops it by its CRC
-            self.stats.write_dropped += 1
-        self._seq = (self._seq + 1) % link.SEQ_MOD
+    def _write(self, msg: link.Outgoing) -> None:
+        """One line, numbered here (every PC line shares the counter), whole: the emergency
+        stop writes from another thread, also while a reset brings the robot back."""
+        with self._port_lock:
+            data = link.encode(dataclasses.replace(msg, seq=self._seq))
+            if self.link_lost is not None:
+                self.stats.write_dropped += 1
+                return
+            try:
+                n = self._port.write(data)
+            except (serial.SerialException, OSError) as exc:
+                self.stats.write_dropped += 1
+                self._lose("write", exc)
+                return
+            if n is not None and n < len(data):
+                # the OS buffer is full; the MCU sees a truncated line and drops it by its CRC
+                self.stats.write_dropped += 1
+            self._seq = (self._seq + 1) % link.SEQ_MOD
 
     def _drain(self, now: float) -> None:
         """Parse every complete line the port holds; never blocks, never raises on garbage."""
@@ -355,6 +361,10 @@ class HardwareRobot(RobotBackend):
                 )
             self._drain(now)
             self.fault = self._check(now)
+            if self.estop:  # raised meanwhile (its line went out at once): stop right here
+                self._write(link.Stop(self._seq))
+                log.warning("emergency stop while returning to the start pose: it stays here")
+                return self._clock()
             goal = waypoints[0]
             desired = _toward(desired, goal, self.home_speed_m_s * _HOME_DT)
             tel = self._telemetry
@@ -440,7 +450,10 @@ class HardwareRobot(RobotBackend):
     def emergency_stop(self, on: bool) -> None:
         """Raise: send ``X`` now, and in place of every ``C`` until released (the firmware
         brakes the motors, holds the pressure and keeps the gripper). Release: send ``R`` now,
-        and before each ``C`` until the firmware acknowledges it (at most 50 steps)."""
+        and before each ``C`` until the firmware acknowledges it (at most 50 steps).
+
+        Safe from any thread at any time, also while :meth:`reset` returns the robot to its
+        start pose (which then stops where the robot is)."""
         self.estop = on
         if on:
             self._release_tries = 0
@@ -450,7 +463,7 @@ class HardwareRobot(RobotBackend):
             self._write(link.Release(self._seq))
             self._release_tries = _RELEASE_TRIES
 
-    def write_line(self, msg: link.Message) -> None:
+    def write_line(self, msg: link.Outgoing) -> None:
         """Put one protocol line on the port as it is, e-stop or not: ``sgm hardware check``
         sends motion this way while the stop is raised, to see the firmware ignore it."""
         self._write(msg)

@@ -108,6 +108,7 @@ class McuError:
 
 
 Message = Command | Stop | EStop | Release | Telemetry | McuError
+Outgoing = Command | Stop | EStop | Release  # PC -> MCU: numbered by one counter
 
 
 def crc16(data: bytes) -> int:

@@ -279,11 +279,11 @@ class Runtime:
         return self._estop.state
 
     def _tell_backend(self, *, on: bool) -> None:
-        # under the tick's lock: a hardware backend writes its stop line between two ticks'
-        # lines, never into one; the lock is held for a tick's work, not its sleep
+        # not under the tick's lock: a reset holds it while the hardware returns to its start
+        # pose (seconds), and the stop must reach the robot at once; a backend's emergency_stop
+        # is safe from any thread (RobotBackend), the hardware's writes whole lines
         try:
-            with self._lock:
-                self._world.emergency_stop(on)
+            self._world.emergency_stop(on)
         except Exception:
             log.exception("the robot backend failed to take the emergency stop (on=%s)", on)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import termios
+import threading
 import time
 from collections.abc import Callable, Iterator
 
@@ -356,6 +357,50 @@ def test_a_trial_reset_returns_the_robot_to_its_start_pose(rig: Rig) -> None:
     reels.clear()
     rig.robot.reset()
     assert reels == []
+
+
+def test_the_emergency_stop_reaches_the_robot_while_a_reset_returns_it(rig: Rig) -> None:
+    """Raised from another thread while the reset brings the robot back (as the console does
+    from a request): X goes out at once, the return stops where the robot is, the MCU latches.
+    The return checks the stop before each line, so only the line in flight is a C."""
+    rig.robot.home_retract_m, rig.robot.home_speed_m_s = 0.05, 0.02  # a slow return: ~10 s
+    rig.robot.reset()
+    rig.restart_clock()
+    for _ in range(100):  # 1 s of pull on one cable and growth: several cm away
+        rig.step(MotorCommand(0.3, 0.0, 0.0, 0.04))
+    lines: list[link.Message] = []
+    homing, raised = threading.Event(), threading.Event()
+    write = rig.robot._write
+
+    def record(msg: link.Outgoing) -> None:
+        if isinstance(msg, link.Command) and not homing.is_set():
+            homing.set()  # the return's first line waits until the stop is raised: in flight
+            assert raised.wait(timeout=60)
+        lines.append(msg)
+        write(msg)
+
+    rig.robot._write = record  # type: ignore[method-assign]
+    errors: list[BaseException] = []
+
+    def reset() -> None:
+        try:
+            rig.robot.reset()
+        except BaseException as exc:
+            errors.append(exc)
+
+    worker = threading.Thread(target=reset)
+    worker.start()
+    assert homing.wait(timeout=60)  # a hang guard: the return's first line
+    rig.robot.emergency_stop(True)
+    raised.set()
+    worker.join(timeout=60)
+    assert not worker.is_alive() and not errors, errors
+    after = lines[next(i for i, m in enumerate(lines) if isinstance(m, link.EStop)) :]
+    assert sum(isinstance(m, link.Command) for m in after) == 1
+    assert isinstance(after[-1], link.Stop)
+    rig.restart_clock()
+    _until(rig, lambda: rig.robot.mcu_estop is True, MotorCommand.hold())
+    assert rig.mcu.estop
 
 
 class _DeadPort:

@@ -4,8 +4,12 @@ backend hears it at once, and only a fresh command moves the robot after the cle
 
 from __future__ import annotations
 
+import threading
+
 from app.config import Settings
 from app.control.paradigms import PRESETS
+from app.core.messages import Observation
+from app.core.scene import Scene
 from app.live.protocol import Buttons, Command
 from app.live.runtime import Runtime
 from app.sim.world import SimWorld
@@ -123,3 +127,50 @@ def test_it_survives_a_reset_between_trials() -> None:
     assert r.rt.snapshot()["estop"] is True
     start = r.drive()
     assert r.drive()["desired"] == start["desired"]
+
+
+class _SlowReset(SimWorld):
+    """The simulator whose reset takes as long as the test says, as the hardware's return to
+    its start pose takes seconds."""
+
+    def __init__(self) -> None:
+        self.resetting, self.go_on, self.stopped = (threading.Event() for _ in range(3))
+        self.armed = False  # the runtime's own first reset goes through
+        super().__init__()
+
+    def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> Observation:
+        if self.armed and not self.resetting.is_set():
+            self.resetting.set()
+            assert self.go_on.wait(timeout=60)  # a hang guard
+        return super().reset(seed=seed, scene=scene)
+
+    def emergency_stop(self, on: bool) -> None:
+        super().emergency_stop(on)
+        self.stopped.set()
+
+
+def test_the_backend_hears_the_stop_while_a_reset_holds_the_loop() -> None:
+    """A reset holds the tick's lock while the robot goes back to its start; a stop raised
+    meanwhile (a request's thread, or the event loop's for a socket's) reaches the backend at
+    once instead of after the reset, and the raise returns."""
+    world = _SlowReset()
+    settings = Settings(experimenter_token="e", operator_token="o", seed=0, viser_port=0)
+    rt = Runtime(settings=settings, robot=world, clock=Clock())
+    world.armed = True
+    worker = threading.Thread(target=rt.reset, kwargs={"paradigm": PRESETS["msae"]})
+    worker.start()
+    raiser = threading.Thread(
+        target=rt.raise_estop, kwargs={"by": "experimenter", "reason": "hand in the workspace"}
+    )
+    try:
+        assert world.resetting.wait(timeout=60)
+        raiser.start()
+        raiser.join(timeout=60)  # a hang guard: it returns at once
+        assert not raiser.is_alive() and world.stopped.is_set() and world.estop
+        assert worker.is_alive()  # the reset still holds the loop
+    finally:
+        world.go_on.set()
+        worker.join(timeout=60)
+        if raiser.is_alive():
+            raiser.join(timeout=60)
+    assert not worker.is_alive() and rt.estop.on
