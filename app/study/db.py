@@ -164,6 +164,11 @@ class EventRow(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     trial_id: Mapped[int | None] = mapped_column(ForeignKey("trials.id"), index=True, nullable=True)
+    # the session it happened in, between its trials too (None: before this column, or outside
+    # any session: events before a session's first trial or after its last)
+    session_id: Mapped[int | None] = mapped_column(
+        ForeignKey("sessions.id"), index=True, nullable=True
+    )
     at: Mapped[datetime] = mapped_column(default=now)
     kind: Mapped[str] = mapped_column(String(32))
     data: Mapped[str] = mapped_column(Text, default="{}")
@@ -443,6 +448,7 @@ def delete_participant_data(session: Session, participant_id: int) -> None:
     trials = select(Trial.id).where(Trial.session_id.in_(sessions))
     session.execute(delete(SAMPLES).where(SAMPLES.c.trial_id.in_(trials)))
     session.execute(delete(EventRow).where(EventRow.trial_id.in_(trials)))
+    session.execute(delete(EventRow).where(EventRow.session_id.in_(sessions)))  # between trials
     session.execute(delete(Response).where(Response.session_id.in_(sessions)))
     session.execute(delete(ParticipantLink).where(ParticipantLink.session_id.in_(sessions)))
     session.execute(delete(Trial).where(Trial.session_id.in_(sessions)))

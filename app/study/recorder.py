@@ -34,7 +34,10 @@ class Recorder:
         self._factory = factory
         self._flush_s = flush_s
         self._samples: deque[tuple[int, int, Sample]] = deque()
-        self._events: deque[tuple[int | None, str, str]] = deque()
+        self._events: deque[tuple[int | None, int | None, str, str]] = deque()
+        # the session of the trial begun last, until it has no trial left to run: events
+        # between its trials (a stop raised while the next is set up) are its too
+        self._session: int | None = None
         # (trial id, its sequence counter), swapped as one attribute so the control thread
         # never pairs one trial's id with another's counter
         self._cur: tuple[int, itertools.count[int]] | None = None
@@ -71,12 +74,16 @@ class Recorder:
     def paused_trial(self) -> int | None:
         return self._paused
 
-    def begin(self, trial_id: int, *, from_reset: bool = False) -> None:
-        """Record every following sample under ``trial_id``.
+    def begin(
+        self, trial_id: int, *, session_id: int | None = None, from_reset: bool = False
+    ) -> None:
+        """Record every following sample under ``trial_id``, and the events under it and its
+        ``session_id`` (which stays for the events after it, see :meth:`leave_session`).
 
         With ``from_reset`` samples are skipped until the first one at t = 0, i.e. the first
         tick after the runtime's reset, whichever thread the reset comes from.
         """
+        self._session = session_id
         self._paused = None
         self._armed = from_reset
         self._cur = (trial_id, itertools.count())
@@ -87,6 +94,14 @@ class Recorder:
         self._cur = None
         if cur is not None:
             self._paused = cur[0]
+
+    def leave_session(self) -> None:
+        """The session has no trial left to run: later events belong to no session."""
+        self._session = None
+
+    @property
+    def session_id(self) -> int | None:
+        return self._session
 
     def end(self) -> None:
         """Stop recording and write what is queued before returning."""
@@ -106,7 +121,7 @@ class Recorder:
         self._samples.append((cur[0], next(cur[1]), s))
 
     def event(self, kind: str, data: dict[str, Any]) -> None:
-        self._events.append((self.trial_id, kind, json.dumps(data, default=str)))
+        self._events.append((self.trial_id, self._session, kind, json.dumps(data, default=str)))
 
     # writing ----------------------------------------------------------------------------------
     def flush(self) -> int:
@@ -115,7 +130,7 @@ class Recorder:
             rows: list[tuple[int, int, Sample]] = []
             while self._samples:
                 rows.append(self._samples.popleft())
-            events: list[tuple[int | None, str, str]] = []
+            events: list[tuple[int | None, int | None, str, str]] = []
             while self._events:
                 events.append(self._events.popleft())
             if not rows and not events:
@@ -126,7 +141,10 @@ class Recorder:
                     if events:
                         s.execute(
                             insert(EventRow),
-                            [{"trial_id": t, "kind": k, "data": d} for t, k, d in events],
+                            [
+                                {"trial_id": t, "session_id": sid, "kind": k, "data": d}
+                                for t, sid, k, d in events
+                            ],
                         )
             except Exception:
                 self.errors += 1

@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any, Protocol
 
-from sqlalchemy import func, select
+from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
@@ -438,7 +438,7 @@ class StudyService:
                         "participant form (or the experimenter records a signed paper form's "
                         "as the consent response) before the first trial"
                     )
-                paradigm, seed = PRESETS[t.paradigm], t.seed
+                paradigm, seed, session_id = PRESETS[t.paradigm], t.seed, t.session_id
                 scene = self.runtime.scene
                 t.status = "running"
                 t.started_at = now()
@@ -448,7 +448,7 @@ class StudyService:
                 t.n_items = len(scene.items)
                 self.switch_allowed = bool(t.session.allow_paradigm_switch)
             # arm first, then reset: recording starts with the first tick after the reset (t = 0)
-            self.recorder.begin(trial_id, from_reset=True)
+            self.recorder.begin(trial_id, session_id=session_id, from_reset=True)
             self.runtime.reset(paradigm=paradigm, seed=seed)
         return self.get_trial(trial_id)
 
@@ -463,6 +463,11 @@ class StudyService:
                 t.status = status
                 t.ended_at = now()
                 t.metrics = json.dumps(self._metrics(s, t))
+                left = select(Trial.id).where(
+                    Trial.session_id == t.session_id, Trial.status == "pending"
+                )
+                if self.recorder.session_id == t.session_id and s.scalars(left).first() is None:
+                    self.recorder.leave_session()
 
     def end_trial(self, trial_id: int, status: str) -> TrialOut:
         """``stop`` or ``abort`` the running trial."""
@@ -542,14 +547,15 @@ class StudyService:
             return [_event_out(e) for e in s.scalars(q)]
 
     def session_events(self, session_id: int) -> list[EventOut]:
-        """The recorded events of every trial of the session, in the order they happened."""
-        if self.recorder.trial_id is not None:
-            self.recorder.flush()
+        """The recorded events of every trial of the session and those between its trials,
+        in the order they happened."""
+        self.recorder.flush()  # between trials too: the events since are the session's
         with self.factory() as s:
             if s.get(StudySession, session_id) is None:
                 raise NotFound.for_id("session", session_id)
             trials = select(Trial.id).where(Trial.session_id == session_id)
-            q = select(EventRow).where(EventRow.trial_id.in_(trials)).order_by(EventRow.id)
+            mine = or_(EventRow.trial_id.in_(trials), EventRow.session_id == session_id)
+            q = select(EventRow).where(mine).order_by(EventRow.id)
             return [_event_out(e) for e in s.scalars(q)]
 
     # responses --------------------------------------------------------------------------------

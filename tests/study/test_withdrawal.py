@@ -74,6 +74,22 @@ def _session(svc: StudyService, pid: int) -> tuple[int, list[int]]:
     return ss.id, [t.id for t in ss.schedule]
 
 
+def test_events_after_a_sessions_last_trial_are_no_sessions(
+    study: tuple[StudyService, FakeRuntime, str],
+) -> None:
+    svc, rt, _ = study
+    pid = svc.create_participant(code="ONE", expertise="expert").id
+    ss = svc.create_session(
+        participant_id=pid, paradigms=["asme"], trials_per_paradigm=1, order="fixed", seed=1
+    )
+    (trial,) = [t.id for t in ss.schedule]
+    svc.start_trial(trial)
+    svc.end_trial(trial, "stopped")
+    for sink in rt.event_sinks:  # the next participant's set-up, say
+        sink("estop", {"on": True, "reason": "set-up", "by": "experimenter", "t": 0.0})
+    assert [e.kind for e in svc.session_events(ss.id)] == ["paradigm"]
+
+
 def test_events_export_and_withdrawal(study: tuple[StudyService, FakeRuntime, str]) -> None:
     svc, rt, url = study
     keep = svc.create_participant(code="KEEP1", expertise="expert")
@@ -99,6 +115,12 @@ def test_events_export_and_withdrawal(study: tuple[StudyService, FakeRuntime, st
     with pytest.raises(Conflict, match="running"):
         svc.withdraw_participant(gone.id)
     svc.end_trial(trials[0], "stopped")
+    for sink in rt.event_sinks:  # between its trials: the session's event, no trial's
+        sink("estop", {"on": False, "reason": None, "by": "experimenter", "t": 0.5})
+    between = svc.session_events(sid)
+    assert [e.kind for e in between] == [*kinds, "estop"] and between[-1].trial_id is None
+    assert svc.trial_events(trials[0])[-1].kind == "estop" and len(svc.trial_events(trials[0])) == 3
+    kinds.append("estop")
     svc.start_trial(keep_trials[0])
     svc.end_trial(keep_trials[0], "aborted")
 
@@ -122,6 +144,7 @@ def test_events_export_and_withdrawal(study: tuple[StudyService, FakeRuntime, st
         assert s.scalar(select(func.count()).select_from(SAMPLES).where(
             SAMPLES.c.trial_id.in_(trials))) == 0  # fmt: skip
         assert s.scalar(select(func.count()).where(EventRow.trial_id.in_(trials))) == 0
+        assert s.scalar(select(func.count()).where(EventRow.session_id == sid)) == 0
         assert s.scalar(select(func.count()).where(Response.session_id == sid)) == 0
         assert s.scalar(select(func.count()).where(Trial.session_id == sid)) == 0
         assert s.get(StudySession, sid) is None and s.get(Participant, gone.id) is None

@@ -54,14 +54,14 @@ async def export_session(
 
 @router.get("/sessions/{session_id}/events")
 def list_events(session_id: IdPath, study: StudyDep, _: ExperimenterDep) -> list[EventOut]:
-    """The recorded events of every trial of the session, in order."""
+    """The recorded events of the session's trials and between them, in order."""
     return study.session_events(session_id)
 
 
 async def _flushed(study: StudyService) -> None:
-    """A running trial's queued samples written first, so a worker reads them too."""
-    if study.running_trial_id is not None:
-        await run_in_threadpool(study.recorder.flush)
+    """What is queued (a running trial's samples, events between trials) written first, so a
+    worker reads it too."""
+    await run_in_threadpool(study.recorder.flush)
 
 
 @router.get(
