@@ -39,7 +39,7 @@ BATCHES: Final = type(is_batch).__name__ == "function"
 def where(c: Any, a: Any, b: Any) -> Any:
     """``a if c else b``, per run (names become :class:`Codes` in a batch)."""
     if BATCHES and isinstance(c, np.ndarray):
-        if isinstance(a, str | Codes) or isinstance(b, str | Codes):
+        if isinstance(a, _NAMES) or isinstance(b, _NAMES):
             return np.where(c, _code(a), _code(b)).view(Codes)
         return np.where(c, a, b)
     return a if c else b
@@ -75,6 +75,9 @@ class Codes(np.ndarray):
         return np.not_equal(self.view(np.ndarray), _code(other))
 
     __hash__ = None
+
+
+_NAMES = (str, Codes)  # (a tuple: ``str | Codes`` would build a union at every call)
 
 
 def any_(c: Flag) -> bool:
