@@ -10,6 +10,7 @@ scene. The sample columns are not written here: they are derived from the fields
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 from collections.abc import Iterable, Iterator, Sequence
@@ -271,8 +272,14 @@ class AdvisoryLock:
     conn: Any  # psycopg.Connection
 
     def release(self) -> None:
-        if not self.conn.closed:
-            self.conn.close()
+        """Unlock, then close: the unlock is done when it returns, whereas the server frees a
+        closed connection's locks a moment later, so a server started right after (a restart,
+        the next test) could find it still held."""
+        if self.conn.closed:
+            return
+        with contextlib.suppress(Exception):  # a broken connection: closing frees it anyway
+            self.conn.execute("SELECT pg_advisory_unlock(%s, %s)", _ADVISORY)
+        self.conn.close()
 
 
 def sqlite_file(url: str) -> Path | None:

@@ -45,3 +45,12 @@ def test_the_postgres_message_hides_the_password(postgres_url: str) -> None:
         assert "s3cret-password" not in str(err.value)
     finally:
         first.release()
+
+
+def test_released_the_database_is_free_at_once(db_url: str) -> None:
+    """A server that lets go (a restart, the next test) finds it free right away: PostgreSQL
+    frees a closed connection's locks a moment after the close, so the release unlocks first."""
+    for _ in range(50):
+        lock = lock_data(db_url)
+        assert lock is not None
+        lock.release()
