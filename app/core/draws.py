@@ -104,7 +104,8 @@ class Streams:
 
 class RunStream:
     """One run's :class:`Streams` stream, for the scalar path: every draw is the float that run
-    ``seed`` of a batch draws there (a slow path, for checking the batch against one run).
+    ``seed`` of a batch draws there, made by the batch's own code on a batch of one (a slow
+    path, for checking the batch against one run).
 
     Args:
         seed: the run's seed.
@@ -118,12 +119,17 @@ class RunStream:
 Rng = random.Random | Streams | RunStream
 
 
+def _one(x: Any) -> float:
+    """A :class:`RunStream`'s draw: the one run's value of its one-run batch's draw."""
+    return float(np.asarray(x)[0])
+
+
 def gauss(rng: Rng, mu: Any, sigma: Any, *, where: Any = True) -> Any:
     """``rng.gauss(mu, sigma)``; in a batch, per run (the runs in ``where`` draw)."""
     if isinstance(rng, Streams):
         return mu + sigma * rng.normals(1, where)[:, 0]
     if isinstance(rng, RunStream):
-        return mu + sigma * float(rng.streams.normals(1)[0, 0])
+        return _one(gauss(rng.streams, mu, sigma))
     return rng.gauss(mu, sigma)
 
 
@@ -133,8 +139,7 @@ def gausses(rng: Rng, sigmas: Sequence[Any], *, where: Any = True) -> list[Any]:
         z = rng.normals(len(sigmas), where)
         return [0.0 + s * z[:, j] for j, s in enumerate(sigmas)]
     if isinstance(rng, RunStream):
-        zs = rng.streams.normals(len(sigmas))[0]
-        return [0.0 + s * float(zs[j]) for j, s in enumerate(sigmas)]
+        return [_one(x) for x in gausses(rng.streams, sigmas)]
     return [rng.gauss(0.0, s) for s in sigmas]
 
 
@@ -143,7 +148,7 @@ def random01(rng: Rng, *, where: Any = True) -> Any:
     if isinstance(rng, Streams):
         return rng.uniforms(1, where)[:, 0]
     if isinstance(rng, RunStream):
-        return float(rng.streams.uniforms(1)[0, 0])
+        return _one(random01(rng.streams))
     return rng.random()
 
 
@@ -152,7 +157,7 @@ def uniform(rng: Rng, a: Any, b: Any, *, where: Any = True) -> Any:
     if isinstance(rng, Streams):
         return a + (b - a) * rng.uniforms(1, where)[:, 0]
     if isinstance(rng, RunStream):
-        return a + (b - a) * float(rng.streams.uniforms(1)[0, 0])
+        return _one(uniform(rng.streams, a, b))
     return rng.uniform(a, b)
 
 
@@ -161,7 +166,7 @@ def expovariate(rng: Rng, lambd: Any, *, where: Any = True) -> Any:
     if isinstance(rng, Streams):
         return -np.log(1.0 - rng.uniforms(1, where)[:, 0]) / lambd
     if isinstance(rng, RunStream):
-        return float(-np.log(1.0 - rng.streams.uniforms(1)[:, 0])[0]) / lambd
+        return _one(expovariate(rng.streams, lambd))
     return rng.expovariate(lambd)
 
 
@@ -174,8 +179,8 @@ def normal3(rng: Rng, sd: Any) -> tuple[Any, Any, Any]:
         z = rng.normals_block(3)
         return (sd * z[0], sd * z[1], sd * z[2])
     if isinstance(rng, RunStream):
-        z = rng.streams.normals_block(3)
-        return (sd * float(z[0, 0]), sd * float(z[1, 0]), sd * float(z[2, 0]))
+        x, y, z = normal3(rng.streams, sd)
+        return (_one(x), _one(y), _one(z))
     r1 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))
     a1 = _TWO_PI * rng.random()
     r2 = sd * math.sqrt(-2.0 * math.log(1.0 - rng.random()))

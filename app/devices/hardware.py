@@ -464,8 +464,9 @@ class HardwareRobot(RobotBackend):
             self._release_tries = _RELEASE_TRIES
 
     def write_line(self, msg: link.Outgoing) -> None:
-        """Put one protocol line on the port as it is, e-stop or not: ``sgm hardware check``
-        sends motion this way while the stop is raised, to see the firmware ignore it."""
+        """Put one protocol line on the port (numbered as the next), e-stop or not: ``sgm
+        hardware check`` sends motion this way while the stop is raised, to see the firmware
+        ignore it."""
         self._write(msg)
 
     def _observe(self, now: float) -> Observation:
