@@ -9,7 +9,7 @@ PORT    ?= 8000
 # no faster here); one worker per test file keeps module fixtures (a compiled build, 120 trials) single
 JOBS    ?= 3
 
-.PHONY: run test lint typecheck pytest bench accel system-deps clean help
+.PHONY: run test lint typecheck typecheck-beside pytest bench accel system-deps clean help
 
 help:
 	@echo "make run    - start the console (simulator + SQLite) at http://$(HOST):$(PORT)/"
@@ -51,11 +51,15 @@ typecheck: $(STAMP)
 pytest: $(STAMP) system-deps
 	env -u PYTHONDONTWRITEBYTECODE $(BIN)/pytest -q -n $(JOBS) --dist loadfile --durations=15
 
-# lint and types use one core; the compiled core (for tests/test_accel.py and the claims' 120
-# trials) is built on the other meanwhile, and not again while the sources are unchanged
-test:
-	@$(MAKE) --no-print-directory -j2 --output-sync=target lint typecheck accel
-	@$(MAKE) --no-print-directory pytest
+# the suite starts after lint, at once: the compiled core that two of its files need (the claims'
+# 120 trials, tests/test_accel.py) is built by the first of them (the other waits for it; not
+# again while the sources are unchanged), and mypy checks the types beside the suite at a low
+# priority, in the moments its tests wait on real-time servers and browsers
+test: lint
+	@$(MAKE) --no-print-directory -j2 typecheck-beside pytest
+
+typecheck-beside: $(STAMP)
+	nice -n 10 $(BIN)/mypy
 
 accel: $(STAMP)
 	$(BIN)/sgm accel build

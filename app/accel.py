@@ -13,6 +13,8 @@ Compiled and pure code give the same numbers to the last bit (tests/test_accel.p
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import hashlib
 import importlib.abc
 import importlib.machinery
@@ -23,7 +25,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -120,9 +122,29 @@ def activate(directory: Path | None = None) -> bool:
     return True
 
 
-def build(directory: Path | None = None) -> Path:
-    """Compile the core into ``directory`` (replacing what was there)."""
+@contextlib.contextmanager
+def _building(d: Path) -> Iterator[None]:
+    """One builder per directory at a time: a second one (a test worker, ``make accel`` beside a
+    test run) waits for the first, then finds its build fresh instead of compiling it again."""
+    d.parent.mkdir(parents=True, exist_ok=True)
+    with open(d.parent / f".{d.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        yield
+
+
+def build(directory: Path | None = None, *, force: bool = False) -> bool:
+    """Compile the core into ``directory`` unless it holds a build of these sources already
+    (perhaps one that another process made while this one waited); ``force`` compiles anyway,
+    replacing what was there. Returns whether this call compiled."""
     d = directory or default_dir()
+    with _building(d):
+        if is_fresh(d) and not force:
+            return False
+        _compile(d)
+        return True
+
+
+def _compile(d: Path) -> None:
     with tempfile.TemporaryDirectory(prefix="sgm-accel-") as tmp:
         src = Path(tmp) / "app"
         shutil.copytree(APP_DIR, src, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
@@ -160,7 +182,6 @@ def build(directory: Path | None = None) -> Path:
     if d.exists():
         shutil.rmtree(d)
     staging.replace(d)
-    return d
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -180,11 +201,15 @@ def _command(args: argparse.Namespace) -> int:
             return 0
         print(f"compiling the core with mypyc (a minute or two) into {d} ...", flush=True)
         try:
-            build(d)
+            compiled = build(d, force=args.force)
         except RuntimeError as exc:
             print(exc, file=sys.stderr)
             return 1
-        print(f"built {d}; it is used from the next start on")
+        print(
+            f"built {d}; it is used from the next start on"
+            if compiled
+            else f"{d} was built meanwhile by another process; it is used from the next start on"
+        )
         return 0
     if active is not None:
         print(f"compiled core in use: {active}")

@@ -26,17 +26,13 @@ def sgm(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The venv's build when it is fresh (``make test`` makes it beside lint and types), else
-    one built here."""
+def build() -> Path:
+    """The venv's build, compiled here unless it holds one of these sources (``make test``'s first
+    test that needs it compiles it; another one waits for that build, see below)."""
     from app import accel
 
-    if accel.is_fresh():
-        return accel.default_dir()
-    d = tmp_path_factory.mktemp("accel") / "build"
-    r = sgm("accel", "build", env={"SGM_ACCEL_DIR": str(d)})
-    assert r.returncode == 0, r.stderr
-    return d
+    accel.build()
+    return accel.default_dir()
 
 
 def test_compiled_and_pure_give_the_same_numbers(build: Path) -> None:
@@ -98,6 +94,61 @@ def test_the_uncompiled_numpy_modules_cannot_stale_a_build(
     assert accel.digest() == before
     (copy / "sim" / "robot.py").write_text((copy / "sim" / "robot.py").read_text() + "\n")
     assert accel.digest() != before
+
+
+def test_a_second_builder_waits_for_the_first_and_uses_its_build(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two builders of one directory (two test workers, ``make accel`` beside the suite): the
+    second waits for the first's build and compiles nothing. Without the lock both compile."""
+    import threading
+
+    from app import accel
+
+    compiled: list[str] = []
+    release = threading.Event()
+
+    def compile_(d: Path) -> None:  # what a build leaves: a manifest of these sources
+        compiled.append(threading.current_thread().name)
+        release.wait(timeout=60)
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "manifest.json").write_text(json.dumps({"digest": accel.digest(), "files": {}}))
+
+    tried: list[str] = []  # who reached the lock, or the freshness check without one
+    flock, is_fresh = accel.fcntl.flock, accel.is_fresh
+
+    def flock_(*args: object) -> None:
+        tried.append(threading.current_thread().name)
+        flock(*args)  # type: ignore[arg-type]
+
+    def is_fresh_(d: Path | None = None) -> bool:
+        tried.append(threading.current_thread().name)
+        return is_fresh(d)
+
+    monkeypatch.setattr(accel, "_compile", compile_)
+    monkeypatch.setattr(accel.fcntl, "flock", flock_)
+    monkeypatch.setattr(accel, "is_fresh", is_fresh_)
+    d = tmp_path / "build"
+    results: dict[str, bool] = {}
+
+    def run(name: str) -> None:
+        results[name] = accel.build(d)
+
+    first = threading.Thread(target=run, args=("first",), name="first")
+    first.start()
+    while not compiled and first.is_alive():  # the first holds the lock and is compiling
+        threading.Event().wait(0.01)
+    second = threading.Thread(target=run, args=("second",), name="second")
+    second.start()
+    while "second" not in tried and second.is_alive():  # at the lock, while the first compiles
+        threading.Event().wait(0.01)
+    release.set()  # without the lock the second would have found no build and compiled too
+    first.join(timeout=60)
+    second.join(timeout=60)
+    assert results == {"first": True, "second": False}
+    assert compiled == ["first"]
+    assert accel.is_fresh(d)
+    assert accel.build(d, force=True) and compiled == ["first", "MainThread"]
 
 
 def test_a_build_of_the_same_sources_is_not_built_again(build: Path) -> None:

@@ -15,7 +15,9 @@ from app import accel
 from app.control.paradigms import PRESETS, SLUGS
 from app.study.trial import run_trial
 
-pytestmark = pytest.mark.slow  # 120 whole trials in its fixture
+# 120 whole trials in its fixture, after the compiled core's build (when this test compiles it or
+# waits for tests/test_accel.py's): a guard against a hang, not a bound on time
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 SEEDS = range(10)
 OPERATORS = ("expert", "naive")
@@ -33,9 +35,11 @@ def runs() -> dict[tuple[str, str], list[dict[str, object]]]:
     # this worker) can inherit a held lock and hang, and the shared forkserver may have
     # imported the pure core already (app.study.engine preloads it)
     ctx = multiprocessing.get_context("spawn")
-    # on the compiled core when make test has built it (the same numbers to the last bit,
-    # tests/test_accel.py), 2-3 times faster; else on the pure code
-    build = str(accel.default_dir()) if accel.is_fresh() else None
+    # on the compiled core (the same numbers to the last bit, tests/test_accel.py), 2-3 times
+    # faster than the pure code even with its build: compiled here, or by another test worker
+    # (then this waits for it), or kept from an earlier run of these sources
+    accel.build()
+    build = str(accel.default_dir())
     with ProcessPoolExecutor(
         max_workers=2, mp_context=ctx, initializer=compiled_core.use, initargs=(build,)
     ) as pool:
