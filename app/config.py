@@ -80,6 +80,10 @@ class Settings(BaseSettings):
     studies_dir: str = Field(
         default="var/studies", description="finished studies shown by the console"
     )
+    unsaved_dir: str = Field(
+        default="var/unsaved",
+        description="samples the database kept refusing, set aside until it takes them again",
+    )
     # the robot backend: the simulator, or the real robot over serial + motion capture
     robot: Literal["sim", "hardware"] = Field(default="sim", description="robot backend")
     serial_url: str | None = Field(default=None, description="hardware: the microcontroller")

@@ -130,6 +130,22 @@ $("estop-clear").addEventListener("click", () => guard(async () => {
 setInterval(() => pollEstop().catch(() => {}), 500);
 guard(pollEstop);
 
+// -- recording: the samples must reach the database (GET /api/health's recording) --
+function showRecording(r) {
+  const banner = $("recording-banner");
+  banner.hidden = !r || r.ok;
+  if (banner.hidden) return;
+  const parts = [];
+  if (r.failing_now) parts.push(`the last ${r.failing_now} writes were refused`);
+  if (r.queued) parts.push(`${r.queued} samples wait in memory`);
+  if (r.unsaved_files) parts.push(`${r.unsaved_files} file(s) set aside`);
+  banner.textContent = `Recording is not reaching the database: ${parts.join(", ")}. Nothing is dropped: ` +
+    "it is written back when the database takes writes again. The server's log names the error.";
+}
+async function pollRecording() { showRecording((await api("/api/health")).recording); }
+setInterval(() => pollRecording().catch(() => {}), 2000);
+guard(pollRecording);
+
 $("participant-form").addEventListener("submit", (ev) => guard(async () => {
   ev.preventDefault();
   const f = new FormData(ev.target);

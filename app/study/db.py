@@ -423,8 +423,15 @@ def insert_samples(
 ) -> None:
     """Bulk-insert ``(trial_id, seq, sample)`` rows (executemany in batches)."""
     for i in range(0, len(rows), batch):
-        chunk = [sample_values(t, q, s) for t, q, s in rows[i : i + batch]]
-        session.execute(insert(SAMPLES), chunk)
+        insert_sample_values(session, [sample_values(t, q, s) for t, q, s in rows[i : i + batch]])
+
+
+def insert_sample_values(
+    session: Session, values: Sequence[dict[str, object]], *, batch: int = 500
+) -> None:
+    """Bulk-insert rows made by :func:`sample_values` (executemany in batches)."""
+    for i in range(0, len(values), batch):
+        session.execute(insert(SAMPLES), values[i : i + batch])
 
 
 def _of_trial(trial_id: int) -> Select[Any]:

@@ -725,9 +725,11 @@ def open_study(
     """
     extra = settings.questionnaire_dir
     try:
+        factory = session_factory(make_engine(settings.database_url))
         return StudyService(
-            session_factory(make_engine(settings.database_url)),
+            factory,
             runtime,
+            recorder=Recorder(factory, unsaved_dir=settings.unsaved_dir),
             questionnaire_dirs=[extra] if extra else [],
             data_lock=data_lock,
             require_consent=settings.require_consent,

@@ -109,3 +109,36 @@ def test_experimenter_runs_a_trial_and_the_tablet_link_rates_it(
     expect(replay.locator("#title")).to_contain_text("full-teleoperation")
     replay.locator("#time").fill("10")
     expect(replay.locator("#readout")).to_contain_text("grasping")
+
+
+@pytest.mark.browser
+def test_the_page_says_when_recording_does_not_reach_the_database(
+    live_server: LiveServer, browser: Browser
+) -> None:
+    """The samples table renamed away mid-trial: a banner says the writes are refused and that
+    nothing is dropped; it goes once the database takes writes again."""
+    import sqlite3
+
+    with httpx.Client(
+        base_url=live_server.url, headers=live_server.experimenter_headers, timeout=30
+    ) as c:
+        pid = c.post("/api/participants", json={"code": "R01", "expertise": "naive"}).json()["id"]
+        session = c.post(
+            "/api/sessions",
+            json={"participant_id": pid, "paradigms": ["msae"], "trials_per_paradigm": 1},
+        ).json()
+        assert c.post(f"/api/trials/{session['schedule'][0]['id']}/start").status_code == 200
+    page = browser.new_page()
+    page.goto(f"{live_server.url}/experimenter.html?token={live_server.experimenter_token}")
+    banner = page.locator("#recording-banner")
+    expect(page.locator("#estop-state")).to_have_text("e-stop clear")
+    expect(banner).to_be_hidden()
+    db = sqlite3.connect(live_server.database_url.removeprefix("sqlite:///"), timeout=30)
+    db.execute("ALTER TABLE samples RENAME TO samples_away")
+    db.commit()
+    expect(banner).to_contain_text("Recording is not reaching the database")
+    expect(banner).to_contain_text("Nothing is dropped")
+    db.execute("ALTER TABLE samples_away RENAME TO samples")
+    db.commit()
+    db.close()
+    expect(banner).to_be_hidden()

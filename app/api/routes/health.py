@@ -6,15 +6,16 @@ import math
 
 from fastapi import APIRouter, Request
 
-from app.api.deps import RuntimeDep, viser_port_of
+from app.api.deps import RuntimeDep, StudyDep, viser_port_of
 from app.live.protocol import PROTOCOL_VERSION
 
 router = APIRouter(prefix="/api", tags=["health"])
 
 
 @router.get("/health")
-def health(runtime: RuntimeDep, request: Request) -> dict[str, object]:
-    """Public (no token): loop timing, the operator slot, the watchdog and the e-stop."""
+def health(runtime: RuntimeDep, study: StudyDep, request: Request) -> dict[str, object]:
+    """Public (no token): loop timing, the operator slot, the watchdog, the e-stop, and whether
+    the recording gets to the database (its error and files are in the server's log)."""
     timing: dict[str, float | int | None] = {
         k: (None if isinstance(v, float) and not math.isfinite(v) else v)
         for k, v in runtime.timing().to_dict().items()
@@ -35,6 +36,7 @@ def health(runtime: RuntimeDep, request: Request) -> dict[str, object]:
         "estop": runtime.estop.to_dict(),
         "observers": max(0, len(runtime.hub.subscribers) - int(runtime.operator_connected)),
         "sink_errors": runtime.sink_errors,
+        "recording": study.recorder.status(public=True),
         # viser's port as bound (8081 when 8080 was busy), on loopback only; browsers open the
         # view on this port under /view/<key>/ (GET /api/view with a token gives the page)
         "viser_port": viser_port_of(request.app),
