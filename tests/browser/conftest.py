@@ -63,3 +63,15 @@ def _patient_pages(mp: pytest.MonkeyPatch) -> None:
 
     mp.setattr(Browser, "new_page", page)
     mp.setattr(Browser, "new_context", context)
+
+
+@pytest.fixture(autouse=True)
+def _close_pages(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Close every page a test opened when it ends. A page left open keeps drawing its 3D view
+    in software WebGL through the file's later tests: test_console_link.py took 210 CPU s and
+    105 s alone with its pages left open (2026-12-17), 97 CPU s for its tests run one by one."""
+    yield
+    if "browser" in request.fixturenames:
+        browser: Browser = request.getfixturevalue("browser")
+        for context in list(browser.contexts):
+            context.close()
