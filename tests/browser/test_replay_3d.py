@@ -19,7 +19,11 @@ def test_replay_page_shows_the_trial_in_the_3d_view(
         body = {"participant_id": pid, "paradigms": ["asme"], "trials_per_paradigm": 1}
         trial = c.post("/api/sessions", json=body).json()["schedule"][0]["id"]
         c.post(f"/api/trials/{trial}/start")
-        time.sleep(1.0)
+        # at least 100 ticks recorded (a loaded machine ran the loop at 67 Hz: 1 s held 75)
+        deadline = time.monotonic() + 60
+        while c.get("/api/health").json()["recording"]["written"] < 100:
+            assert time.monotonic() < deadline, "the trial recorded no 100 samples"
+            time.sleep(0.05)
         c.post(f"/api/trials/{trial}/stop")
     page = browser.new_page(viewport={"width": 1300, "height": 1200})
     page.goto(f"{server.url}/replay.html?trial={trial}&token={server.experimenter_token}")
