@@ -179,12 +179,15 @@ class SceneView:
 
     async def _run(self) -> None:
         # redraw right after a tick, at most every `period`: the update then runs in the
-        # loop's slack, never across a tick deadline
+        # loop's slack, never across a tick deadline; and only while somebody watches (an idle
+        # console drew for nobody at 10 % of a core): a browser that connects gets the last
+        # drawn scene from viser at once, and the next tick's redraw within a period
         last = -math.inf
+        assert self.server is not None
         while True:
             await self.runtime.next_tick()
             now = time.monotonic()
-            if now - last < self.period * 0.95:
+            if now - last < self.period * 0.95 or not self.server.get_clients():
                 continue
             last = now
             try:

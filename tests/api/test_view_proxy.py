@@ -20,8 +20,8 @@ from typing import TYPE_CHECKING, Any
 import httpx
 import msgspec
 import pytest
-import viser
 import websockets
+from conftest import viser_camera_message, viser_subprotocol
 
 from app.api.app import RedactTokens
 from app.api.auth import reachable_host
@@ -31,21 +31,8 @@ if TYPE_CHECKING:
     from conftest import LiveServer  # the fixture's type (tests/conftest.py)
 
 ROOT = Path(__file__).resolve().parents[2]
-SUBPROTOCOL = websockets.Subprotocol(f"viser-v{viser.__version__}")
-CAMERA = msgspec.msgpack.encode(
-    {
-        "type": "ViewerCameraMessage",
-        "wxyz": (1.0, 0.0, 0.0, 0.0),
-        "position": (0.0, -1.25, 0.75),
-        "fov": 1.0,
-        "near": 0.01,
-        "far": 100.0,
-        "image_height": 480,
-        "image_width": 640,
-        "look_at": (0.0, 0.0, 0.5),
-        "up_direction": (0.0, 0.0, 1.0),
-    }
-)
+SUBPROTOCOL = websockets.Subprotocol(viser_subprotocol())
+CAMERA = viser_camera_message()
 WAIT_S = 30.0  # a bound on each wait (a loaded 2-core machine), never a timing assertion
 
 

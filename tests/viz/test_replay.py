@@ -6,6 +6,7 @@ import time
 
 import httpx
 import pytest
+from conftest import viser_watcher
 
 from app.viz.replay import Replay
 from app.viz.scene import frame_geometry, to_world
@@ -46,16 +47,42 @@ def test_replay_shows_the_recorded_tip_and_returns_to_live(live_server_factory, 
         status = r.json()
         assert status["replaying"] and status["trial_id"] == trial and status["samples"] > 100
         samples = view.replay.samples
-        for t in (0.0, 1.0):
-            shown = c.put("/api/replay", json={"t": t}).json()["t"]
-            assert shown == pytest.approx(t, abs=0.011)
-            expected = frame_geometry(samples[view.replay.index])["tip"]
-            assert _shown_tip(view) == pytest.approx(expected)
+        with viser_watcher(view.port):  # the view redraws only while somebody watches
+            for t in (0.0, 1.0):
+                shown = c.put("/api/replay", json={"t": t}).json()["t"]
+                assert shown == pytest.approx(t, abs=0.011)
+                expected = frame_geometry(samples[view.replay.index])["tip"]
+                assert _shown_tip(view) == pytest.approx(expected)
         assert to_world(samples[0].tip_true) != to_world(samples[-1].tip_true)  # it moved
         assert c.put("/api/replay", json={"t": -1}).status_code == 422
         assert c.delete("/api/replay").json() == {"replaying": False}
         assert c.put("/api/replay", json={"t": 0.5}).status_code == 409
         assert httpx.put(f"{server.url}/api/replay", json={"t": 0.5}).status_code == 401
+
+
+def test_the_view_draws_only_while_somebody_watches(live_server_factory, free_port) -> None:  # type: ignore[no-untyped-def]
+    """With no browser on the 3D view, nothing is drawn however long the loop ticks (an idle
+    console drew for nobody at 10 % of a core); a browser that connects is drawn for."""
+    server = live_server_factory(viser_port=free_port())
+    view, rt = server.app.state.scene_view, server.runtime
+    frames, tick = view.frames, rt.latest().tick
+    deadline = time.monotonic() + 60  # a bound on the wait, not on speed
+    while rt.latest().tick < tick + 100:
+        assert time.monotonic() < deadline, "the loop did not tick"
+        time.sleep(0.05)
+    assert view.frames == frames  # 100 ticks, 60 frames' worth at 100 Hz: none drawn
+    with viser_watcher(view.port):
+        while view.frames < frames + 5:
+            assert time.monotonic() < deadline + 60, "the view was not drawn for its watcher"
+            time.sleep(0.05)
+    tick = rt.latest().tick  # and once it has gone, no more
+    while view.server.get_clients():
+        assert time.monotonic() < deadline + 90, "viser kept the watcher"
+        time.sleep(0.05)
+    frames = view.frames
+    while rt.latest().tick < tick + 100:
+        time.sleep(0.05)
+    assert view.frames == frames
 
 
 def test_replay_needs_the_view_and_a_recording(live_server) -> None:  # type: ignore[no-untyped-def]
