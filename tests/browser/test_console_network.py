@@ -27,17 +27,18 @@ def test_the_pill_and_the_one_way_delays(
     page.goto(f"{server.url}/?token={server.operator_token}")
     page.wait_for_function("window.sgm && window.sgm.connected && window.sgm.role === 'operator'")
     page.wait_for_function("!document.getElementById('net').hidden")
-    assert page.locator("#net").inner_text().startswith("delay 80↑ 40↓ ms")
+    pill = page.locator("#net").inner_text()
+    assert pill.startswith("delay 80↑ 40↓ ms"), pill
     page.wait_for_function("window.sgm.link && window.sgm.link.uplink_ms !== null")
     link = page.evaluate("window.sgm.link")
-    assert link["clock_offset_ms"] is not None
-    assert page.locator("#updown").inner_text() != "—"
+    assert link["clock_offset_ms"] is not None, link
+    assert page.locator("#updown").inner_text() != "—", link
     # no frame beats the injected delay; the offset's error (half the best ping) and the
     # worker's own time stamps can shave it (pings are not delayed: they measure the link
     # itself). A loaded machine stamped 2 ms late beyond the offset's bound, so one tick
     # period (10 ms) of slack: without the injection the uplink reads under 10 ms
     bound = link["clock_error_ms"] + 10.0
-    assert link["uplink_ms"] >= 80.0 - bound and link["downlink_ms"] >= 40.0 - bound
+    assert link["uplink_ms"] >= 80.0 - bound and link["downlink_ms"] >= 40.0 - bound, link
     page.screenshot(path=str(tmp_path / "console-network.png"))
     server.runtime.set_network(NetworkSpec())
     page.wait_for_function("document.getElementById('net').hidden")
