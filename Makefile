@@ -9,7 +9,7 @@ PORT    ?= 8000
 # no faster here); one worker per test file keeps module fixtures (a compiled build, 120 trials) single
 JOBS    ?= 3
 
-.PHONY: run test lint typecheck typecheck-beside pytest bench accel system-deps clean help
+.PHONY: run test lint typecheck pytest bench accel system-deps clean help
 
 help:
 	@echo "make run    - start the console (simulator + SQLite) at http://$(HOST):$(PORT)/"
@@ -53,13 +53,10 @@ pytest: $(STAMP) system-deps
 
 # the suite starts after lint, at once: the compiled core that two of its files need (the claims'
 # 120 trials, tests/test_accel.py) is built by the first of them (the other waits for it; not
-# again while the sources are unchanged), and mypy checks the types beside the suite at a low
-# priority, in the moments its tests wait on real-time servers and browsers
+# again while the sources are unchanged), and mypy checks the types beside the suite (which keeps
+# both cores busy: this saves the minute the build took before it started)
 test: lint
-	@$(MAKE) --no-print-directory -j2 typecheck-beside pytest
-
-typecheck-beside: $(STAMP)
-	nice -n 10 $(BIN)/mypy
+	@$(MAKE) --no-print-directory -j2 typecheck pytest
 
 accel: $(STAMP)
 	$(BIN)/sgm accel build

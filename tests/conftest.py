@@ -26,7 +26,6 @@ import os
 # trials use the compiled core explicitly. Set before `import app`, which activates a build.
 os.environ.setdefault("SGM_ACCEL", "0")
 
-import contextlib
 import socket
 import threading
 import time
@@ -65,58 +64,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     the long files start at once instead of trailing at the end (longest first)."""
     long = ("slow", "browser")
     items.sort(key=lambda item: not any(item.get_closest_marker(m) for m in long))
-
-
-def viser_camera_message() -> bytes:
-    """What a browser sends viser first, its camera: viser counts a client from then on."""
-    import msgspec
-
-    return msgspec.msgpack.encode(
-        {
-            "type": "ViewerCameraMessage",
-            "wxyz": (1.0, 0.0, 0.0, 0.0),
-            "position": (0.0, -1.25, 0.75),
-            "fov": 1.0,
-            "near": 0.01,
-            "far": 100.0,
-            "image_height": 480,
-            "image_width": 640,
-            "look_at": (0.0, 0.0, 0.5),
-            "up_direction": (0.0, 0.0, 1.0),
-        }
-    )
-
-
-def viser_subprotocol() -> str:
-    import viser
-
-    return f"viser-v{viser.__version__}"
-
-
-@contextlib.contextmanager
-def viser_watcher(port: int) -> Iterator[None]:
-    """A viser client on the 3D view's ``port`` (raw, on loopback) while the block runs, as a
-    browser: it sends its camera, then reads what viser sends and drops it. The view redraws
-    only while somebody watches."""
-    import websockets
-    from websockets.sync.client import connect
-
-    protocol = websockets.Subprotocol(viser_subprotocol())
-    ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[protocol], open_timeout=30)
-    ws.send(viser_camera_message())
-
-    def drain() -> None:
-        with contextlib.suppress(Exception):
-            for _ in ws:
-                pass
-
-    reader = threading.Thread(target=drain, name="viser-watcher", daemon=True)
-    reader.start()
-    try:
-        yield
-    finally:
-        ws.close()
-        reader.join(timeout=10)
 
 
 def free_port() -> int:

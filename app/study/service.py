@@ -207,6 +207,7 @@ class StudyService:
         if read_only:
             self.recovered: list[int] = []
             return
+        self.recorder.restore_unsaved()  # what an earlier run set aside, before anything reads
         self.recovered = recover_interrupted(factory)
         if self.recovered:
             log.warning(

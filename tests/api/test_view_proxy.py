@@ -21,7 +21,7 @@ import httpx
 import msgspec
 import pytest
 import websockets
-from conftest import viser_camera_message, viser_subprotocol
+from viser_client import viser_camera_message, viser_subprotocol
 
 from app.api.app import RedactTokens
 from app.api.auth import reachable_host

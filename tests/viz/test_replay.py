@@ -6,7 +6,7 @@ import time
 
 import httpx
 import pytest
-from conftest import viser_watcher
+from viser_client import viser_watcher
 
 from app.viz.replay import Replay
 from app.viz.scene import frame_geometry, to_world
