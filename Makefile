@@ -53,8 +53,8 @@ pytest: $(STAMP) system-deps
 
 # the suite starts after lint, at once: the compiled core that two of its files need (the claims'
 # 120 trials, tests/test_accel.py) is built by the first of them (the other waits for it; not
-# again while the sources are unchanged), and mypy checks the types beside the suite (which keeps
-# both cores busy: this saves the minute the build took before it started)
+# again while the sources are unchanged), and mypy checks the types beside the suite; the suite
+# keeps both cores busy, so this moves their CPU into the suite more than it saves any
 test: lint
 	@$(MAKE) --no-print-directory -j2 typecheck pytest
 
