@@ -5,24 +5,14 @@ under the running server)."""
 from __future__ import annotations
 
 import sqlite3
-import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import httpx
+from waiting import wait_until
 
 if TYPE_CHECKING:
     from conftest import LiveServer
-
-
-def _wait(cond: Callable[[], bool], what: str, timeout_s: float = 60.0) -> None:
-    """A bound on the wait, not on the system's speed."""
-    end = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
 
 
 def test_an_outage_mid_trial_is_shown_and_no_sample_is_lost(live_server: LiveServer) -> None:
@@ -36,20 +26,35 @@ def test_an_outage_mid_trial_is_shown_and_no_sample_is_lost(live_server: LiveSer
         trial = s["schedule"][0]["id"]
         assert c.post(f"/api/trials/{trial}/start").status_code == 200
 
-        def recording() -> dict[str, object]:
-            r: dict[str, object] = httpx.get(server.url + "/api/health").json()["recording"]
+        def recording() -> dict[str, Any]:
+            r: dict[str, Any] = httpx.get(server.url + "/api/health").json()["recording"]
             return r
 
-        _wait(lambda: int(recording()["written"]) > 0, "the first samples written")  # type: ignore[call-overload]
+        wait_until(
+            lambda: int(recording()["written"]) > 0,
+            "the first samples written",
+            timeout_s=60.0,
+            poll_s=0.05,
+        )
         db = sqlite3.connect(server.database_url.removeprefix("sqlite:///"), timeout=30)
         db.execute("ALTER TABLE samples RENAME TO samples_away")
         db.commit()
         # 20 refused writes: the queue is set aside in a file
-        _wait(lambda: recording()["unsaved_files"] == 1, "the queue set aside")
+        wait_until(
+            lambda: recording()["unsaved_files"] == 1,
+            "the queue set aside",
+            timeout_s=60.0,
+            poll_s=0.05,
+        )
         assert recording()["ok"] is False
         db.execute("ALTER TABLE samples_away RENAME TO samples")
         db.commit()
-        _wait(lambda: recording()["ok"] is True, "the database to take writes again")
+        wait_until(
+            lambda: recording()["ok"] is True,
+            "the database to take writes again",
+            timeout_s=60.0,
+            poll_s=0.05,
+        )
         assert c.post(f"/api/trials/{trial}/stop").status_code == 200
         seqs = [q for (q,) in db.execute("SELECT seq FROM samples WHERE trial_id = ?", (trial,))]
         db.close()

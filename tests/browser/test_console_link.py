@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import pytest
 from playwright.sync_api import Browser, Page
+from waiting import wait_until
 
 if TYPE_CHECKING:
     from conftest import LiveServer
@@ -67,15 +68,6 @@ def _open(browser: Browser, server: LiveServer, token: str) -> tuple[Page, list[
     return page, errors
 
 
-def _wait(cond: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
-    """Wait for a server-side condition (a bound on the wait, not on the system's timing)."""
-    end = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-
-
 def test_commands_keep_coming_while_the_page_main_thread_is_blocked(
     browser: Browser, live_server_factory: Callable[..., LiveServer], free_port: Callable[[], int]
 ) -> None:
@@ -90,7 +82,7 @@ def test_commands_keep_coming_while_the_page_main_thread_is_blocked(
     page, errors = _open(browser, server, server.operator_token)
     page.keyboard.down("d")
     t_down = time.time()
-    _wait(lambda: len(rec.pushing(t_down, time.time())) >= 5, "the held key's commands")
+    wait_until(lambda: len(rec.pushing(t_down, time.time())) >= 5, "the held key's commands")
     start, end = page.evaluate(
         """(ms) => {
             const t0 = Date.now();
@@ -131,9 +123,9 @@ def test_a_click_in_the_3d_view_does_not_take_the_keyboard(
     page.mouse.up()
     t0 = time.time()
     page.keyboard.down("d")
-    _wait(lambda: len(rec.pushing(t0, time.time())) >= 5, "commands from the held key")
+    wait_until(lambda: len(rec.pushing(t0, time.time())) >= 5, "commands from the held key")
     x0 = server.runtime.snapshot()["desired"][0]  # type: ignore[index]
-    _wait(
+    wait_until(
         lambda: server.runtime.snapshot()["desired"][0] > x0 + 0.005,  # type: ignore[index]
         "the desired point to move with the held key",
     )
@@ -177,7 +169,7 @@ def test_hide_3d_view_stops_drawing_it_is_remembered_and_driving_goes_on(
     assert page.locator("#view-warning").is_hidden()
     t0 = time.time()
     page.keyboard.down("d")  # the click left the keys with the robot
-    _wait(lambda: len(rec.pushing(t0, time.time())) >= 5, "commands from the held key")
+    wait_until(lambda: len(rec.pushing(t0, time.time())) >= 5, "commands from the held key")
     page.keyboard.up("d")
 
     page.reload()

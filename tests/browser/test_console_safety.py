@@ -8,13 +8,12 @@ calls are recorded beside the state the page had then."""
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import httpx
 import pytest
 from playwright.sync_api import Browser, Page, expect
+from waiting import wait_until
 
 if TYPE_CHECKING:
     from conftest import LiveServer
@@ -53,15 +52,6 @@ def _estop(server: LiveServer) -> dict[str, Any]:
 
 def _clear(server: LiveServer) -> None:
     httpx.delete(f"{server.url}/api/estop", headers=server.experimenter_headers).raise_for_status()
-
-
-def _until(cond: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
-    """Wait for a server-side condition (a bound on the wait, not on the system's timing)."""
-    end = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
 
 
 def _console(browser: Browser, server: LiveServer, token: str, *, init: str = "") -> Page:
@@ -121,7 +111,7 @@ def test_the_console_raises_the_stop_and_only_the_experimenter_page_clears_it(
     desired = rt.snapshot()["desired"]
     page.keyboard.down("d")
     page.wait_for_function("() => window.sgm.held.size > 0")
-    _until(lambda: len(pushed) >= 10 and rt.state.tick > pushed[0] + 20, "held-key commands")
+    wait_until(lambda: len(pushed) >= 10 and rt.state.tick > pushed[0] + 20, "held-key commands")
     page.keyboard.up("d")
     assert rt.snapshot()["desired"] == desired
     rt.submit = submit  # type: ignore[method-assign]
