@@ -87,7 +87,6 @@ class Recorder:
 
     # lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
-        self.restore_unsaved()  # what an earlier run set aside
         if self._thread is None:
             self._stop.clear()
             self._thread = threading.Thread(target=self._run, name="sgm-recorder", daemon=True)

@@ -95,7 +95,7 @@ def test_a_set_aside_file_is_written_back_at_the_next_start(
     assert len(first.unsaved_files()) == 1  # and then the server dies: nothing else is written
     _back(engine)
     second = Recorder(session_factory(engine), unsaved_dir=unsaved)
-    second.start()
+    second.restore_unsaved()  # what the study service does as it starts, before it records
     second.close()
     assert list(unsaved.iterdir()) == []
     assert to_csv(_stored(engine, trial_id), 2) == to_csv(samples, 2)
