@@ -23,6 +23,9 @@ from typing import Any, Final
 
 import numpy as np
 
+from app.core.codes import Codes
+from app.core.codes import code as _code
+
 Real = float  # a float in one run, an (N,) float array in a batch (see the module docstring)
 Flag = bool  # a bool in one run, an (N,) bool array in a batch
 
@@ -45,36 +48,9 @@ def where(c: Any, a: Any, b: Any) -> Any:
     return a if c else b
 
 
-_CODE: dict[str, int] = {}
-
-
-def _code(x: Any) -> Any:
-    if isinstance(x, str):
-        code = _CODE.get(x)
-        if code is None:
-            code = _CODE[x] = len(_CODE)
-        return code
-    if isinstance(x, Codes):
-        return x.view(np.ndarray)
-    return x
-
-
 def codes(x: Any) -> Any:
     """A name's integer code, or a batch's :class:`Codes` as plain integers."""
     return _code(x)
-
-
-class Codes(np.ndarray):
-    """Names (a phase, a stage, a cube's status) per run of a batch, held as small integers:
-    it compares equal to the names, as a string would, at the cost of an integer compare."""
-
-    def __eq__(self, other: object) -> Any:
-        return np.equal(self.view(np.ndarray), _code(other))
-
-    def __ne__(self, other: object) -> Any:
-        return np.not_equal(self.view(np.ndarray), _code(other))
-
-    __hash__ = None
 
 
 _NAMES = (str, Codes)  # (a tuple: ``str | Codes`` would build a union at every call)
