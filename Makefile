@@ -9,12 +9,13 @@ PORT    ?= 8000
 # no faster here); one worker per test file keeps module fixtures (a compiled build, 120 trials) single
 JOBS    ?= 3
 
-.PHONY: run test lint typecheck pytest bench accel system-deps clean help
+.PHONY: run test lint typecheck pytest bench accel lock system-deps clean help
 
 help:
 	@echo "make run    - start the console (simulator + SQLite) at http://$(HOST):$(PORT)/"
 	@echo "make test   - ruff, mypy and the whole test suite (installs Chromium/PostgreSQL if missing)"
 	@echo "make bench  - print the benchmark figures (builds the compiled core first)"
+	@echo "make lock   - renew constraints.txt (the versions every install uses) to the newest allowed"
 	@echo "make accel  - compile the core with mypyc (single runs and the study pool run ~2x faster); once per source change"
 
 $(BIN)/python:
@@ -22,11 +23,20 @@ $(BIN)/python:
 
 # uv fetches the wheels in parallel and byte-compiles them on both cores: one after the other here
 # (2026-12-16, empty caches) pip took 417 s, pip + uv 135 s. Plain pip if uv cannot be had.
-$(STAMP): pyproject.toml | $(BIN)/python
+# constraints.txt holds every package at the version the suite last passed with (`make lock`
+# renews it): a new release of a tool cannot break a fresh clone (mypy 2.5's mypyc did, once)
+$(STAMP): pyproject.toml constraints.txt | $(BIN)/python
 	( $(BIN)/pip install -q uv && \
-	  $(BIN)/uv pip install -q --python $(BIN)/python --compile-bytecode -e '.[test]' ) || \
-	$(BIN)/pip install -q -e '.[test]'
+	  $(BIN)/uv pip install -q --python $(BIN)/python --compile-bytecode -c constraints.txt \
+	    -e '.[test]' ) || \
+	$(BIN)/pip install -q -c constraints.txt -e '.[test]'
 	touch $(STAMP)
+
+# the newest versions pyproject.toml allows, for every Python: then `make test` before committing
+lock: | $(BIN)/python
+	$(BIN)/pip install -q uv
+	$(BIN)/uv pip compile -q --universal --python-version 3.11 --extra test pyproject.toml \
+	  -o constraints.txt
 
 # System packages the tests need: Debian's Chromium (Playwright drives it) and PostgreSQL.
 system-deps:
