@@ -20,11 +20,22 @@ async function loadParticipants() {
   $("participant-select").replaceChildren(...list.map((p) => el("option", { value: p.id }, `${p.code} (${p.expertise})`)));
 }
 
+// opens `selectId`, else the session whose trial is running: a reload, a second tab or a
+// reconnect mid-trial must show the running trial (and its Stop and Abort) at once
 async function loadSessions(selectId) {
   const list = await api("/api/sessions");
   $("session-select").replaceChildren(el("option", { value: "" }, "—"),
     ...list.map((s) => el("option", { value: s.id }, `#${s.id} ${s.participant} · ${s.order}`)));
-  if (selectId) $("session-select").value = String(selectId);
+  const running = list.find((s) => s.schedule.some((t) => t.status === "running"));
+  const pick = list.some((s) => String(s.id) === String(selectId)) ? selectId : running?.id;
+  if (pick) $("session-select").value = String(pick);
+}
+
+// the open session in the address (?session=ID), so a reload or a shared link reopens it
+function rememberSession(id) {
+  const q = new URLSearchParams(location.search);
+  if (id) q.set("session", id); else q.delete("session");
+  history.replaceState(null, "", location.pathname + (q.toString() ? `?${q}` : "") + location.hash);
 }
 
 function trialRow(t) {
@@ -47,6 +58,7 @@ function trialRow(t) {
 
 async function refresh() {
   const id = $("session-select").value;
+  rememberSession(id);
   if (!id) { session = null; $("schedule").tBodies[0].replaceChildren(); return; }
   session = await api(`/api/sessions/${id}`);
   const trials = await Promise.all(session.schedule.map((t) =>

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -29,6 +30,9 @@ def test_experimenter_runs_a_trial_and_the_tablet_link_rates_it(
     page.fill("#session-form [name=questionnaires]", "post-paradigm,nasa-tlx")
     page.click("#session-form button[type=submit]")
     rows = page.locator("#schedule tbody tr")
+    expect(rows).to_have_count(6)
+    page.reload()  # the open session is in the address: a reload reopens it
+    expect(page).to_have_url(re.compile(r"\?session=\d+$"))
     expect(rows).to_have_count(6)
     expect(rows.nth(0)).to_have_class("next")
     expect(page.locator("#missing")).to_have_text("consent")
@@ -131,6 +135,10 @@ def test_the_page_says_when_recording_does_not_reach_the_database(
     page = browser.new_page()
     page.goto(f"{live_server.url}/experimenter.html?token={live_server.experimenter_token}")
     banner = page.locator("#recording-banner")
+    # opened with no session in its address, the page opens the one whose trial is running
+    expect(page.locator("#live-paradigm")).to_have_text("msae")
+    expect(page.locator("#schedule tbody tr.running [data-action=abort]")).to_be_enabled()
+    expect(page).to_have_url(re.compile(rf"\?session={session['id']}$"))
     expect(page.locator("#estop-state")).to_have_text("e-stop clear")
     expect(banner).to_be_hidden()
     db = sqlite3.connect(live_server.database_url.removeprefix("sqlite:///"), timeout=30)
