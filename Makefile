@@ -66,6 +66,7 @@ pytest: $(STAMP) system-deps
 # again while the sources are unchanged), and mypy checks the types beside the suite; the suite
 # keeps both cores busy, so this moves their CPU into the suite more than it saves any
 test: lint
+	@$(BIN)/python -m bench.machine
 	@$(MAKE) --no-print-directory -j2 typecheck pytest
 
 accel: $(STAMP)

@@ -15,6 +15,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from bench import machine
+
 
 def modules() -> list[str]:
     here = Path(__file__).resolve().parent
@@ -33,6 +35,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             p.error(f"no benchmark {args.only!r}; choose from {', '.join(names)}")
         names = [want]
     width = 78
+    print(machine.line())
     for name in names:
         module = importlib.import_module(f"bench.{name}")
         run = module.run

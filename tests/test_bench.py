@@ -28,3 +28,15 @@ def test_the_console_load_bench_runs_and_reports_every_figure() -> None:
     for figure in ("tick lateness", "missed deadlines during the load", "machine reference, CPU"):
         assert figure in out, out
     assert "nan" not in out.split("missed deadlines during the load")[1].split("\n")[0], out
+
+
+def test_the_machine_reference_prints_one_positive_time() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "bench.machine"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    found = re.fullmatch(r"machine reference: (\d+\.\d{3}) s CPU .*\n", out)
+    assert found and float(found[1]) > 0.0, out
