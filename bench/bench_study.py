@@ -30,6 +30,27 @@ def _single(seed: int) -> float:
     return time.perf_counter() - t0
 
 
+def _tick_ms(n: int, *, seconds: float = 20.0) -> float:
+    """CPU milliseconds of one batch tick of ``n`` naive assist-as-needed runs over the first
+    ``seconds`` of trial time (no run has ended yet): the batch's cost model. In a process on
+    the pure core, as the batch engine's workers are."""
+    cmd = [sys.executable, "-m", "bench.bench_study", "--tick", str(n), str(seconds)]
+    env = {**os.environ, "SGM_ACCEL": "0"}
+    done = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+    return float(done.stdout)
+
+
+def _measure_tick(n: int, seconds: float) -> float:
+    from app.control.paradigms import PRESETS
+    from app.operators.profiles import load_profile
+    from app.study.batch import run_batch
+
+    profile, paradigm = load_profile("naive"), PRESETS["assist-as-needed"]
+    t0 = time.process_time()
+    run_batch(paradigm, operator=profile, seeds=list(range(n)), max_time_s=seconds)
+    return (time.process_time() - t0) / (seconds * 100.0 + 1.0) * 1000.0
+
+
 def run(*, quick: bool = False) -> list[tuple[str, str]]:
     rows: list[tuple[str, str]] = []
     workers = os.cpu_count() or 1
@@ -56,6 +77,15 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
             )
         )
     after = [_single(s) for s in range(3)]
+    if not quick:  # this process is on the pure core when the batch engine can run here
+        sizes = (1, 96, 192)
+        ticks = [_tick_ms(n) for n in sizes]
+        rows.append(
+            (
+                "batch engine, CPU ms per tick of 1 / 96 / 192 runs (numpy's per-call overhead)",
+                " / ".join(f"{t:.2f}" for t in ticks),
+            )
+        )
     single = statistics.median(before + after)
     rows.append(
         (
@@ -75,6 +105,8 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
     return rows
 
 
-if __name__ == "__main__":
+if __name__ == "__main__" and sys.argv[1:2] == ["--tick"]:
+    print(_measure_tick(int(sys.argv[2]), float(sys.argv[3])))
+elif __name__ == "__main__":
     for label, value in run():
         print(f"{label:<70} {value}")
