@@ -47,7 +47,7 @@ def _measure_tick(n: int, seconds: float) -> float:
 
     profile, paradigm = load_profile("naive"), PRESETS["assist-as-needed"]
     t0 = time.process_time()
-    run_batch(paradigm, operator=profile, seeds=list(range(n)), max_time_s=seconds)
+    run_batch(paradigm, operator=profile, seeds=list(range(n)), rate_hz=100.0, max_time_s=seconds)
     return (time.process_time() - t0) / (seconds * 100.0 + 1.0) * 1000.0
 
 
@@ -77,7 +77,7 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
             )
         )
     after = [_single(s) for s in range(3)]
-    if not quick:  # this process is on the pure core when the batch engine can run here
+    if not quick:  # the batch's cost model, each size in a process of its own
         sizes = (1, 96, 192)
         ticks = [_tick_ms(n) for n in sizes]
         rows.append(
