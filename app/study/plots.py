@@ -333,39 +333,43 @@ def main_effects(
 def interactions(
     frame: pd.DataFrame, *, metric: str, factors: Sequence[str], labels: Mapping[str, str]
 ) -> bytes:
-    """Interaction plot matrix of one metric: cell a (x axis) by b (one line per level)."""
+    """Interaction plot matrix of one metric: cell a (x axis) by b (one line per level).
+
+    Each row's levels are named once, in its diagonal cell, not in a legend per cell, and the
+    grid is fixed instead of laid out: the tuning study's four figures drew in 4.8 s of CPU
+    instead of 8.7-9.7 s (2026-12-23), which the user of ``sgm study tune`` waits for."""
     k = len(factors)
-    fig = figure(figsize=(2.2 * k, 2.0 * k), dpi=100, layout="constrained")
+    fig = figure(figsize=(2.2 * k, 2.0 * k), dpi=100)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.06, top=0.95, wspace=0.12, hspace=0.22)
     axes = fig.subplots(k, k, squeeze=False, sharey=True)
     y = pd.to_numeric(frame[metric], errors="coerce")
+    colors = ("tab:blue", "tab:red")
     for i, a in enumerate(factors):
+        lines = sorted(frame[a].unique())
+        names = [f"{v:g}" if isinstance(v, float) else str(v) for v in lines]
         for j, b in enumerate(factors):
             ax = axes[i][j]
             if i == j:
                 ax.text(
-                    0.5, 0.5, labels.get(a, a), ha="center", va="center", transform=ax.transAxes
+                    0.5, 0.62, labels.get(a, a), ha="center", va="center", transform=ax.transAxes
                 )
+                for n, name in enumerate(names):
+                    ax.plot([], [], "o-", color=colors[n % 2], label=name)
+                ax.legend(fontsize="x-small", loc="lower center", ncols=len(names), frameon=False)
                 ax.set_xticks([])
+                ax.tick_params(labelsize="x-small")
                 continue
-            xs, lines = sorted(frame[b].unique()), sorted(frame[a].unique())
+            xs = sorted(frame[b].unique())
             for n, v in enumerate(lines):
                 means = [float(y[(frame[b] == x) & (frame[a] == v)].mean()) for x in xs]
-                name = f"{v:g}" if isinstance(v, float) else str(v)
-                ax.plot(
-                    range(len(xs)),
-                    means,
-                    "o-",
-                    color=("tab:blue", "tab:red")[n % 2],
-                    label=f"{labels.get(a, a)}={name}",
-                )
+                ax.plot(range(len(xs)), means, "o-", color=colors[n % 2])
             ax.set_xticks(range(len(xs)), ["low", "high"] if len(xs) == 2 else [str(x) for x in xs])
             ax.tick_params(labelsize="x-small")
             if i == k - 1:
                 ax.set_xlabel(labels.get(b, b), fontsize="small")
-            ax.legend(fontsize="xx-small", loc="best")
     fig.suptitle(
         f"Two-way interactions on {labels.get(metric, metric)}"
-        " (x: column factor, lines: row factor)"
+        " (x: column factor; lines: row factor, its levels in the diagonal)"
     )
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
