@@ -5,14 +5,17 @@ import { capFrames } from "./view.frame.js";
 
 const $ = (id) => document.getElementById(id);
 const trialId = query.get("trial");
-let rows = [], trial = null, timer = null;
+let rows = [], col = {}, trial = null, timer = null;
 
+// rows stay split lines, read by column index: an object per row with 60 named fields took
+// seconds for a long trial (35,000 samples), before anything was drawn
 function parse(text) {
-  const [head, ...lines] = text.trim().split("\n");
-  const cols = head.split(",");
-  return lines.map((l) => { const v = l.split(","); const r = {}; cols.forEach((c, i) => { r[c] = v[i]; }); return r; });
+  const lines = text.trim().split("\n");
+  col = Object.fromEntries(lines[0].split(",").map((c, i) => [c, i]));
+  return lines.slice(1).map((l) => l.split(","));
 }
-const num = (r, k) => Number(r[k]);
+const num = (r, k) => Number(r[col[k]]);
+const str = (r, k) => r[col[k]];
 
 function draw(k) {
   const scene = trial.scene;
@@ -31,21 +34,28 @@ function draw(k) {
       if (id === "top") g.arc(sx(t.xy[0]), sy(t.xy[1]), (scene.target_radius / half) * (W / 2), 0, 7);
       else { g.moveTo(sx(t.xy[0]) - 10, sy(0)); g.lineTo(sx(t.xy[0]) + 10, sy(0)); }
       g.stroke(); });
-    g.strokeStyle = "#3b82f6"; g.lineWidth = 2; g.beginPath();
-    rows.slice(0, k + 1).forEach((r, i) => { const [x, y] = proj(r, "tip"); i ? g.lineTo(sx(x), sy(y)) : g.moveTo(sx(x), sy(y)); });
-    g.stroke();
+    // the whole path faint (where the trial goes), the part up to the slider solid
+    const path = (upto, style) => {
+      g.strokeStyle = style; g.lineWidth = 2; g.beginPath();
+      for (let i = 0; i <= upto; i++) { const [x, y] = proj(rows[i], "tip"); i ? g.lineTo(sx(x), sy(y)) : g.moveTo(sx(x), sy(y)); }
+      g.stroke();
+    };
+    path(rows.length - 1, "rgba(59, 130, 246, 0.22)");
+    path(k, "#3b82f6");
     const r = rows[k];
     for (let i = 1; i <= n; i++) {
       const [x, y] = proj(r, `item${i}`); const s = (scene.cube_size / half) * (W / 2);
       g.fillStyle = scene.items[i - 1].color; g.fillRect(sx(x) - s / 2, sy(y) - s / 2, s, s);
     }
     const [dx, dy] = proj(r, "desired"); g.strokeStyle = "#f59e0b"; g.beginPath(); g.arc(sx(dx), sy(dy), 6, 0, 7); g.stroke();
-    const [tx, ty] = proj(r, "tip"); g.fillStyle = "#e6e9ee"; g.beginPath(); g.arc(sx(tx), sy(ty), 5, 0, 7); g.fill();
+    const [tx, ty] = proj(r, "tip"); g.fillStyle = "#1e3a8a"; g.strokeStyle = "#fff"; g.lineWidth = 1.5;
+    g.beginPath(); g.arc(sx(tx), sy(ty), 5, 0, 7); g.fill(); g.stroke();
   }
   const r = rows[k];
   $("clock").textContent = `${fmt(num(r, "t"), 2)} s`;
-  $("readout").replaceChildren(...[["phase", r.phase], ["item", r.item], ["paradigm", r.paradigm],
-    ["gripper", r.gripper === "1" ? "on" : "off"], ["holding", r.holding || "—"],
+  $("readout").replaceChildren(...[["phase", str(r, "phase")], ["item", str(r, "item")],
+    ["paradigm", str(r, "paradigm")], ["gripper", str(r, "gripper") === "1" ? "on" : "off"],
+    ["holding", str(r, "holding") || "—"],
     ["force N", fmt(Math.hypot(num(r, "force_x"), num(r, "force_y"), num(r, "force_z")), 2)]]
     .flatMap(([k2, v]) => [el("dt", {}, k2), el("dd", {}, v)]));
 }
@@ -78,8 +88,11 @@ async function main() {
   if (askToken("This replay needs the experimenter token:")) return;
   if (!trialId) { $("msg").textContent = "open with ?trial=ID"; return; }
   trial = await api(`/api/trials/${trialId}`);
-  rows = parse(await api(`/api/trials/${trialId}/samples.csv`));
   $("title").textContent = `· trial ${trial.id} · ${trial.paradigm} · ${trial.status}`;
+  const secs = trial.metrics?.execution_time_s;
+  $("msg").textContent = `loading the recording${secs ? ` (${fmt(secs, 0)} s of samples)` : ""}…`;
+  rows = parse(await api(`/api/trials/${trialId}/samples.csv`));
+  $("msg").textContent = "";
   if (!rows.length) { $("msg").textContent = "this trial has no samples"; return; }
   $("time").max = rows.length - 1;
   $("time").addEventListener("input", (ev) => { draw(Number(ev.target.value)); seek3d(); });
