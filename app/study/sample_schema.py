@@ -135,20 +135,18 @@ class FieldSpec:
     length: int = 64
     choices: tuple[str, ...] | None = None
     codec: _Codec = dataclasses.field(init=False, repr=False, compare=False)
+    # column names (or, per item, the names after ``item{i}_``) of this field; computed once,
+    # as every row of an export reads them
+    keys: tuple[str, ...] = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "codec", _CODECS[self.kind])
-
-    @property
-    def keys(self) -> tuple[str, ...]:
-        """Column names (or, per item, the names after ``item{i}_``) of this field."""
         if self.per_item:
             stem = "" if self.name == f"{ITEM}s" else self.name.removeprefix(f"{ITEM}_")
         else:
             stem = self.name
-        if not self.vec3:
-            return (stem,)
-        return tuple(f"{stem}_{c}" if stem else c for c in XYZ)
+        keys = (stem,) if not self.vec3 else tuple(f"{stem}_{c}" if stem else c for c in XYZ)
+        object.__setattr__(self, "keys", keys)
 
     def write(self, value: Any, form: Form) -> list[object]:
         w = self.codec.write[form]
@@ -225,6 +223,12 @@ class SampleSchema(Generic[T]):
             self.block if f.name == self.block_name else f
             for f in self.fields
             if not f.per_item or f.name == self.block_name
+        )
+        # what from_db reads per row, worked out once: an export reads every row of a trial
+        self._db_reads = tuple(
+            (f.name, f.keys, f.codec.read["db"], f.vec3)
+            for f in self.layout
+            if isinstance(f, FieldSpec)
         )
 
     def _make(self, kw: dict[str, Any]) -> T:
@@ -311,12 +315,14 @@ class SampleSchema(Generic[T]):
     def from_db(self, row: Mapping[Any, Any]) -> T:
         """Inverse of :meth:`db_values`."""
         kw: dict[str, Any] = {}
-        for part in self.layout:
-            if isinstance(part, FieldSpec):
-                kw[part.name] = part.read(iter([row[k] for k in part.keys]), "db")
+        for name, keys, read, vec3 in self._db_reads:
+            if vec3:
+                kw[name] = (read(row[keys[0]]), read(row[keys[1]]), read(row[keys[2]]))
             else:
-                items = json.loads(row[self.block_name])
-                kw.update(self._read_block([iter(i) for i in items], "db"))
+                kw[name] = read(row[keys[0]])
+        if self.block:
+            items = json.loads(row[self.block_name])
+            kw.update(self._read_block([iter(i) for i in items], "db"))
         return self._make(kw)
 
     # JSON (MCAP) ----------------------------------------------------------------------------
