@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from sqlalchemy import Engine, create_engine, event, select
 from sqlalchemy.orm import Session
 
-from app.study.db import SAMPLES, Trial, iter_samples, session_factory, sqlite_file
+from app.study.db import SAMPLES, Trial, iter_csv_rows, iter_samples, session_factory, sqlite_file
 from app.study.export import SessionExport, write_session
 from app.study.mcap_export import write_mcap_to
 from app.study.packed import PackedSamples
@@ -121,8 +121,7 @@ def trial_csv(db: Database, trial_id: int, path: str) -> int:
         with open(path, "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f, lineterminator="\n")
             w.writerow(SCHEMA.columns(n_items))
-            for sample in iter_samples(s, trial_id):
-                w.writerow(SCHEMA.csv_row(sample))
+            w.writerows(iter_csv_rows(s, trial_id))
     return os.path.getsize(path)
 
 

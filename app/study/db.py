@@ -447,12 +447,24 @@ def iter_samples(session: Session, trial_id: int, *, chunk: int = 2000) -> Itera
     yield from _rows_of(session.execute(_of_trial(trial_id).execution_options(yield_per=chunk)))
 
 
+def iter_csv_rows(session: Session, trial_id: int, *, chunk: int = 2000) -> Iterator[list[object]]:
+    """The CSV rows of a trial's samples (``SCHEMA.csv_row`` of each), straight from the rows."""
+    result = session.execute(_of_trial(trial_id).execution_options(yield_per=chunk))
+    for r in _dicts(result):
+        yield SCHEMA.csv_row_of_db(r)
+
+
 def _rows_of(result: Result[Any]) -> Iterator[Sample]:
+    for r in _dicts(result):
+        yield SCHEMA.from_db(r)
+
+
+def _dicts(result: Result[Any]) -> Iterator[dict[str, Any]]:
     # each row as a plain dict, which a sample's ~60 column reads find faster than in a Row's
     # mapping: a 35,000-sample trial loaded in 1.2-1.4 s of CPU instead of 1.7-2.1 s (2026-12-23)
     keys = tuple(result.keys())
     for r in result:
-        yield SCHEMA.from_db(dict(zip(keys, r, strict=True)))
+        yield dict(zip(keys, r, strict=True))
 
 
 def delete_recording(session: Session, trial_id: int) -> None:

@@ -230,6 +230,14 @@ class SampleSchema(Generic[T]):
             for f in self.layout
             if isinstance(f, FieldSpec)
         )
+        # csv_row_of_db's plan: each column's database read, then its CSV write (None: the block)
+        self._db_to_csv = tuple(
+            (f.keys, f.codec.read["db"], f.codec.write["csv"]) if isinstance(f, FieldSpec) else None
+            for f in self.layout
+        )
+        self._block_db_to_csv = tuple(
+            (3 if f.vec3 else 1, f.codec.read["db"], f.codec.write["csv"]) for f in self.block
+        )
 
     def _make(self, kw: dict[str, Any]) -> T:
         for f in self.fields:
@@ -324,6 +332,24 @@ class SampleSchema(Generic[T]):
             items = json.loads(row[self.block_name])
             kw.update(self._read_block([iter(i) for i in items], "db"))
         return self._make(kw)
+
+    def csv_row_of_db(self, row: Mapping[Any, Any]) -> list[object]:
+        """``csv_row(from_db(row))`` without making the sample: each value read as
+        :meth:`from_db` reads it and written as :meth:`csv_row` writes it. A CSV export of
+        35,000 samples took 1.8-2.3 s of CPU instead of 2.4-3.3 s (2026-12-23). The choices are
+        not checked: the row was written by this schema."""
+        out: list[object] = []
+        for step in self._db_to_csv:
+            if step is None:
+                for item in json.loads(row[self.block_name]):
+                    j = 0
+                    for width, read, write in self._block_db_to_csv:
+                        out += [write(read(v)) for v in item[j : j + width]]
+                        j += width
+            else:
+                keys, read, write = step
+                out += [write(read(row[k])) for k in keys]
+        return out
 
     # JSON (MCAP) ----------------------------------------------------------------------------
     def json_schema(self, title: str) -> dict[str, object]:

@@ -6,6 +6,7 @@ types (1 vs 1.0 vs True), so a layout that loses or converts anything fails here
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import io
 import json
@@ -23,6 +24,7 @@ from app.study.db import (
     StudySession,
     Trial,
     insert_samples,
+    iter_csv_rows,
     load_samples,
     session_factory,
     transaction,
@@ -92,6 +94,12 @@ def test_a_sample_survives_db_csv_mcap_and_replay(engine: Engine, samples: list[
     _assert_same(from_db, samples, "database")
 
     text = to_csv(from_db, N_ITEMS)
+    with factory() as s:  # the export's path: database rows straight to CSV rows
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(SCHEMA.columns(N_ITEMS))
+        w.writerows(iter_csv_rows(s, trial_id))
+    assert buf.getvalue() == text
     from_text = from_csv(text)
     _assert_same(from_text, samples, "CSV")
 
