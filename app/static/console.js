@@ -37,6 +37,20 @@ worker.onmessage = (ev) => {
 };
 setInterval(() => post({ type: "alive" }), 250);
 
+// The control loop's state must advance: when its tick stands still for a second (the server
+// stalled, the hardware returning to its start pose between trials, a link gone silent), the
+// readouts are old, so the watchdog pill says so instead of "live".
+const STATE_STALE_MS = 1000;
+setInterval(() => {
+  if (!ui.connected || ui.tickAt === undefined) return;
+  const age = performance.now() - ui.tickAt;
+  if (age < STATE_STALE_MS) return;
+  const wd = $("wd");
+  wd.dataset.state = "bad";
+  wd.textContent = `no state for ${(age / 1000).toFixed(0)} s`;
+  wd.title = "the control loop's state has not advanced: the readouts and the 3D view are old";
+}, 250);
+
 function onFrame(msg) {
   switch (msg.type) {
     case "welcome":
@@ -68,6 +82,8 @@ const fmt = (x, d = 1) => (x === null || x === undefined ? "—" : Number(x).toF
 
 function onState(s, link) {
   ui.state = s;
+  if (s.tick !== ui.lastTick) { ui.lastTick = s.tick; ui.tickAt = performance.now(); }
+  else if (performance.now() - ui.tickAt >= STATE_STALE_MS) return;  // the same old state
   $("phase").textContent = s.phase;
   $("item").textContent = `${s.item} of ${ui.welcome ? ui.welcome.scene.items.length : 2}`;
   $("distance").textContent = fmt(s.distance * 1000, 0);
@@ -90,6 +106,7 @@ function onState(s, link) {
   const wd = $("wd");
   wd.dataset.state = s.watchdog ? "warn" : "ok";
   wd.textContent = s.watchdog ? "holding still" : "live";
+  wd.title = "watchdog: the robot holds still without commands";
   const net = s.network; // present only while the server injects delay (docs/console.md)
   $("net").hidden = !net;
   if (net) $("net").textContent = `delay ${fmt(net.command_delay_ms, 0)}↑ ${fmt(net.state_delay_ms, 0)}↓ ms${net.jitter_ms ? ` ±${fmt(net.jitter_ms, 0)}` : ""}${net.loss ? ` · loss ${fmt(net.loss * 100, 1)} %` : ""}`;

@@ -8,6 +8,7 @@ calls are recorded beside the state the page had then."""
 from __future__ import annotations
 
 import math
+import re
 from typing import TYPE_CHECKING, Any
 
 import httpx
@@ -134,6 +135,15 @@ def test_the_console_raises_the_stop_and_only_the_experimenter_page_clears_it(
     exp.click("#estop-clear")
     expect(exp.locator("#estop-clear")).to_be_hidden()
     assert _estop(live_server)["estop"] is False
+
+    # the loop's state stops advancing (as while a reset returns the hardware to its start
+    # pose): the watchdog pill no longer says "live" over old readouts, until ticks go on
+    wd = page.locator("#wd")
+    expect(wd).to_have_text("live")
+    with rt._lock:  # each tick takes it, so holding it stands the loop still
+        expect(wd).to_have_text(re.compile(r"^no state for \d+ s$"))
+        expect(wd).to_have_attribute("data-state", "bad")
+    expect(wd).to_have_text("live")
     assert not errors, errors
 
 
