@@ -49,6 +49,7 @@ setInterval(() => {
   wd.dataset.state = "bad";
   wd.textContent = `no state for ${(age / 1000).toFixed(0)} s`;
   wd.title = "the control loop's state has not advanced: the readouts and the 3D view are old";
+  if (ui.rumbling) rumble({ force_device: [0, 0, 0] });  // no guidance to feel from an old state
 }, 250);
 
 function onFrame(msg) {
