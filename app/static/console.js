@@ -56,6 +56,7 @@ function onFrame(msg) {
   switch (msg.type) {
     case "welcome":
       ui.welcome = msg; ui.role = msg.role; ui.connected = true;
+      ui.tickAt = performance.now(); // a new connection: its state has a second to arrive
       $("takeover").hidden = msg.role === "operator";
       $("experimenter-link").hidden = msg.access !== "experimenter";  // the operator's token gets 403 there
       $("role").textContent = `${msg.access} · ${msg.rate_hz} Hz`;
