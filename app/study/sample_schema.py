@@ -224,19 +224,16 @@ class SampleSchema(Generic[T]):
             for f in self.fields
             if not f.per_item or f.name == self.block_name
         )
-        # what from_db reads per row, worked out once: an export reads every row of a trial
-        self._db_reads = tuple(
-            (f.name, f.keys, f.codec.read["db"], f.vec3)
-            for f in self.layout
-            if isinstance(f, FieldSpec)
-        )
-        # csv_row_of_db's plan: each column's database read, then its CSV write (None: the block)
-        self._db_to_csv = tuple(
-            (f.keys, f.codec.read["db"], f.codec.write["csv"]) if isinstance(f, FieldSpec) else None
+        # each column's database read and CSV write, worked out once (an export reads every row
+        # of a trial): per layout entry, None for the per-item block, whose fields follow
+        self._db_plan = tuple(
+            None
+            if not isinstance(f, FieldSpec)
+            else (f.name, f.keys, f.codec.read["db"], f.codec.write["csv"])
             for f in self.layout
         )
-        self._block_db_to_csv = tuple(
-            (3 if f.vec3 else 1, f.codec.read["db"], f.codec.write["csv"]) for f in self.block
+        self._block_plan = tuple(
+            (len(f.keys), f.codec.read["db"], f.codec.write["csv"]) for f in self.block
         )
 
     def _make(self, kw: dict[str, Any]) -> T:
@@ -323,14 +320,16 @@ class SampleSchema(Generic[T]):
     def from_db(self, row: Mapping[Any, Any]) -> T:
         """Inverse of :meth:`db_values`."""
         kw: dict[str, Any] = {}
-        for name, keys, read, vec3 in self._db_reads:
-            if vec3:
+        for step in self._db_plan:
+            if step is None:
+                items = json.loads(row[self.block_name])
+                kw.update(self._read_block([iter(i) for i in items], "db"))
+                continue
+            name, keys, read, _ = step
+            if len(keys) == 3:  # a Vec3
                 kw[name] = (read(row[keys[0]]), read(row[keys[1]]), read(row[keys[2]]))
             else:
                 kw[name] = read(row[keys[0]])
-        if self.block:
-            items = json.loads(row[self.block_name])
-            kw.update(self._read_block([iter(i) for i in items], "db"))
         return self._make(kw)
 
     def csv_row_of_db(self, row: Mapping[Any, Any]) -> list[object]:
@@ -339,15 +338,15 @@ class SampleSchema(Generic[T]):
         35,000 samples took 1.8-2.3 s of CPU instead of 2.4-3.3 s (2026-12-23). The choices are
         not checked: the row was written by this schema."""
         out: list[object] = []
-        for step in self._db_to_csv:
+        for step in self._db_plan:
             if step is None:
                 for item in json.loads(row[self.block_name]):
                     j = 0
-                    for width, read, write in self._block_db_to_csv:
+                    for width, read, write in self._block_plan:
                         out += [write(read(v)) for v in item[j : j + width]]
                         j += width
             else:
-                keys, read, write = step
+                _, keys, read, write = step
                 out += [write(read(row[k])) for k in keys]
         return out
 
