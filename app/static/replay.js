@@ -6,6 +6,7 @@ import { capFrames } from "./view.frame.js";
 const $ = (id) => document.getElementById(id);
 const trialId = query.get("trial");
 let rows = [], col = {}, trial = null, timer = null;
+const whole = new Map(); // each view's Path2D of the whole tip path
 
 // rows stay split lines, read by column index: an object per row with 60 named fields took
 // seconds for a long trial (35,000 samples), before anything was drawn
@@ -34,14 +35,17 @@ function draw(k) {
       if (id === "top") g.arc(sx(t.xy[0]), sy(t.xy[1]), (scene.target_radius / half) * (W / 2), 0, 7);
       else { g.moveTo(sx(t.xy[0]) - 10, sy(0)); g.lineTo(sx(t.xy[0]) + 10, sy(0)); }
       g.stroke(); });
-    // the whole path faint (where the trial goes), the part up to the slider solid
-    const path = (upto, style) => {
-      g.strokeStyle = style; g.lineWidth = 2; g.beginPath();
-      for (let i = 0; i <= upto; i++) { const [x, y] = proj(rows[i], "tip"); i ? g.lineTo(sx(x), sy(y)) : g.moveTo(sx(x), sy(y)); }
-      g.stroke();
+    // the whole path faint (where the trial goes, built once per view), the part up to the
+    // slider solid
+    const path = (upto) => {
+      const p = new Path2D();
+      for (let i = 0; i <= upto; i++) { const [x, y] = proj(rows[i], "tip"); i ? p.lineTo(sx(x), sy(y)) : p.moveTo(sx(x), sy(y)); }
+      return p;
     };
-    path(rows.length - 1, "rgba(59, 130, 246, 0.22)");
-    path(k, "#3b82f6");
+    if (!whole.has(id)) whole.set(id, path(rows.length - 1));
+    g.lineWidth = 2;
+    g.strokeStyle = "rgba(59, 130, 246, 0.22)"; g.stroke(whole.get(id));
+    g.strokeStyle = "#3b82f6"; g.stroke(path(k));
     const r = rows[k];
     for (let i = 1; i <= n; i++) {
       const [x, y] = proj(r, `item${i}`); const s = (scene.cube_size / half) * (W / 2);
