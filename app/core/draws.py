@@ -71,6 +71,13 @@ class Streams:
     def n(self) -> int:
         return int(self.keys.shape[0])
 
+    def keep_runs(self, index: NDArray[np.intp]) -> None:
+        """Go on with the runs ``index`` only (:func:`app.core.runs.keep`): each keeps its key,
+        its count and its part of the drawn blocks, so it draws what it would have drawn."""
+        self.keys, self.count = self.keys[index], self.count[index]
+        for k, buf in self._block.items():
+            self._block[k] = np.ascontiguousarray(buf[..., index])
+
     def uniforms(self, k: int, where: Any = True) -> NDArray[np.float64]:
         """(N, k) uniforms in [0, 1); only the runs in ``where`` use up their ``k`` draws."""
         cols = self._cols.get(k)

@@ -26,7 +26,7 @@ import numpy as np
 
 from app.control.paradigms import Paradigm
 from app.control.tick import ControlConfig, initial
-from app.core import num
+from app.core import num, runs
 from app.core.draws import Streams
 from app.core.messages import OperatorView
 from app.operators.human import OperatorProfile, SimulatedOperator
@@ -139,14 +139,16 @@ def run_batch(
     controls = (paradigm.alpha[0] < 1.0, paradigm.alpha[1] < 1.0, paradigm.alpha[2] < 1.0)
     force_device: Any = (0.0, 0.0, 0.0)
     tally = Tally(len(cfg.scene.items))
+    ids = np.arange(n)  # the runs still going, by their place in ``seeds``
     active = np.ones(n, dtype=bool)
     completed = np.zeros(n, dtype=bool)
     results: list[Metrics | None] = [None] * n
 
     def report(i: int) -> None:
-        results[i] = tally.metrics(cfg.scene, completed=bool(completed[i]), run=i)
+        run = int(ids[i])
+        results[run] = tally.metrics(cfg.scene, completed=bool(completed[i]), run=i)
         if on_done is not None:
-            on_done(i, results[i])  # type: ignore[arg-type]
+            on_done(run, results[run])  # type: ignore[arg-type]
 
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for k in range(int(max_time_s * rate_hz) + 1):
@@ -165,15 +167,24 @@ def run_batch(
                 grasped=cmd.grasped,
             )
             tally.add(r.sample, active)  # type: ignore[arg-type]  # per run (app.core.num)
-            done = np.broadcast_to(np.asarray(r.done, dtype=bool), (n,))
-            ended = active & done
-            completed |= ended
+            state, obs, force_device = r.state, r.obs, r.out.force_device
+            done = np.broadcast_to(np.asarray(r.done, dtype=bool), active.shape)
+            if not done.any():
+                continue
+            completed |= done
             active &= ~done
-            for i in np.flatnonzero(ended):
+            for i in np.flatnonzero(done):
                 report(int(i))
             if not active.any():
                 break
-            state, obs, force_device = r.state, r.obs, r.out.force_device
+            # the runs that ended leave the batch: the others tick on without them
+            going = np.flatnonzero(active)
+            memo: dict[int, Any] = {}
+            parts = (world, human, tally, state, obs, force_device, cfg)
+            world, human, tally, state, obs, force_device, cfg = runs.keep(
+                parts, going, n=len(active), memo=memo
+            )
+            ids, active, completed = ids[going], active[going], completed[going]
     for i in np.flatnonzero(active):  # out of time
         report(int(i))
     return [m for m in results if m is not None]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -13,6 +14,7 @@ from scipy import stats
 
 from app.control.paradigms import PRESETS
 from app.control.tick import ControlConfig, TickInput, initial, tick
+from app.core import runs
 from app.core.draws import Streams
 from app.core.messages import MotorCommand
 from app.core.scene import Scene
@@ -129,6 +131,37 @@ def test_streams_depend_on_their_own_seed_and_draws_only() -> None:
     u = Streams(list(range(2000)), site="u").uniforms(8).ravel()
     assert u.min() >= 0.0 and u.max() < 1.0
     assert stats.kstest(u, "uniform").pvalue > 0.001  # fixed seeds: the same p on every run
+
+
+def test_keep_cuts_each_per_run_number_to_the_runs_kept() -> None:
+    """What a batch does once runs end (app/core/runs.py): each (N,)-first array is cut, the
+    streams go on drawing what the kept runs would have drawn, an object met twice stays one
+    object, and what cannot be cut safely is refused."""
+    full, cut = Streams([1, 2, 3], site="x"), Streams([1, 2, 3], site="x")
+    for s in (full, cut):
+        s.uniforms(2, where=np.array([True, False, True]))
+        s.normals_block(3, block=4)
+    shared = (np.array([1.0, 2.0, 3.0]), 7.0)
+    state = {
+        "cmd": MotorCommand(np.array([0.1, 0.2, 0.3]), 0.0, 0.0, 0.0),  # type: ignore[arg-type]
+        "times": np.arange(6.0).reshape(3, 2),
+        "a": shared,
+        "b": shared,
+        "rng": cut,
+        "scene": Scene(),
+    }
+    kept = runs.keep(state, np.array([0, 2]), n=3)
+    assert list(kept["cmd"].s1) == [0.1, 0.3] and kept["cmd"].reel == 0.0
+    assert kept["times"].tolist() == [[0.0, 1.0], [4.0, 5.0]]
+    assert kept["a"] is kept["b"] and kept["a"][0].tolist() == [1.0, 3.0]
+    assert kept["scene"] is state["scene"]  # nothing per run in it: the very object
+    assert cut.n == 2
+    assert np.array_equal(cut.normals_block(3, block=4), full.normals_block(3, block=4)[:, [0, 2]])
+    assert np.array_equal(cut.uniforms(3), full.uniforms(3)[[0, 2]])
+    with pytest.raises(TypeError, match="first axis"):
+        runs.keep(np.zeros((2, 3)), np.array([0]), n=3)
+    with pytest.raises(TypeError, match="lock"):
+        runs.keep([threading.Lock()], np.array([0]), n=3)
 
 
 def test_batch_and_scalar_trials_follow_the_same_distributions(compact_scene: SceneFile) -> None:
