@@ -207,6 +207,12 @@ def pong_frame(t: float, *, server_t: float) -> str:
     return json.dumps({"type": "pong", "t": t, "server_t": server_t})
 
 
+def resetting_frame() -> str:
+    """A reset has begun: the loop's state stands still until it ends (the hardware returns to
+    its start pose first, for seconds), and clients say so instead of "no state"."""
+    return json.dumps({"type": "resetting"})
+
+
 def reset_frame(*, scene_version: int) -> str:
     """Between trials: the operator's client turns its toggles back off."""
     return json.dumps({"type": "reset", "scene_version": scene_version})

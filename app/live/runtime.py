@@ -41,7 +41,14 @@ from app.core.scene import Scene, load_scene
 from app.devices.factory import open_robot
 from app.live.broadcast import Hub
 from app.live.estop import EStop, EStopLatch
-from app.live.protocol import Command, paradigm_dict, reset_frame, state_frame
+from app.live.protocol import (
+    Command,
+    error_frame,
+    paradigm_dict,
+    reset_frame,
+    resetting_frame,
+    state_frame,
+)
 from app.live.timing import (
     Deadlines,
     TimingStats,
@@ -234,10 +241,18 @@ class Runtime:
     ) -> None:
         """Between trials: reset the robot (and scene), the controller and the operator's buttons.
 
-        The operator's client is told with a ``reset`` frame so that its toggles go back to off.
+        The operator's client is told with a ``resetting`` frame first (the loop stands still
+        while the hardware returns to its start pose) and a ``reset`` frame at the end, so that
+        its toggles go back to off; a reset that fails ends with a ``reset_failed`` error.
         """
-        with self._lock:
-            self._reset_locked(paradigm=paradigm, scene=scene, seed=seed)
+        self.hub.broadcast_control(resetting_frame())
+        try:
+            with self._lock:
+                self._reset_locked(paradigm=paradigm, scene=scene, seed=seed)
+        except Exception as exc:
+            why = f"the reset failed ({exc}); the robot stays where it stopped"
+            self.hub.broadcast_control(error_frame("reset_failed", why))
+            raise
         if self._network_spec.active:  # a trial starts with a reset: its record says so
             self._emit("network", {**self._network_spec.to_dict(), "t": self._state.t})
         self.hub.broadcast_control(reset_frame(scene_version=self.scene_version))

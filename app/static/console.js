@@ -38,24 +38,31 @@ worker.onmessage = (ev) => {
 setInterval(() => post({ type: "alive" }), 250);
 
 // The control loop's state must advance: when its tick stands still for a second (the server
-// stalled, the hardware returning to its start pose between trials, a link gone silent), the
-// readouts are old, so the watchdog pill says so instead of "live".
+// stalled, a link gone silent), the readouts are old, so the watchdog pill says so instead of
+// "live". A reset between trials stands it still too (the hardware returns to its start pose):
+// the server says so (a "resetting" frame, then "reset"), and the pill says "resetting".
 const STATE_STALE_MS = 1000;
 setInterval(() => {
   if (!ui.connected || ui.tickAt === undefined) return;
   const age = performance.now() - ui.tickAt;
   if (age < STATE_STALE_MS) return;
   const wd = $("wd");
-  wd.dataset.state = "bad";
-  wd.textContent = `no state for ${(age / 1000).toFixed(0)} s`;
-  wd.title = "the control loop's state has not advanced: the readouts and the 3D view are old";
+  if (ui.resetting) {  // said so by the server: between trials, not a fault
+    wd.dataset.state = "warn";
+    wd.textContent = `resetting, ${(age / 1000).toFixed(0)} s`;
+    wd.title = "the robot returns to its start pose between trials; the readouts resume when it is there";
+  } else {
+    wd.dataset.state = "bad";
+    wd.textContent = `no state for ${(age / 1000).toFixed(0)} s`;
+    wd.title = "the control loop's state has not advanced: the readouts and the 3D view are old";
+  }
   if (ui.rumbling) rumble({ force_device: [0, 0, 0] });  // no guidance to feel from an old state
 }, 250);
 
 function onFrame(msg) {
   switch (msg.type) {
     case "welcome":
-      ui.welcome = msg; ui.role = msg.role; ui.connected = true;
+      ui.welcome = msg; ui.role = msg.role; ui.connected = true; ui.resetting = false;
       ui.tickAt = performance.now(); // a new connection: its state has a second to arrive
       $("takeover").hidden = msg.role === "operator";
       $("experimenter-link").hidden = msg.access !== "experimenter";  // the operator's token gets 403 there
@@ -65,9 +72,11 @@ function onFrame(msg) {
       message("");
       sendInput(true);
       break;
-    case "reset": setButtons(false, false); message("trial reset"); break;
+    case "resetting": ui.resetting = true; message("resetting: the robot returns to its start pose"); break;
+    case "reset": ui.resetting = false; setButtons(false, false); message("trial reset"); break;
     case "error":
       ui.lastError = msg.code;
+      if (msg.code === "reset_failed") ui.resetting = false;
       if (msg.code === "unauthorized") { ui.connected = false; message("Open the console with the URL that sgm serve printed (…/?token=…).", true); }
       else if (msg.code === "operator_busy") { $("takeover").hidden = false; message("Another operator is driving: you are watching. Take over to drive."); }
       else if (msg.code === "taken_over") { $("takeover").hidden = false; message("Another console took over; you are watching now.", true); }

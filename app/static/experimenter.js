@@ -43,7 +43,15 @@ function trialRow(t) {
   const running = t.status === "running";
   const btn = (label, action, enabled, cls = "") => el("button", {
     class: cls, "data-action": action, disabled: !enabled,
-    onclick: () => guard(async () => { await api(`/api/trials/${t.id}/${action}`, { method: "POST" }); await refresh(); }),
+    onclick: (ev) => {
+      const b = ev.currentTarget;  // a start waits for the robot's reset: seconds with the hardware
+      b.disabled = true; b.textContent = `${label}…`;
+      if (action === "start") say("starting: the robot returns to its start pose first");
+      return guard(async () => {
+        try { await api(`/api/trials/${t.id}/${action}`, { method: "POST" }); if (action === "start") say(""); }
+        finally { await refresh(); }
+      });
+    },
   }, label);
   return el("tr", { class: running ? "running" : t.id === session.next_trial_id ? "next" : "", "data-trial": t.id },
     el("td", {}, t.index + 1), el("td", {}, t.paradigm), el("td", {}, t.repetition + 1),

@@ -8,7 +8,7 @@
 // page -> worker: open {url, origin, token} · input {device, mode, vector, buttons, now?}
 //   · send {frame} (e.g. set_paradigm) · estop {reason} · takeover · ready (next state, please)
 //   · alive (heartbeat)
-// worker -> page: conn {state, text} · frame {msg} (welcome, reset, error) · state {msg, link}
+// worker -> page: conn {state, text} · frame {msg} (welcome, resetting, reset, error) · state {msg, link}
 //   · estop {via, ok, detail}
 
 const SEND_HZ = 50;

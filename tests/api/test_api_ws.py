@@ -13,6 +13,7 @@ import websockets
 
 from app.client import ConsoleClient, run_simulated_operator, ws_url
 from app.control.paradigms import PRESETS
+from app.devices.hardware import HardwareError
 
 STATE_KEYS = {
     "tick", "t", "paradigm", "alpha", "guidance", "phase", "item", "tip", "desired", "goal",
@@ -291,6 +292,7 @@ async def test_reset_and_set_paradigm_hooks(live_server) -> None:
         s = await c.wait_state(lambda s: s["guidance"] == "assist-as-needed")
         assert abs(s["desired"][0] - moved["desired"][0]) < 0.05  # bumpless
         rt.reset(paradigm=PRESETS["msae"], seed=1)
+        await c.recv_type("resetting")  # first: the loop stands still until "reset"
         await c.recv_type("reset")
         s = await c.wait_state(lambda s: s["paradigm"] == "msae")
         assert s["gripper"] is False and s["grasped"] is False  # the operator's buttons reset
@@ -328,3 +330,23 @@ async def test_a_whole_trial_through_the_socket(live_server) -> None:
     assert last["done"] is True and last["phase"] == "done"
     assert done, "task_done event"
     assert all(s == "placed" or "target" in s or s for s in last["item_status"])
+
+
+async def test_a_failed_reset_says_why_and_the_loop_goes_on(live_server, monkeypatch) -> None:
+    """A reset whose robot does not come back (here its tracker is silent) ends with a
+    ``reset_failed`` error that says why, instead of ``reset``; the loop keeps ticking."""
+    rt = live_server.runtime
+
+    def silent(**_: object) -> object:
+        raise HardwareError("no tip from the tracker for 2.0 s: is it connected?")
+
+    async with ConsoleClient(live_server.url, live_server.operator_token) as c:
+        tick = (await c.recv_type("state"))["tick"]
+        monkeypatch.setattr(rt.world, "reset", silent)
+        with pytest.raises(HardwareError):
+            rt.reset(paradigm=PRESETS["msae"])
+        await c.recv_type("resetting")
+        err = await c.recv_type("error")
+        assert err["code"] == "reset_failed" and "tracker" in err["message"]
+        after = await c.wait_state(lambda s: s["tick"] > tick + 5)
+        assert after["paradigm"] != "msae"  # nothing of the failed reset took effect

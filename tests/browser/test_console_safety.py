@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+import threading
 from typing import TYPE_CHECKING, Any
 
 import httpx
@@ -66,7 +67,7 @@ def _console(browser: Browser, server: LiveServer, token: str, *, init: str = ""
 
 
 def test_the_console_raises_the_stop_and_only_the_experimenter_page_clears_it(
-    browser: Browser, live_server: LiveServer
+    browser: Browser, live_server: LiveServer, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     page = _console(browser, live_server, live_server.operator_token)
     errors: list[str] = []
@@ -144,6 +145,33 @@ def test_the_console_raises_the_stop_and_only_the_experimenter_page_clears_it(
         expect(wd).to_have_text(re.compile(r"^no state for \d+ s$"))
         expect(wd).to_have_attribute("data-state", "bad")
     expect(wd).to_have_text("live")
+
+    # a reset between trials stands it still too, while the hardware returns to its start pose
+    # (here: a reset held until the test lets it go); the server says so, so the pill says
+    # "resetting" rather than "no state", and the emergency stop still gets through
+    gate = threading.Event()
+    real_reset = rt.world.reset
+
+    def homing(**kw: Any) -> Any:
+        gate.wait(30.0)
+        return real_reset(**kw)
+
+    monkeypatch.setattr(rt.world, "reset", homing)
+    reset = threading.Thread(target=rt.reset, kwargs={"paradigm": rt.paradigm})
+    reset.start()
+    try:
+        expect(wd).to_have_text(re.compile(r"^resetting, \d+ s$"))
+        expect(wd).to_have_attribute("data-state", "warn")
+        expect(page.locator("#message")).to_contain_text("start pose")
+        page.click("#estop")
+        wait_until(lambda: _estop(live_server)["estop"] is True, "the stop raised mid-reset")
+    finally:
+        gate.set()
+        reset.join(30.0)
+    expect(page.locator("#message")).to_have_text("trial reset")
+    page.wait_for_function("window.sgm.state.estop === true")  # the state moves on, stopped
+    expect(wd).not_to_have_text(re.compile("resetting|no state"))
+    _clear(live_server)
     assert not errors, errors
 
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import re
+import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import pytest
@@ -16,7 +17,9 @@ if TYPE_CHECKING:
 
 @pytest.mark.browser
 def test_experimenter_runs_a_trial_and_the_tablet_link_rates_it(
-    live_server_factory: Callable[..., LiveServer], browser: Browser
+    live_server_factory: Callable[..., LiveServer],
+    browser: Browser,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     live_server = live_server_factory(require_consent=True)
     page = browser.new_page()
@@ -53,8 +56,26 @@ def test_experimenter_runs_a_trial_and_the_tablet_link_rates_it(
     tablet.click("button[type=submit]")
     expect(tablet.locator("#intro")).to_contain_text("Nothing to answer")
 
-    rows.nth(0).locator("[data-action=start]").click()
+    # a start resets the robot first (seconds with the hardware, here held until let go): the
+    # page says so, and its button cannot be pressed twice meanwhile
+    gate = threading.Event()
+    real_reset = live_server.runtime.world.reset
+
+    def homing(**kw: Any) -> Any:
+        gate.wait(30.0)
+        return real_reset(**kw)
+
+    monkeypatch.setattr(live_server.runtime.world, "reset", homing)
+    start = rows.nth(0).locator("[data-action=start]")
+    start.click()
+    try:
+        expect(start).to_have_text("Start…")
+        expect(start).to_be_disabled()
+        expect(page.locator("#msg")).to_contain_text("start pose")
+    finally:
+        gate.set()
     expect(rows.nth(0)).to_have_class("running")
+    expect(page.locator("#msg")).to_have_text("")
     expect(page.locator("#live-paradigm")).to_have_text("full-teleoperation")
     expect(page.locator("#live-time")).not_to_have_text("0.0 s", timeout=5000)
     page.locator("#schedule tbody tr.running [data-action=stop]").click()
