@@ -1,4 +1,5 @@
-"""Optional compiled core: the tick, the simulator and the simulated operator built with mypyc.
+"""Optional compiled core: the tick, the simulator, the simulated operator and a trial's device
+port (the simulated haptic device, the bridge's renderer, passivity) built with mypyc.
 
 Single headless runs (``sgm simulate``, the study pool) run the same Python code about twice as
 fast when it is compiled; the batch engine (app/study/batch.py) runs the pure code, as it puts
@@ -42,14 +43,20 @@ MODULES = (
     "app.control.paradigms",
     "app.control.mapping",
     "app.control.tick",
+    "app.control.haptics",
+    "app.control.passivity",
     "app.sim.robot",
     "app.sim.gripper",
     "app.sim.tracker",
     "app.sim.world",
     "app.operators.human",
+    "app.devices.haptic.mapping",
+    "app.devices.haptic.render",
+    "app.devices.haptic.simulated",
     "app.study.samples",
     "app.study.metrics",
     "app.study.episode",
+    "app.study.port",
     "app.study.trial",
 )
 APP_DIR = Path(__file__).resolve().parent
@@ -80,8 +87,9 @@ def _mypyc_version() -> str:
 
 
 def digest() -> str:
-    """What a build must have been made from to be used."""
-    h = hashlib.sha256(f"{sys.version}|{_mypyc_version()}".encode())
+    """What a build must have been made from to be used: the sources, the Python, mypyc, and
+    which modules it compiles (a module added to :data:`MODULES` makes older builds stale)."""
+    h = hashlib.sha256(f"{sys.version}|{_mypyc_version()}|{','.join(MODULES)}".encode())
     for pkg in PACKAGES:
         for path in sorted((APP_DIR / pkg).rglob("*.py")):
             if path.relative_to(APP_DIR).as_posix() in UNCOMPILED:

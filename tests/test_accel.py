@@ -52,6 +52,37 @@ def test_compiled_and_pure_give_the_same_numbers(build: Path) -> None:
         assert fast.stdout == pure.stdout  # to the last digit
 
 
+PORT_TRIAL = """
+import json
+from app.control.paradigms import PRESETS
+from app.study.port import PortSpec
+from app.study.trial import run_trial
+par = PRESETS["fixed-assistance"]
+r = run_trial(par, operator="naive", seed=3, port=PortSpec(), max_time_s=40.0)
+print(json.dumps(r.summary(), sort_keys=True))
+"""
+
+
+def test_a_device_port_trial_is_the_same_compiled(build: Path) -> None:
+    """The device port (the simulated haptic device, the bridge's renderer and mapping files,
+    the passivity controller) compiled gives the pure code's trial, to the last digit."""
+    compiled = {"SGM_ACCEL_DIR": str(build), "SGM_ACCEL": "1"}
+    runs = [
+        subprocess.run(
+            [sys.executable, "-c", PORT_TRIAL],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env={**os.environ, **env},
+        )
+        for env in (compiled, {"SGM_ACCEL": "0"})
+    ]
+    assert all(r.returncode == 0 for r in runs), [r.stderr for r in runs]
+    fast, pure = (r.stdout for r in runs)
+    assert abs(json.loads(fast)["port"]["budget_j"] - 0.7) < 1e-9  # the device's mapping file
+    assert fast == pure
+
+
 def test_a_stale_build_is_never_used(build: Path, tmp_path: Path) -> None:
     stale = tmp_path / "stale"
     subprocess.run(["cp", "-r", str(build), str(stale)], check=True)

@@ -43,8 +43,8 @@ def observe(
     force: Vec3,
     velocity: Vec3,
     dt: float,
-    stored: float = 0.0,
     params: PassivityParams,
+    stored: float = 0.0,
     control: bool = True,
 ) -> tuple[PassivityState, Vec3]:
     """One sample: the force to render instead of ``force`` (``control=False``: observe only).

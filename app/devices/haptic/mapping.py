@@ -11,13 +11,16 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field, fields, replace
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from app.core.messages import Device, Mode
 from app.core.vectors import ZERO, Vec3
 
-_DIR = Path(__file__).with_name("mappings")
+# the package's files, not this module's neighbours: compiled (app.accel), this module lives in
+# the build's directory, where the mapping files are not
+_DIR = Path(str(resources.files("app.devices.haptic").joinpath("mappings")))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
