@@ -27,9 +27,9 @@ _ATOMS = (type(None), bool, int, float, complex, str, bytes, np.generic, type, F
 def keep(obj: Any, index: NDArray[np.intp], *, n: int, memo: dict[int, Any] | None = None) -> Any:
     """``obj`` with each per-run array of a batch of ``n`` runs cut to the runs ``index``.
 
-    Immutable values (tuples, frozen dataclasses, arrays) come back new where something in them
-    changed and as they were otherwise; mutable objects (a plain object's attributes, a list's
-    items, a ``keep_runs`` method's owner) are changed in place. ``memo``: share it between
+    Values (tuples, lists, dicts, dataclasses, arrays) come back new where something in them
+    changed and as they were otherwise; plain objects (the simulator, the operator, the tally)
+    and a ``keep_runs`` method's owner are changed in place. ``memo``: share it between
     calls on parts of one state, so that an object met twice comes back as one object (the
     simulator's ``is`` checks on its cubes rely on that).
     """
@@ -60,13 +60,12 @@ def _keep(obj: Any, index: NDArray[np.intp], n: int, memo: dict[int, Any]) -> An
         if all(a is b for a, b in zip(items, obj, strict=True)):
             return obj
         return type(obj)(*items) if hasattr(obj, "_fields") else tuple(items)
-    if isinstance(obj, list):
-        obj[:] = [keep(x, index, n=n, memo=memo) for x in obj]
-        return obj
+    if isinstance(obj, list):  # (new when changed: a list may be shared, a module's constant)
+        items = [keep(x, index, n=n, memo=memo) for x in obj]
+        return obj if all(a is b for a, b in zip(items, obj, strict=True)) else items
     if isinstance(obj, dict):
-        for k, v in obj.items():
-            obj[k] = keep(v, index, n=n, memo=memo)
-        return obj
+        values = {k: keep(v, index, n=n, memo=memo) for k, v in obj.items()}
+        return obj if all(values[k] is v for k, v in obj.items()) else values
     if hasattr(obj, "keep_runs"):
         memo[id(obj)] = (obj, obj)  # (before its parts: they may point back at it)
         obj.keep_runs(index)

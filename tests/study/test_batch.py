@@ -155,6 +155,7 @@ def test_keep_cuts_each_per_run_number_to_the_runs_kept() -> None:
     assert kept["times"].tolist() == [[0.0, 1.0], [4.0, 5.0]]
     assert kept["a"] is kept["b"] and kept["a"][0].tolist() == [1.0, 3.0]
     assert kept["scene"] is state["scene"]  # nothing per run in it: the very object
+    assert state["times"].shape == (3, 2)  # a dict, as a tuple, comes back new: never cut in place
     assert cut.n == 2
     assert np.array_equal(cut.normals_block(3, block=4), full.normals_block(3, block=4)[:, [0, 2]])
     assert np.array_equal(cut.uniforms(3), full.uniforms(3)[[0, 2]])
