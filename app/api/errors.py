@@ -1,8 +1,8 @@
 """Domain errors to HTTP, in one place: the routes let the study's errors propagate.
 
-A status per kind (not found 404, conflict 409, invalid 422) and FastAPI's body shapes: a
-message as ``{"detail": "..."}``, per-field problems as a validation error list whose ``loc``
-starts at ``body``, as the request validation's own do.
+A status per kind (not found 404, conflict 409, invalid 422, unavailable 503) and FastAPI's
+body shapes: a message as ``{"detail": "..."}``, per-field problems as a validation error list
+whose ``loc`` starts at ``body``, as the request validation's own do.
 """
 
 from __future__ import annotations
@@ -14,12 +14,13 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from app.study.errors import Conflict, Invalid, NotFound, StudyError
+from app.study.errors import Conflict, Invalid, NotFound, StudyError, Unavailable
 
 STATUS: dict[type[StudyError], int] = {
     NotFound: status.HTTP_404_NOT_FOUND,
     Conflict: status.HTTP_409_CONFLICT,
     Invalid: status.HTTP_422_UNPROCESSABLE_CONTENT,
+    Unavailable: status.HTTP_503_SERVICE_UNAVAILABLE,
 }
 
 

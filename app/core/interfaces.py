@@ -17,6 +17,11 @@ from app.core.scene import Scene
 ItemStatus = str  # "table" | "held" | "falling" in the simulator; "unknown" where not sensed
 
 
+class BackendError(RuntimeError):
+    """A robot backend could not do what was asked: the hardware is missing, did not return to
+    its start pose, its tracker went quiet. The message says what to check."""
+
+
 class Teleoperator(Protocol):
     """A source of operator commands (a person behind the WebSocket, or a simulated one)."""
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import serial
 
 from app.control.lowlevel import ControlGains, ControlState, control_step
-from app.core.interfaces import RobotBackend
+from app.core.interfaces import BackendError, RobotBackend
 from app.core.messages import MotorCommand, Observation
 from app.core.scene import Scene
 from app.core.vectors import Vec3
@@ -39,7 +39,7 @@ _RELEASE_TRIES = 50  # R lines (one per step) until the firmware acknowledges th
 _HOME_DT = 0.01  # the return to the start pose runs at 100 Hz
 
 
-class HardwareError(RuntimeError):
+class HardwareError(BackendError):
     """The hardware is missing or misbehaving; the message says what to check."""
 
 

@@ -38,6 +38,7 @@ from sqlalchemy import (
     inspect,
     select,
     text,
+    update,
 )
 from sqlalchemy.engine import Result, make_url
 from sqlalchemy.orm import (
@@ -470,6 +471,12 @@ def _dicts(result: Result[Any]) -> Iterator[dict[str, Any]]:
 def delete_recording(session: Session, trial_id: int) -> None:
     session.execute(delete(SAMPLES).where(SAMPLES.c.trial_id == trial_id))
     session.execute(delete(EventRow).where(EventRow.trial_id == trial_id))
+
+
+def detach_events(session: Session, trial_id: int) -> None:
+    """The trial's events become its session's, between trials: a start that failed keeps what
+    happened meanwhile (an emergency stop) in the session's log without counting it to the trial."""
+    session.execute(update(EventRow).where(EventRow.trial_id == trial_id).values(trial_id=None))
 
 
 def delete_participant_data(session: Session, participant_id: int) -> None:

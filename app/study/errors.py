@@ -1,7 +1,8 @@
 """What can go wrong with a study request, by kind; the web layer maps each kind to a status.
 
 The study knows nothing of HTTP: it says *not found*, *conflict* (not now, in this state) or
-*invalid* (never, with these values), and ``app.api.errors`` answers 404, 409 or 422.
+*invalid* (never, with these values), or *unavailable* (the robot is not ready), and
+``app.api.errors`` answers 404, 409, 422 or 503.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ class NotFound(StudyError):
 
 class Conflict(StudyError):
     """Not in the current state: another trial runs, this one is not running, a code is taken."""
+
+
+class Unavailable(StudyError):
+    """Not until something outside the study is ready again: the robot (its reset failed)."""
 
 
 class Invalid(StudyError):

@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
 from app.control.paradigms import PRESETS, Paradigm
+from app.core.interfaces import BackendError
 from app.core.scene import Scene
 from app.study import forms
 from app.study.db import (
@@ -38,6 +39,7 @@ from app.study.db import (
     checkpoint,
     delete_participant_data,
     delete_recording,
+    detach_events,
     load_samples,
     make_engine,
     now,
@@ -45,7 +47,7 @@ from app.study.db import (
     session_factory,
     transaction,
 )
-from app.study.errors import Conflict, Invalid, NotFound
+from app.study.errors import Conflict, Invalid, NotFound, Unavailable
 from app.study.export import SessionExport, TrialExport, session_zip, write_study_zip
 from app.study.forms import DueOut
 from app.study.metrics import compute
@@ -419,7 +421,12 @@ class StudyService:
 
     # trials -----------------------------------------------------------------------------------
     def start_trial(self, trial_id: int) -> TrialOut:
-        """Reset the robot and scene, set the trial's paradigm, record from its first tick."""
+        """Reset the robot and scene, set the trial's paradigm, record from its first tick.
+
+        A reset the robot cannot do (it did not return to its start pose, its tracker is
+        quiet) leaves the trial pending, with nothing recorded under it: :class:`Unavailable`
+        says why, and the session's log keeps a ``start_failed`` event.
+        """
         with self._lock:
             running = self.recorder.trial_id or self.recorder.paused_trial
             if running is not None:
@@ -450,8 +457,30 @@ class StudyService:
                 self.switch_allowed = bool(t.session.allow_paradigm_switch)
             # arm first, then reset: recording starts with the first tick after the reset (t = 0)
             self.recorder.begin(trial_id, session_id=session_id, from_reset=True)
-            self.runtime.reset(paradigm=paradigm, seed=seed)
+            try:
+                self.runtime.reset(paradigm=paradigm, seed=seed)
+            except Exception as exc:  # whatever failed, the trial did not start
+                self._unstart(trial_id, why=f"{type(exc).__name__}: {exc}")
+                if not isinstance(exc, BackendError):
+                    raise
+                raise Unavailable(
+                    f"the robot could not be reset for trial {trial_id}: {exc}. The trial is "
+                    "still pending: press Start again once the robot is ready"
+                ) from None
         return self.get_trial(trial_id)
+
+    def _unstart(self, trial_id: int, *, why: str) -> None:
+        """A start whose reset failed: nothing of it counts to the trial (no sample is recorded
+        before the reset's first tick; what else happened meanwhile goes to the session)."""
+        self.recorder.end()
+        with transaction(self.factory) as s:
+            detach_events(s, trial_id)
+            delete_recording(s, trial_id)  # (samples: none, as the recorder waited for t = 0)
+            t = s.get(Trial, trial_id)
+            if t is not None:
+                t.status, t.started_at, t.scene, t.n_items = "pending", None, None, 0
+        self.recorder.event("start_failed", {"trial_id": trial_id, "error": why})
+        self.recorder.flush()
 
     def _finish(self, trial_id: int, status: str) -> None:
         with self._lock:

@@ -9,9 +9,12 @@ from datetime import timedelta
 from typing import TYPE_CHECKING
 
 import httpx
+import pytest
 import websockets
+from waiting import wait_until
 
 from app.config import Settings
+from app.devices.hardware import HardwareError
 from app.study.db import SampleRow, Trial, make_engine, recover_interrupted, session_factory
 
 if TYPE_CHECKING:
@@ -98,3 +101,56 @@ def test_an_interrupted_trial_ends_at_its_last_sample(tmp_path: object) -> None:
         got = s.get(Trial, trial_id)
         assert got is not None and got.status == "interrupted"
         assert got.ended_at == started + timedelta(seconds=4.85)
+
+
+def test_a_start_whose_reset_fails_leaves_the_trial_pending(
+    live_server_factory: Callable[..., LiveServer], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The robot does not come back to its start pose (a hardware reset that times out, here
+    with an emergency stop raised meanwhile): 503 with why, the trial still pending with
+    nothing recorded under it, the session's log keeping the stop and the failed start; the
+    next start records a trial of its own from t = 0."""
+    server = live_server_factory(**NO_CONSENT)
+    rt = server.runtime
+    real_reset = rt.world.reset
+
+    def stuck(**_: object) -> object:
+        rt.raise_estop(by="experimenter", reason="a cube in the way")
+        raise HardwareError("the robot did not return to its start pose within 30 s: 85 mm off")
+
+    with httpx.Client(base_url=server.url, headers=server.experimenter_headers) as c:
+        pid = c.post("/api/participants", json={"code": "G2", "expertise": "naive"}).json()["id"]
+        s = c.post(
+            "/api/sessions",
+            json={"participant_id": pid, "paradigms": ["msae"], "trials_per_paradigm": 1},
+        ).json()
+        sid, trial = s["id"], s["schedule"][0]["id"]
+        monkeypatch.setattr(rt.world, "reset", stuck)
+        r = c.post(f"/api/trials/{trial}/start")
+        assert r.status_code == 503, r.text
+        assert "85 mm off" in r.json()["detail"] and "still pending" in r.json()["detail"]
+        got = c.get(f"/api/trials/{trial}").json()
+        assert (got["status"], got["started_at"], got["metrics"]) == ("pending", None, None)
+        events = c.get(f"/api/sessions/{sid}/events").json()
+        kinds = {(e["kind"], e["trial_id"]) for e in events}
+        assert {("estop", None), ("start_failed", None)} <= kinds
+        assert all(e["trial_id"] is None for e in events)
+        # the robot is back: the same trial starts, from its reset
+        monkeypatch.setattr(rt.world, "reset", real_reset)
+        c.delete("/api/estop").raise_for_status()
+        r = c.post(f"/api/trials/{trial}/start")
+        assert r.status_code == 200 and r.json()["status"] == "running", r.text
+        wait_until(
+            lambda: c.get(f"/api/trials/{trial}").json()["metrics"]["execution_time_s"] > 0.2,
+            "the restarted trial's first samples",
+        )
+        c.post(f"/api/trials/{trial}/stop").raise_for_status()
+        done = c.get(f"/api/trials/{trial}").json()
+        assert done["status"] == "stopped" and done["metrics"]["estops"] == 0
+        rows = c.get(f"/api/trials/{trial}/samples.csv").text.splitlines()
+        assert float(rows[1].split(",")[rows[0].split(",").index("t")]) == 0.0
+        # and a plain reset the robot cannot do is a 503 too, not a 500
+        monkeypatch.setattr(rt.world, "reset", stuck)
+        r = c.post("/api/reset", json={})
+        assert r.status_code == 503 and "85 mm off" in r.json()["detail"]
+        c.delete("/api/estop").raise_for_status()
