@@ -187,6 +187,7 @@ def _welcome(
         max_frame_bytes=settings.max_frame_bytes,
         max_msgs_per_s=settings.max_msgs_per_s,
         paradigm=runtime.paradigm,
+        resetting=runtime.resets_running > 0,
     )
 
 

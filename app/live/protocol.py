@@ -249,6 +249,7 @@ def welcome_frame(
     view_path: str | None = None,
     max_msgs_per_s: float,
     paradigm: Paradigm,
+    resetting: bool = False,
 ) -> str:
     return json.dumps(
         {
@@ -268,6 +269,7 @@ def welcome_frame(
             "viser_port": viser_port,  # viser's own, on loopback: open view_path instead
             "view_path": view_path,
             "limits": {"max_frame_bytes": max_frame_bytes, "max_msgs_per_s": max_msgs_per_s},
+            "resetting": resetting,  # a reset is under way (see the resetting frame)
         }
     )
 

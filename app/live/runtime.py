@@ -154,6 +154,8 @@ class Runtime:
         self._released_at = -math.inf  # a command older than the last clear is never applied
         self._buttons = (False, False)
         self.scene_version = 0
+        self.resets_running = 0  # resets begun and not ended: the loop stands still meanwhile
+        self._resets_lock = threading.Lock()  # (two REST threads may reset at once)
         # injected delay (docs/console.md, "Network injection"): None is the direct link
         self._network_spec = NetworkSpec()
         self._network: Network[Command, Published] | None = None
@@ -245,6 +247,7 @@ class Runtime:
         while the hardware returns to its start pose) and a ``reset`` frame at the end, so that
         its toggles go back to off; a reset that fails ends with a ``reset_failed`` error.
         """
+        self._count_reset(+1)  # (a console that connects meanwhile hears it at its welcome)
         self.hub.broadcast_control(resetting_frame())
         try:
             with self._lock:
@@ -253,9 +256,15 @@ class Runtime:
             why = f"the reset failed ({exc}); the robot stays where it stopped"
             self.hub.broadcast_control(error_frame("reset_failed", why))
             raise
+        finally:
+            self._count_reset(-1)
         if self._network_spec.active:  # a trial starts with a reset: its record says so
             self._emit("network", {**self._network_spec.to_dict(), "t": self._state.t})
         self.hub.broadcast_control(reset_frame(scene_version=self.scene_version))
+
+    def _count_reset(self, step: int) -> None:
+        with self._resets_lock:
+            self.resets_running += step
 
     def set_paradigm(self, p: Paradigm, *, by: str | None = None) -> None:
         """Switch live; the weights ramp (bumpless), the goal and the trial go on. ``by``

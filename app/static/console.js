@@ -62,7 +62,7 @@ setInterval(() => {
 function onFrame(msg) {
   switch (msg.type) {
     case "welcome":
-      ui.welcome = msg; ui.role = msg.role; ui.connected = true; ui.resetting = false;
+      ui.welcome = msg; ui.role = msg.role; ui.connected = true; ui.resetting = msg.resetting === true;
       ui.tickAt = performance.now(); // a new connection: its state has a second to arrive
       $("takeover").hidden = msg.role === "operator";
       $("experimenter-link").hidden = msg.access !== "experimenter";  // the operator's token gets 403 there

@@ -6,6 +6,7 @@ import asyncio
 import itertools
 import json
 import math
+import threading
 from typing import Any
 
 import pytest
@@ -350,3 +351,33 @@ async def test_a_failed_reset_says_why_and_the_loop_goes_on(live_server, monkeyp
         assert err["code"] == "reset_failed" and "tracker" in err["message"]
         after = await c.wait_state(lambda s: s["tick"] > tick + 5)
         assert after["paradigm"] != "msae"  # nothing of the failed reset took effect
+
+
+async def test_a_console_that_connects_during_a_reset_hears_of_it(live_server, monkeypatch) -> None:
+    """While a reset holds the loop (the hardware on its way back to its start pose, here a
+    reset held until the test lets it go), a new connection's welcome says ``resetting``."""
+    rt = live_server.runtime
+    gate = threading.Event()
+    real_reset = rt.world.reset
+
+    def homing(**kw: object) -> object:
+        gate.wait(30.0)
+        return real_reset(**kw)
+
+    monkeypatch.setattr(rt.world, "reset", homing)
+    reset = threading.Thread(target=rt.reset, kwargs={"paradigm": rt.paradigm})
+    reset.start()
+    try:
+        for _ in range(2000):  # (until the thread has begun its reset; a guard, not a bound)
+            if rt.resets_running:
+                break
+            await asyncio.sleep(0.01)
+        assert rt.resets_running == 1
+        async with ConsoleClient(live_server.url, live_server.operator_token) as c:
+            assert c.welcome["resetting"] is True
+    finally:
+        gate.set()
+        await asyncio.to_thread(reset.join, 30.0)
+    assert rt.resets_running == 0
+    async with ConsoleClient(live_server.url, live_server.operator_token) as c:
+        assert c.welcome["resetting"] is False
