@@ -283,10 +283,19 @@ class HardwareRobot(RobotBackend):
     # -- RobotBackend ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, scene: Scene | None = None) -> Observation:
         """Stop the motors and wait for fresh telemetry and a fresh tip (blocks, at most
-        ``reset_timeout_s``). ``seed`` means nothing to the real robot and is ignored."""
+        ``reset_timeout_s``). ``seed`` means nothing to the real robot and is ignored. A reset
+        that fails (HardwareError) keeps the scene it had."""
+        before = (self.scene, self._items)
         if scene is not None:
             self.scene = scene
         self._items = tuple(self.scene.item_center(i) for i in range(len(self.scene.items)))
+        try:
+            return self._reset()
+        except BaseException:
+            self.scene, self._items = before
+            raise
+
+    def _reset(self) -> Observation:
         for _ in range(64):  # whatever queued up before the reset is old
             try:
                 if self.link_lost is not None or not self._port.in_waiting:

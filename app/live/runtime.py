@@ -635,10 +635,11 @@ class Runtime:
 
     # -- internals ------------------------------------------------------------------------
     def _reset_locked(self, *, paradigm: Paradigm, scene: Scene | None, seed: int | None) -> None:
+        obs = self._world.reset(seed=seed, scene=scene)  # first: if it fails, nothing changed
         if scene is not None and scene != self._config.scene:
             self._config = replace(self._config, scene=scene)
             self.scene_version += 1
-        self._obs = self._world.reset(seed=seed, scene=scene)
+        self._obs = obs
         self._state = initial(self._config, tip=self._obs.tip, paradigm=paradigm)
         cmd, seq, at = self._latest
         cmd = replace(cmd, vector=(0.0, 0.0, 0.0), gripper=False, grasped=False)

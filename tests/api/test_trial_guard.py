@@ -153,4 +153,7 @@ def test_a_start_whose_reset_fails_leaves_the_trial_pending(
         monkeypatch.setattr(rt.world, "reset", stuck)
         r = c.post("/api/reset", json={})
         assert r.status_code == 503 and "85 mm off" in r.json()["detail"]
+        scene = c.get("/api/scene").json()
+        r = c.put("/api/scene", json={**scene, "table_z": 0.65})
+        assert r.status_code == 503 and c.get("/api/scene").json() == scene  # nothing changed
         c.delete("/api/estop").raise_for_status()

@@ -146,8 +146,10 @@ def test_closed_loop_through_the_serial_link_reaches_a_target(rig: Rig) -> None:
 
 def test_no_telemetry_is_a_clear_error(rig_factory: Callable[..., Rig]) -> None:
     rig = rig_factory(telemetry=False, reset_timeout_s=0.3)
+    other = Scene(table_z=0.65)  # a reset that fails keeps the scene it had
     with pytest.raises(HardwareError) as info:
-        rig.robot.reset()
+        rig.robot.reset(scene=other)
+    assert rig.robot.scene == Scene()
     msg = str(info.value)
     assert msg.startswith(f"no telemetry from {rig.mcu.port} within 0.3 s")
     assert "baud rate (115200)" in msg and "firmware runs" in msg
