@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 import websockets
+from holding import hold_resets
 
 from app.client import ConsoleClient, run_simulated_operator, ws_url
 from app.control.paradigms import PRESETS
@@ -357,14 +358,7 @@ async def test_a_console_that_connects_during_a_reset_hears_of_it(live_server, m
     """While a reset holds the loop (the hardware on its way back to its start pose, here a
     reset held until the test lets it go), a new connection's welcome says ``resetting``."""
     rt = live_server.runtime
-    gate = threading.Event()
-    real_reset = rt.world.reset
-
-    def homing(**kw: object) -> object:
-        gate.wait(30.0)
-        return real_reset(**kw)
-
-    monkeypatch.setattr(rt.world, "reset", homing)
+    gate = hold_resets(monkeypatch, rt.world)
     reset = threading.Thread(target=rt.reset, kwargs={"paradigm": rt.paradigm})
     reset.start()
     try:

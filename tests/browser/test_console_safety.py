@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import httpx
 import pytest
+from holding import hold_resets
 from playwright.sync_api import Browser, Page, expect
 from waiting import wait_until
 
@@ -149,14 +150,7 @@ def test_the_console_raises_the_stop_and_only_the_experimenter_page_clears_it(
     # a reset between trials stands it still too, while the hardware returns to its start pose
     # (here: a reset held until the test lets it go); the server says so, so the pill says
     # "resetting" rather than "no state", and the emergency stop still gets through
-    gate = threading.Event()
-    real_reset = rt.world.reset
-
-    def homing(**kw: Any) -> Any:
-        gate.wait(30.0)
-        return real_reset(**kw)
-
-    monkeypatch.setattr(rt.world, "reset", homing)
+    gate = hold_resets(monkeypatch, rt.world)
     reset = threading.Thread(target=rt.reset, kwargs={"paradigm": rt.paradigm})
     reset.start()
     try:

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import re
-import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import httpx
 import pytest
+from holding import hold_resets
 from playwright.sync_api import Browser, expect
 
 if TYPE_CHECKING:
@@ -58,14 +58,7 @@ def test_experimenter_runs_a_trial_and_the_tablet_link_rates_it(
 
     # a start resets the robot first (seconds with the hardware, here held until let go): the
     # page says so, and its button cannot be pressed twice meanwhile
-    gate = threading.Event()
-    real_reset = live_server.runtime.world.reset
-
-    def homing(**kw: Any) -> Any:
-        gate.wait(30.0)
-        return real_reset(**kw)
-
-    monkeypatch.setattr(live_server.runtime.world, "reset", homing)
+    gate = hold_resets(monkeypatch, live_server.runtime.world)
     start = rows.nth(0).locator("[data-action=start]")
     start.click()
     try:
