@@ -23,10 +23,11 @@ from fastapi.staticfiles import StaticFiles
 from app.api import offload, ws
 from app.api import view as view_proxy
 from app.api.auth import with_tokens
-from app.api.errors import study_error, validation_error
+from app.api.errors import backend_error, study_error, validation_error
 from app.api.guard import JsonGuard
 from app.api.routes import ROUTERS
 from app.config import Settings
+from app.core.interfaces import BackendError
 from app.live.runtime import Runtime
 from app.live.timing import use_nice
 from app.study.builds import Database
@@ -181,7 +182,8 @@ def create_app(
     offload.install(  # app.state.offload
         app, db, study, processes=settings.work_processes, nice=settings.work_nice
     )
-    app.add_exception_handler(StudyError, study_error)  # its kinds -> 404, 409, 422
+    app.add_exception_handler(StudyError, study_error)  # its kinds -> 404, 409, 422, 503
+    app.add_exception_handler(BackendError, backend_error)  # the robot's: 503, never a 500
     app.add_exception_handler(RequestValidationError, validation_error)  # never a 500
     app.add_middleware(JsonGuard)  # NaN, 2**70, lone surrogates: 422
     for router in ROUTERS:

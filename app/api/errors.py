@@ -1,4 +1,6 @@
-"""Domain errors to HTTP, in one place: the routes let the study's errors propagate.
+"""Domain errors to HTTP, in one place: the routes let the study's and the robot's errors
+propagate (a robot backend's :class:`~app.core.interfaces.BackendError` is a 503, from any route:
+a reset, a scene, a scan applied).
 
 A status per kind (not found 404, conflict 409, invalid 422, unavailable 503) and FastAPI's
 body shapes: a message as ``{"detail": "..."}``, per-field problems as a validation error list
@@ -40,6 +42,13 @@ async def study_error(request: Request, exc: Exception) -> JSONResponse:
     else:
         detail = str(exc)
     return JSONResponse({"detail": detail}, status_code=status_of(exc))
+
+
+async def backend_error(request: Request, exc: Exception) -> JSONResponse:
+    """The handler create_app registers for a robot backend's error (a reset the hardware
+    could not do, from any route): 503 with the backend's own message, never a 500."""
+    detail = f"the robot is not ready: {exc}"
+    return JSONResponse({"detail": detail}, status_code=status.HTTP_503_SERVICE_UNAVAILABLE)
 
 
 def _quotable(value: object) -> object:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Body, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
@@ -10,9 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep, refuse_during_trial
 from app.control.paradigms import ParadigmError, blended, preset
 from app.core.fields import Seed, StrictVec3
-from app.core.interfaces import BackendError
 from app.core.scene import Scene
-from app.live.runtime import Runtime
 
 router = APIRouter(prefix="/api", tags=["scene"])
 
@@ -45,7 +43,7 @@ def get_scene(runtime: RuntimeDep) -> Scene:
 def put_scene(scene: Scene, runtime: RuntimeDep, study: StudyDep, _: ExperimenterDep) -> Scene:
     """Replace the layout; this resets the robot and the controller (409 while a trial runs)."""
     refuse_during_trial(study, "changing the scene")
-    _reset(runtime, paradigm=runtime.paradigm, scene=scene)
+    runtime.reset(paradigm=runtime.paradigm, scene=scene)
     return runtime.scene
 
 
@@ -71,14 +69,5 @@ def reset(
             par = preset(body.paradigm) if body.paradigm else runtime.paradigm
     except ParadigmError as exc:
         raise HTTPException(status_code=400, detail=str(exc)) from None
-    _reset(runtime, paradigm=par, seed=body.seed)
+    runtime.reset(paradigm=par, seed=body.seed)
     return runtime.snapshot()
-
-
-def _reset(runtime: Runtime, **kw: Any) -> None:
-    """The runtime's reset; a robot that cannot do it is a 503 that says why."""
-    try:
-        runtime.reset(**kw)
-    except BackendError as exc:
-        detail = f"the robot could not be reset: {exc}"
-        raise HTTPException(status_code=503, detail=detail) from None
