@@ -140,13 +140,12 @@ def run_batch(
     force_device: Any = (0.0, 0.0, 0.0)
     tally = Tally(len(cfg.scene.items))
     ids = np.arange(n)  # the runs still going, by their place in ``seeds``
-    active = np.ones(n, dtype=bool)
-    completed = np.zeros(n, dtype=bool)
+    active = np.ones(n, dtype=bool)  # all of them: a run that ends leaves the batch
     results: list[Metrics | None] = [None] * n
 
-    def report(i: int) -> None:
+    def report(i: int, *, completed: bool) -> None:
         run = int(ids[i])
-        results[run] = tally.metrics(cfg.scene, completed=bool(completed[i]), run=i)
+        results[run] = tally.metrics(cfg.scene, completed=completed, run=i)
         if on_done is not None:
             on_done(run, results[run])  # type: ignore[arg-type]
 
@@ -171,20 +170,17 @@ def run_batch(
             done = np.broadcast_to(np.asarray(r.done, dtype=bool), active.shape)
             if not done.any():
                 continue
-            completed |= done
-            active &= ~done
             for i in np.flatnonzero(done):
-                report(int(i))
-            if not active.any():
-                break
+                report(int(i), completed=True)
             # the runs that ended leave the batch: the others tick on without them
-            going = np.flatnonzero(active)
-            memo: dict[int, Any] = {}
+            going = np.flatnonzero(~done)
+            ids, active = ids[going], active[going]
+            if not going.size:
+                break
             parts = (world, human, tally, state, obs, force_device, cfg)
             world, human, tally, state, obs, force_device, cfg = runs.keep(
-                parts, going, n=len(active), memo=memo
+                parts, going, n=len(done)
             )
-            ids, active, completed = ids[going], active[going], completed[going]
-    for i in np.flatnonzero(active):  # out of time
-        report(int(i))
+    for j in range(len(ids)):  # out of time
+        report(j, completed=False)
     return [m for m in results if m is not None]
