@@ -24,18 +24,21 @@ from numpy.typing import NDArray
 _ATOMS = (type(None), bool, int, float, complex, str, bytes, np.generic, type, FunctionType)
 
 
-def keep(obj: Any, index: NDArray[np.intp], *, n: int, memo: dict[int, Any] | None = None) -> Any:
+def keep(obj: Any, index: NDArray[np.intp], *, n: int) -> Any:
     """``obj`` with each per-run array of a batch of ``n`` runs cut to the runs ``index``.
 
     Values (tuples, lists, dicts, dataclasses, arrays) come back new where something in them
     changed and as they were otherwise; plain objects (the simulator, the operator, the tally)
-    and a ``keep_runs`` method's owner are changed in place. ``memo``: share it between
-    calls on parts of one state, so that an object met twice comes back as one object (the
-    simulator's ``is`` checks on its cubes rely on that).
+    and a ``keep_runs`` method's owner are changed in place. Pass the whole state in one call:
+    an object met twice comes back as one object (the simulator's ``is`` checks on its cubes
+    rely on that).
     """
+    return _kept(obj, index, n, {})
+
+
+def _kept(obj: Any, index: NDArray[np.intp], n: int, memo: dict[int, Any]) -> Any:
     if isinstance(obj, _ATOMS):
         return obj
-    memo = {} if memo is None else memo
     found = memo.get(id(obj))
     if found is not None:
         return found[1]
@@ -56,15 +59,15 @@ def _keep(obj: Any, index: NDArray[np.intp], n: int, memo: dict[int, Any]) -> An
     if isinstance(obj, ModuleType):
         return obj
     if isinstance(obj, tuple):
-        items = [keep(x, index, n=n, memo=memo) for x in obj]
+        items = [_kept(x, index, n, memo) for x in obj]
         if all(a is b for a, b in zip(items, obj, strict=True)):
             return obj
         return type(obj)(*items) if hasattr(obj, "_fields") else tuple(items)
     if isinstance(obj, list):  # (new when changed: a list may be shared, a module's constant)
-        items = [keep(x, index, n=n, memo=memo) for x in obj]
+        items = [_kept(x, index, n, memo) for x in obj]
         return obj if all(a is b for a, b in zip(items, obj, strict=True)) else items
     if isinstance(obj, dict):
-        values = {k: keep(v, index, n=n, memo=memo) for k, v in obj.items()}
+        values = {k: _kept(v, index, n, memo) for k, v in obj.items()}
         return obj if all(values[k] is v for k, v in obj.items()) else values
     if hasattr(obj, "keep_runs"):
         memo[id(obj)] = (obj, obj)  # (before its parts: they may point back at it)
@@ -72,7 +75,7 @@ def _keep(obj: Any, index: NDArray[np.intp], n: int, memo: dict[int, Any]) -> An
         return obj
     if dataclasses.is_dataclass(obj):
         names = [f.name for f in dataclasses.fields(obj)]
-        values = {k: keep(getattr(obj, k), index, n=n, memo=memo) for k in names}
+        values = {k: _kept(getattr(obj, k), index, n, memo) for k in names}
         if all(values[k] is getattr(obj, k) for k in names):
             return obj
         new = object.__new__(type(obj))
@@ -82,7 +85,7 @@ def _keep(obj: Any, index: NDArray[np.intp], n: int, memo: dict[int, Any]) -> An
     if hasattr(obj, "__dict__"):
         memo[id(obj)] = (obj, obj)
         for k, v in list(vars(obj).items()):
-            new = keep(v, index, n=n, memo=memo)
+            new = _kept(v, index, n, memo)
             if new is not v:  # (only what changed: a frozen model, the scene, holds no runs)
                 setattr(obj, k, new)
         return obj
