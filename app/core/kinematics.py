@@ -106,41 +106,44 @@ def motor_error(d: ArrayLike, a: ArrayLike, *, epsilon: float = 0.3) -> Array:
     return np.concatenate([angles, ld - la], axis=-1)
 
 
-# The per-tick path: plain floats in one run, (N,) arrays in a batch (app.core.num) -------------
+# The per-tick path: plain floats. A batch runs the same functions per run, compiled
+# (app.core.kernels), so there is one definition and no numpy call per operation ---------------
 
 
-def steering_inverse_scalar(x: Real, y: Real) -> Vec3:
-    """:func:`steering_inverse` of one point (floats, or per run of a batch)."""
+def steering_inverse_scalar(x: float, y: float) -> Vec3:
+    """:func:`steering_inverse` of one point."""
     r = y * INV_SQRT3
-    if not num.is_batch(x) and not num.is_batch(y):  # one run: the plain branches
-        if x >= abs(r):
-            return (x - r, x + r, 0.0)
-        if y >= 0.0:
-            return (0.0, 2.0 * r, r - x)
-        return (-2.0 * r, 0.0, -r - x)
-    in12 = x >= abs(r)
-    upper = y >= 0.0
-    return (
-        num.where(in12, x - r, num.where(upper, 0.0, -2.0 * r)),
-        num.where(in12, x + r, num.where(upper, 2.0 * r, 0.0)),
-        num.where(in12, 0.0, num.where(upper, r - x, -r - x)),
-    )
+    if x >= abs(r):
+        return (x - r, x + r, 0.0)
+    if y >= 0.0:
+        return (0.0, 2.0 * r, r - x)
+    return (-2.0 * r, 0.0, -r - x)
 
 
 def motor_error_scalar(d: Vec3, a: Vec3, epsilon: Real) -> tuple[Real, Real, Real, Real]:
-    """:func:`motor_error` of one pair: (psi_s1, psi_s2, psi_s3, eversion error)."""
-    la = num.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    ld = num.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    scale = num.where(ld > 0.0, la / num.where(ld > 0.0, ld, 1.0), 1.0)
-    t1, t2, t3 = steering_inverse_scalar(d[0] * scale - a[0], d[1] * scale - a[1])
-    a1, a2, a3 = steering_inverse_scalar(a[0], a[1])
-    shares_null = (
-        ((t1 == 0.0) & (a1 == 0.0)) | ((t2 == 0.0) & (a2 == 0.0)) | ((t3 == 0.0) & (a3 == 0.0))
-    )
-    if not num.all_(shares_null):
-        shift = epsilon * num.maximum(num.maximum(t1, t2), t3)
-        t1 = num.where(shares_null, t1, t1 - shift)
-        t2 = num.where(shares_null, t2, t2 - shift)
-        t3 = num.where(shares_null, t3, t3 - shift)
-    inv = num.where(la > 0.0, 1.0 / num.where(la > 0.0, la, 1.0), 1.0)
+    """:func:`motor_error` of one pair: (psi_s1, psi_s2, psi_s3, eversion error); per run of
+    a batch when given (N,) arrays."""
+    if num.BATCHES and num.any_batch(*d, *a, epsilon):
+        from app.core import kernels  # numba, loaded by the first batch only
+
+        return kernels.motor_error(d[0], d[1], d[2], a[0], a[1], a[2], epsilon)
+    return motor_error_one(d[0], d[1], d[2], a[0], a[1], a[2], epsilon)
+
+
+def motor_error_one(
+    d0: float, d1: float, d2: float, a0: float, a1: float, a2: float, epsilon: float
+) -> tuple[float, float, float, float]:
+    """:func:`motor_error_scalar` on plain floats (compiled as is for a batch)."""
+    la = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    ld = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    scale = la / ld if ld > 0.0 else 1.0
+    t1, t2, t3 = steering_inverse_scalar(d0 * scale - a0, d1 * scale - a1)
+    b1, b2, b3 = steering_inverse_scalar(a0, a1)
+    # t and a share a null motor: nothing to release
+    if not ((t1 == 0.0 and b1 == 0.0) or (t2 == 0.0 and b2 == 0.0) or (t3 == 0.0 and b3 == 0.0)):
+        top = t2 if t2 > t1 else t1
+        top = t3 if t3 > top else top
+        shift = epsilon * top
+        t1, t2, t3 = t1 - shift, t2 - shift, t3 - shift
+    inv = 1.0 / la if la > 0.0 else 1.0
     return (t1 * inv, t2 * inv, t3 * inv, ld - la)

@@ -34,6 +34,15 @@ def is_batch(x: object) -> bool:
     return BATCHES and isinstance(x, np.ndarray)
 
 
+def any_batch(*xs: object) -> bool:
+    """Whether any of ``xs`` is a batch's (N,) array."""
+    if BATCHES:
+        for x in xs:
+            if isinstance(x, np.ndarray):
+                return True
+    return False
+
+
 # Whether this module can see a batch: not when compiled (app.accel), which runs one trial only;
 # there every helper below is the plain scalar code, with no array check and its numbers unboxed.
 BATCHES: Final = type(is_batch).__name__ == "function"

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from app.core import num
 from app.core.kinematics import AXES, steering_inverse_scalar
 from app.core.messages import MotorCommand
-from app.core.num import Real
 from app.core.vectors import Vec3
 
 _E = tuple((float(AXES[j, 0]), float(AXES[j, 1])) for j in range(3))
+(_E00, _E01), (_E10, _E11), (_E20, _E21) = _E  # floats: compiled code takes them as constants
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -74,22 +74,20 @@ class RobotState:
     tip: Vec3
 
 
-def tip_position(tilt_x: Real, tilt_y: Real, length: Real, table_z: float) -> Vec3:
+def tip_position(tilt_x: float, tilt_y: float, length: float, table_z: float) -> Vec3:
     """Tip of a straight body of ``length`` tilted by (tilt_x, tilt_y); excess length lies
     flat on the table and slides the tip outward."""
-    ang = num.hypot(tilt_x, tilt_y)
-    tilted = ang > 1e-12
-    safe = num.where(tilted, ang, 1.0)  # a batch divides every run (no division by zero)
-    cx, cy = num.where(tilted, tilt_x / safe, 1.0), num.where(tilted, tilt_y / safe, 0.0)
-    s, c = num.sin(ang), num.cos(ang)
+    ang = math.hypot(tilt_x, tilt_y)
+    if ang > 1e-12:
+        cx, cy = tilt_x / ang, tilt_y / ang
+    else:
+        cx, cy = 1.0, 0.0
+    s, c = math.sin(ang), math.cos(ang)
     z = length * c
-    free = z <= table_z
-    if num.all_(free):
+    if z <= table_z:
         return (length * s * cx, length * s * cy, z)
     reach = table_z * s / c + (length - table_z / c)
-    if num.any_(free):
-        reach = num.where(free, length * s, reach)
-    return (reach * cx, reach * cy, num.where(free, z, table_z))
+    return (reach * cx, reach * cy, table_z)
 
 
 def pose_for_tip(tip: Vec3) -> tuple[float, float, float]:
@@ -120,66 +118,105 @@ def initial_state(tip: Vec3, *, params: RobotParams) -> RobotState:
     )
 
 
-def _lag(value: Real, target: Real, dt: float, tau: Real) -> Real:
-    return target + (value - target) * num.exp(-dt / tau)
+def _lag(value: float, target: float, dt: float, tau: float) -> float:
+    return target + (value - target) * math.exp(-dt / tau)
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    """``max(lo, min(hi, x))`` to the bit."""
+    m = x if x < hi else hi
+    return m if m > lo else lo
+
+
+def _pos(x: float) -> float:
+    """``max(x, 0.0)`` to the bit."""
+    return 0.0 if x < 0.0 else x
 
 
 def step(state: RobotState, cmd: MotorCommand, dt: float, *, params: RobotParams) -> RobotState:
     """Advance the robot by ``dt`` seconds under ``cmd`` (exact first-order lags); per run in
-    a batch (:mod:`app.core.num`)."""
+    a batch (fields that are (N,) arrays: :mod:`app.sim.kernels`)."""
     p = params
-    length = state.length
-    tau = p.motor_tau_s + p.motor_tau_per_m * length
-    wmax = p.motor_speed_max / (1.0 + length / p.motor_speed_len_m)
-    decay = num.exp(-dt / tau)
-    u1 = num.clamp(cmd.s1, -wmax, wmax)
-    u2 = num.clamp(cmd.s2, -wmax, wmax)
-    u3 = num.clamp(cmd.s3, -wmax, wmax)
-    o1, o2, o3 = state.w
+    args = (
+        *(state.tilt_x, state.tilt_y, *state.q, *state.w),
+        *(state.wrinkle, state.length, state.reel, state.pressure),
+        *(cmd.s1, cmd.s2, cmd.s3, cmd.reel, dt),
+        *(p.motor_tau_s, p.motor_tau_per_m, p.motor_speed_max, p.motor_speed_len_m),
+        *(p.release_efficiency, p.tilt_max_rad),
+        *(p.wrinkle_build, p.wrinkle_relief, p.wrinkle_scale),
+        *(p.pressure_op_pa, p.pressure_yield_pa, p.pressure_tau_s),
+        *(p.growth_per_pa, p.growth_len_m, p.passive_per_pa),
+        *(p.reel_tau_s, p.reel_speed_max, p.length_min, p.length_max, p.table_z),
+    )
+    if num.BATCHES and num.any_batch(*args):
+        from app.sim import kernels  # numba, loaded by the first batch only
+
+        r = kernels.advance(*args)
+    else:
+        r = advance(*args)
+    return RobotState(
+        t=state.t + dt,
+        tilt_x=r[0],
+        tilt_y=r[1],
+        q=(r[2], r[3], r[4]),
+        w=(r[5], r[6], r[7]),
+        wrinkle=r[8],
+        length=r[9],
+        reel=r[10],
+        pressure=r[11],
+        tip=(r[12], r[13], r[14]),
+    )
+
+
+def advance(
+    tilt_x: float, tilt_y: float, q1: float, q2: float, q3: float,
+    o1: float, o2: float, o3: float, wrinkle: float, length: float, reel: float, pressure: float,
+    s1: float, s2: float, s3: float, reel_in: float, dt: float,
+    motor_tau_s: float, motor_tau_per_m: float, motor_speed_max: float, motor_speed_len_m: float,
+    release_efficiency: float, tilt_max_rad: float,
+    wrinkle_build: float, wrinkle_relief: float, wrinkle_scale: float,
+    pressure_op_pa: float, pressure_yield_pa: float, pressure_tau_s: float,
+    growth_per_pa: float, growth_len_m: float, passive_per_pa: float,
+    reel_tau_s: float, reel_speed_max: float, length_min: float, length_max: float,
+    table_z: float,
+) -> tuple[float, ...]:  # fmt: skip
+    """:func:`step` on plain floats, :class:`RobotParams` field by field (compiled as is for a
+    batch): (tilt_x, tilt_y, q1, q2, q3, w1, w2, w3, wrinkle, length, reel, pressure, tip)."""
+    tau = motor_tau_s + motor_tau_per_m * length
+    wmax = motor_speed_max / (1.0 + length / motor_speed_len_m)
+    decay = math.exp(-dt / tau)
+    u1 = _clamp(s1, -wmax, wmax)
+    u2 = _clamp(s2, -wmax, wmax)
+    u3 = _clamp(s3, -wmax, wmax)
     w1, w2, w3 = u1 + (o1 - u1) * decay, u2 + (o2 - u2) * decay, u3 + (o3 - u3) * decay
     # motor travel this step (trapezoid of the velocity)
     h = 0.5 * dt
     d1, d2, d3 = (w1 + o1) * h, (w2 + o2) * h, (w3 + o3) * h
-    pulled = num.maximum(d1, 0.0) + num.maximum(d2, 0.0) + num.maximum(d3, 0.0)
-    released = num.maximum(-d1, 0.0) + num.maximum(-d2, 0.0) + num.maximum(-d3, 0.0)
-    wrinkle = state.wrinkle
-    slack = released <= 1e-9
-    wrinkle = num.where(
-        slack,
-        wrinkle + p.wrinkle_build * pulled,
-        wrinkle if num.all_(slack) else wrinkle * num.exp(-p.wrinkle_relief * released),
-    )
-    eff = 1.0 / (1.0 + (wrinkle / p.wrinkle_scale) ** 2)
-    re = p.release_efficiency
-    g1 = num.where(d1 >= 0.0, d1, re * d1)
-    g2 = num.where(d2 >= 0.0, d2, re * d2)
-    g3 = num.where(d3 >= 0.0, d3, re * d3)
-    tx = state.tilt_x + eff * (g1 * _E[0][0] + g2 * _E[1][0] + g3 * _E[2][0])
-    ty = state.tilt_y + eff * (g1 * _E[0][1] + g2 * _E[1][1] + g3 * _E[2][1])
-    ang = num.hypot(tx, ty)
-    over_tilt = ang > p.tilt_max_rad
-    if num.any_(over_tilt):
-        safe = num.where(over_tilt, ang, 1.0)
-        tx = num.where(over_tilt, tx * p.tilt_max_rad / safe, tx)
-        ty = num.where(over_tilt, ty * p.tilt_max_rad / safe, ty)
+    pulled = _pos(d1) + _pos(d2) + _pos(d3)
+    released = _pos(-d1) + _pos(-d2) + _pos(-d3)
+    if released <= 1e-9:  # slack: pulling bunches the fabric
+        wrinkle = wrinkle + wrinkle_build * pulled
+    else:  # released cable lets the body smooth it out
+        wrinkle = wrinkle * math.exp(-wrinkle_relief * released)
+    eff = 1.0 / (1.0 + (wrinkle / wrinkle_scale) ** 2)
+    re = release_efficiency
+    g1 = d1 if d1 >= 0.0 else re * d1
+    g2 = d2 if d2 >= 0.0 else re * d2
+    g3 = d3 if d3 >= 0.0 else re * d3
+    tx = tilt_x + eff * (g1 * _E00 + g2 * _E10 + g3 * _E20)
+    ty = tilt_y + eff * (g1 * _E01 + g2 * _E11 + g3 * _E21)
+    ang = math.hypot(tx, ty)
+    if ang > tilt_max_rad:
+        tx = tx * tilt_max_rad / ang
+        ty = ty * tilt_max_rad / ang
 
-    pressure = _lag(state.pressure, p.pressure_op_pa, dt, p.pressure_tau_s)
-    over = num.maximum(pressure - p.pressure_yield_pa, 0.0)
-    reel_cmd = num.clamp(cmd.reel, -p.reel_speed_max, p.reel_speed_max)
-    reel = _lag(state.reel, reel_cmd, dt, p.reel_tau_s)
-    free = p.growth_per_pa * over / (1.0 + length / p.growth_len_m)
-    rate = num.minimum(reel + p.passive_per_pa * over, free)
-    length = num.clamp(length + rate * dt, p.length_min, p.length_max)
-
-    return RobotState(
-        t=state.t + dt,
-        tilt_x=tx,
-        tilt_y=ty,
-        q=(state.q[0] + d1, state.q[1] + d2, state.q[2] + d3),
-        w=(w1, w2, w3),
-        wrinkle=wrinkle,
-        length=length,
-        reel=reel,
-        pressure=pressure,
-        tip=tip_position(tx, ty, length, p.table_z),
-    )
+    pressure = _lag(pressure, pressure_op_pa, dt, pressure_tau_s)
+    over = _pos(pressure - pressure_yield_pa)
+    reel_cmd = _clamp(reel_in, -reel_speed_max, reel_speed_max)
+    reel = _lag(reel, reel_cmd, dt, reel_tau_s)
+    free = growth_per_pa * over / (1.0 + length / growth_len_m)
+    pushed = reel + passive_per_pa * over
+    rate = free if free < pushed else pushed
+    length = _clamp(length + rate * dt, length_min, length_max)
+    x, y, z = tip_position(tx, ty, length, table_z)
+    return (tx, ty, q1 + d1, q2 + d2, q3 + d3, w1, w2, w3, wrinkle, length, reel, pressure, x, y, z)

@@ -95,3 +95,18 @@ def test_motor_error_eversion_term_and_zero_at_goal() -> None:
     psi = motor_error(d, a)
     assert np.allclose(psi[:3], 0.0, atol=1e-15)  # pure growth: no steering
     assert math.isclose(float(psi[3]), 0.2 * float(np.linalg.norm(a)))
+
+
+def test_motor_error_of_a_batch_is_each_runs_to_the_bit() -> None:
+    # the batch runs the one-run function compiled per run (app.core.kernels): the same IEEE
+    # operations in the same order, so equal bits; null motors shared or not, zero lengths
+    rng = np.random.default_rng(2)
+    d = rng.normal(size=(3, 400))
+    a = rng.normal(size=(3, 400))
+    a[1, :50] = 0.0  # on the s3 axis: s1 = s2 = 0 for a, often for t too
+    d[:, 50:60] = 0.0
+    a[:, 60:70] = 0.0
+    got = motor_error_scalar(tuple(d), tuple(a), 0.3)
+    for i in range(400):
+        one = motor_error_scalar(tuple(d[:, i]), tuple(a[:, i]), 0.3)
+        assert tuple(float(g[i]) for g in got) == one

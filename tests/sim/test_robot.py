@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 
+import numpy as np
 import pytest
 
 from app.control.lowlevel import ControlGains, ControlState, control_step
@@ -119,3 +121,57 @@ def test_tracker_noise_is_gaussian_with_the_configured_sd() -> None:
     assert abs(statistics.stdev(draws) - 0.0005) < 1e-5
     inside = sum(abs(v) < 0.0005 for v in draws) / len(draws)
     assert abs(inside - 0.6827) < 0.01  # one sigma, as a normal distribution has
+
+
+def test_a_batch_steps_each_run_as_that_run_alone() -> None:
+    # A batch runs robot.advance compiled per run (app.sim.kernels). Tilts beyond the limit,
+    # bodies on the table, pulling with and without release, per-run parameters: each run's
+    # next state is its own step's. math.hypot (CPython's own) and the C library's may differ
+    # by one ulp, which the trigonometry after it carries; nothing else may differ.
+    n = 300
+    rng = np.random.default_rng(3)
+    p = rb.RobotParams()
+    tilt_max = rng.uniform(0.6, 1.0, n)  # per run, as a stacked batch holds it
+    state = rb.RobotState(
+        t=1.0,
+        tilt_x=rng.uniform(-1.0, 1.0, n),
+        tilt_y=np.where(np.arange(n) % 7 == 0, 0.0, rng.uniform(-1.0, 1.0, n)),
+        q=tuple(rng.uniform(0.0, 0.5, n) for _ in range(3)),
+        w=tuple(rng.uniform(-1.0, 1.0, n) for _ in range(3)),
+        wrinkle=rng.uniform(0.0, 0.5, n),
+        length=rng.uniform(0.15, 1.1, n),  # up to 1.1 m: on the 0.7 m table when tilted little
+        reel=rng.uniform(-0.1, 0.1, n),
+        pressure=rng.uniform(0.0, 12000.0, n),
+        tip=(0.0, 0.0, 0.0),
+    )
+    cmd = MotorCommand(*(rng.uniform(-1.5, 1.5, n) for _ in range(3)), reel=rng.uniform(-0.2, 0.2, n))
+    params = dataclasses.replace(p, tilt_max_rad=tilt_max)  # type: ignore[arg-type]
+    got = rb.step(state, cmd, 0.01, params=params)
+    on_table = 0
+    for i in range(n):
+        one = rb.step(
+            rb.RobotState(
+                t=1.0,
+                tilt_x=float(state.tilt_x[i]),
+                tilt_y=float(state.tilt_y[i]),
+                q=tuple(float(v[i]) for v in state.q),  # type: ignore[arg-type]
+                w=tuple(float(v[i]) for v in state.w),  # type: ignore[arg-type]
+                wrinkle=float(state.wrinkle[i]),
+                length=float(state.length[i]),
+                reel=float(state.reel[i]),
+                pressure=float(state.pressure[i]),
+                tip=(0.0, 0.0, 0.0),
+            ),
+            MotorCommand(float(cmd.s1[i]), float(cmd.s2[i]), float(cmd.s3[i]), float(cmd.reel[i])),
+            0.01,
+            params=dataclasses.replace(p, tilt_max_rad=float(tilt_max[i])),
+        )
+        on_table += one.tip[2] == p.table_z
+        assert got.t == one.t
+        for field in ("length", "reel", "pressure", "wrinkle"):  # no hypot on their way
+            assert float(getattr(got, field)[i]) == getattr(one, field), field
+        for b, s in ((got.q, one.q), (got.w, one.w)):
+            assert tuple(float(v[i]) for v in b) == s
+        for b, s in ((got.tilt_x, one.tilt_x), (got.tilt_y, one.tilt_y), *zip(got.tip, one.tip)):
+            assert math.isclose(float(b[i]), s, rel_tol=1e-14, abs_tol=1e-15)
+    assert 0 < on_table < n  # both of tip_position's cases were taken

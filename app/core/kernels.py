@@ -1,0 +1,43 @@
+"""The core's per-run functions compiled for a batch: one numpy call for N runs.
+
+A batch (:mod:`app.study.batch`) would otherwise pay numpy's per-call overhead for every
+operation of these functions. Here the plain scalar definitions (the very functions one run
+calls) are compiled with numba and looped over the runs by a generalized ufunc, so each is one
+call per tick whatever it does inside; numbers given as Python floats broadcast to every run.
+Compiled without fast-math: the same IEEE operations in the same order as one run.
+
+numba is imported only here, and only a batch imports this module; the compiled kernels are
+cached on disk (``cache=True``), so a later process loads them instead of compiling.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+from numba.extending import register_jitable
+
+from app.core import kinematics as kin
+
+register_jitable(kin.steering_inverse_scalar)  # callable from compiled code: compiled with it
+
+_motor_error = numba.njit(cache=True)(kin.motor_error_one)
+
+_F = "float64"
+
+
+@numba.guvectorize(
+    [f"void({', '.join([_F] * 7)}, {', '.join([_F + '[:]'] * 4)})"],
+    "(),(),(),(),(),(),()->(),(),(),()",
+    cache=True,
+)
+def _motor_error_runs(
+    d0: Any, d1: Any, d2: Any, a0: Any, a1: Any, a2: Any, eps: Any,
+    o0: Any, o1: Any, o2: Any, o3: Any,
+) -> None:  # fmt: skip
+    o0[0], o1[0], o2[0], o3[0] = _motor_error(d0, d1, d2, a0, a1, a2, eps)
+
+
+def motor_error(*args: Any) -> tuple[Any, Any, Any, Any]:
+    """:func:`app.core.kinematics.motor_error_one` per run: four (N,) arrays."""
+    return _motor_error_runs(*args)

@@ -1,0 +1,47 @@
+"""The simulator's per-run functions compiled for a batch (as :mod:`app.core.kernels`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+from numba.extending import register_jitable
+
+from app.core import kernels as _core  # noqa: F401  (registers the kinematics it compiles)
+from app.sim import robot as rb
+
+for _f in (rb.tip_position, rb._lag, rb._clamp, rb._pos):
+    register_jitable(_f)
+
+_advance = numba.njit(cache=True)(rb.advance)
+
+_IN, _OUT = 37, 15
+
+
+@numba.guvectorize(
+    [f"void({', '.join(['float64'] * _IN)}, {', '.join(['float64[:]'] * _OUT)})"],
+    f"{','.join(['()'] * _IN)}->{','.join(['()'] * _OUT)}",
+    cache=True,
+)
+def _advance_runs(
+    a0: Any, a1: Any, a2: Any, a3: Any, a4: Any, a5: Any, a6: Any, a7: Any, a8: Any,
+    a9: Any, a10: Any, a11: Any, a12: Any, a13: Any, a14: Any, a15: Any, a16: Any, a17: Any,
+    a18: Any, a19: Any, a20: Any, a21: Any, a22: Any, a23: Any, a24: Any, a25: Any, a26: Any,
+    a27: Any, a28: Any, a29: Any, a30: Any, a31: Any, a32: Any, a33: Any, a34: Any, a35: Any,
+    a36: Any,
+    o0: Any, o1: Any, o2: Any, o3: Any, o4: Any, o5: Any, o6: Any, o7: Any, o8: Any, o9: Any,
+    o10: Any, o11: Any, o12: Any, o13: Any, o14: Any,
+) -> None:  # fmt: skip
+    r = _advance(
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15, a16, a17, a18,
+        a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35,
+        a36,
+    )  # fmt: skip
+    o0[0], o1[0], o2[0], o3[0], o4[0] = r[0], r[1], r[2], r[3], r[4]
+    o5[0], o6[0], o7[0], o8[0], o9[0] = r[5], r[6], r[7], r[8], r[9]
+    o10[0], o11[0], o12[0], o13[0], o14[0] = r[10], r[11], r[12], r[13], r[14]
+
+
+def advance(*args: Any) -> tuple[Any, ...]:
+    """:func:`app.sim.robot.advance` per run: fifteen (N,) arrays."""
+    return _advance_runs(*args)
