@@ -46,6 +46,8 @@ def _measure_tick(n: int, seconds: float) -> float:
     from app.study.batch import run_batch
 
     profile, paradigm = load_profile("naive"), PRESETS["assist-as-needed"]
+    # a tick first: the one-time loads (numba, the compiled kernels: about 1 s) are no tick's cost
+    run_batch(paradigm, operator=profile, seeds=[0], rate_hz=100.0, max_time_s=0.0)
     t0 = time.process_time()
     run_batch(paradigm, operator=profile, seeds=list(range(n)), rate_hz=100.0, max_time_s=seconds)
     return (time.process_time() - t0) / (seconds * 100.0 + 1.0) * 1000.0

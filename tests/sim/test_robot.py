@@ -144,7 +144,8 @@ def test_a_batch_steps_each_run_as_that_run_alone() -> None:
         pressure=rng.uniform(0.0, 12000.0, n),
         tip=(0.0, 0.0, 0.0),
     )
-    cmd = MotorCommand(*(rng.uniform(-1.5, 1.5, n) for _ in range(3)), reel=rng.uniform(-0.2, 0.2, n))
+    s1, s2, s3 = (rng.uniform(-1.5, 1.5, n) for _ in range(3))
+    cmd = MotorCommand(s1, s2, s3, reel=rng.uniform(-0.2, 0.2, n))
     params = dataclasses.replace(p, tilt_max_rad=tilt_max)  # type: ignore[arg-type]
     got = rb.step(state, cmd, 0.01, params=params)
     on_table = 0
@@ -172,6 +173,10 @@ def test_a_batch_steps_each_run_as_that_run_alone() -> None:
             assert float(getattr(got, field)[i]) == getattr(one, field), field
         for b, s in ((got.q, one.q), (got.w, one.w)):
             assert tuple(float(v[i]) for v in b) == s
-        for b, s in ((got.tilt_x, one.tilt_x), (got.tilt_y, one.tilt_y), *zip(got.tip, one.tip)):
+        for b, s in (
+            (got.tilt_x, one.tilt_x),
+            (got.tilt_y, one.tilt_y),
+            *zip(got.tip, one.tip, strict=True),
+        ):
             assert math.isclose(float(b[i]), s, rel_tol=1e-14, abs_tol=1e-15)
     assert 0 < on_table < n  # both of tip_position's cases were taken
