@@ -23,12 +23,12 @@ register_jitable(kin.steering_inverse_scalar)  # callable from compiled code: co
 
 _motor_error = numba.njit(cache=True)(kin.motor_error_one)
 
-_F = "float64"
+_IN, _OUT = 7, 4
 
 
 @numba.guvectorize(
-    [f"void({', '.join([_F] * 7)}, {', '.join([_F + '[:]'] * 4)})"],
-    "(),(),(),(),(),(),()->(),(),(),()",
+    [f"void({', '.join(['float64'] * _IN)}, {', '.join(['float64[:]'] * _OUT)})"],
+    f"{','.join(['()'] * _IN)}->{','.join(['()'] * _OUT)}",
     cache=True,
 )
 def _motor_error_runs(

@@ -7,7 +7,6 @@ from typing import Any
 import numba
 from numba.extending import register_jitable
 
-from app.core import kernels as _core  # noqa: F401  (registers the kinematics it compiles)
 from app.sim import robot as rb
 
 for _f in (rb.tip_position, rb._lag, rb._clamp, rb._pos):
