@@ -64,11 +64,8 @@ PACKAGES = ("core", "control", "sim", "devices", "operators", "study")  # the di
 # numpy modules in those packages that are never compiled and that no compiled module imports:
 # they cannot make a build stale, so the digest leaves them out (tests/test_accel.py checks it)
 UNCOMPILED = (
-    "control/batch.py",
     "control/closed_loop.py",
-    "core/arrays.py",
     "core/runs.py",
-    "sim/batch.py",
 )
 active: Path | None = None  # the build in use, if any
 

@@ -6,8 +6,9 @@ Two workloads, labelled apart:
   (``run_trial``), one run and then many on a process pool;
 * closed loop only: the low-level controller, the robot model and the tracker, the desired tip
   moving at 0.1 m/s through the task layout's points (``app.control.closed_loop``), as one
-  scalar run (``ScalarLoop``) and vectorised over N runs (``BatchLoop``) in one process and on
-  every core.
+  scalar run (``ClosedLoop()``, on the core this process runs) and over N runs at once
+  (``ClosedLoop(n)``, on the pure Python core with the compiled kernels, as the batch engine
+  runs) in one process and on every core.
 
 Every figure is measured here; a real-time factor is simulated seconds over wall seconds, summed
 over the runs for an aggregate.
@@ -15,12 +16,15 @@ over the runs for an aggregate.
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
 import os
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 
 from app import accel
-from app.control.closed_loop import BatchLoop, ScalarLoop
+from app.control.closed_loop import ClosedLoop
 from app.control.paradigms import PRESETS, SLUGS
 from app.study.trial import run_trial
 
@@ -37,7 +41,7 @@ def _trial(job: tuple[str, str, int]) -> tuple[float, float]:
 def _batch(job: tuple[int, float, int]) -> tuple[float, float, int]:
     """``n`` closed loops for ``seconds``: (run-seconds simulated, wall s, fewest waypoints)."""
     n, seconds, seed = job
-    loop = BatchLoop(n)
+    loop = ClosedLoop(n)
     loop.reset(seed=seed)
     t0 = time.perf_counter()
     loop.run(seconds)
@@ -72,7 +76,7 @@ def full_trials(*, quick: bool) -> list[tuple[str, str]]:
 def closed_loop(*, quick: bool) -> list[tuple[str, str]]:
     rows: list[tuple[str, str]] = []
     # one run on the scalar core
-    one = ScalarLoop()
+    one = ClosedLoop()
     one.run(5.0)  # warm
     one.reset(seed=0)
     seconds = 60.0 if quick else 600.0
@@ -84,12 +88,13 @@ def closed_loop(*, quick: bool) -> list[tuple[str, str]]:
     rows.append(
         ("closed loop only: one scalar run at 100 Hz, real-time factor", _x(seconds / wall))
     )
-    # N runs vectorised in one process
+    # N runs at once in one process
     n, seconds = BATCH_N, (5.0 if quick else 20.0)
-    _batch((n, 1.0, 0))  # warm
-    run_seconds, wall, fewest = _batch((n, seconds, 0))
+    with _pure_pool(1) as pool:
+        pool.submit(_batch, (n, 1.0, 0)).result()  # warm: imports, the kernels' cache
+        run_seconds, wall, fewest = pool.submit(_batch, (n, seconds, 0)).result()
     ticks = 100 * seconds
-    head = f"closed loop only: vectorised N={n}, 1 process"
+    head = f"closed loop only: N={n} at once, 1 process"
     rows.append((f"{head}, one step of all N", _us(wall / ticks)))
     rows.append((f"{head}, per run-tick", _us(wall / (ticks * n))))
     rows.append((f"{head}, aggregate real-time factor", _x(run_seconds / wall)))
@@ -100,12 +105,28 @@ def closed_loop(*, quick: bool) -> list[tuple[str, str]]:
     workers = os.cpu_count() or 1
     jobs = [(n, seconds, seed) for seed in range(2 * workers)]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with _pure_pool(workers) as pool:
         total = sum(r for r, _, _ in pool.map(_batch, jobs))
     elapsed = time.perf_counter() - t0
     label = f"closed loop only: {len(jobs)} batches x N={n}, {workers} processes"
     rows.append((f"{label}, aggregate real-time factor", _x(total / elapsed)))
     return rows
+
+
+@contextlib.contextmanager
+def _pure_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
+    """Processes on the pure Python core (``SGM_ACCEL=0``), which N runs at once need."""
+    before = os.environ.get("SGM_ACCEL")
+    os.environ["SGM_ACCEL"] = "0"  # for the spawned workers, which import app afresh
+    try:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            yield pool
+    finally:
+        if before is None:
+            os.environ.pop("SGM_ACCEL", None)
+        else:
+            os.environ["SGM_ACCEL"] = before
 
 
 def run(*, quick: bool = False) -> list[tuple[str, str]]:

@@ -1,38 +1,38 @@
-"""The closed-loop workload of the vectorised core: N runs of controller, robot and tracker.
+"""The closed-loop workload: controller, robot and tracker, for one run or N runs at once.
 
-What drives the runs (:class:`BatchLoop`, and its one-run scalar twin :class:`ScalarLoop`): each
-run's desired tip moves at a bounded speed (the autonomy's 0.1 m/s) through the task layout's
-points in task order, moving on to the next one when the measured tip is within a tolerance.
-Runs differ by their tracker noise and, optionally, by per-run controller gains.
+Each run's desired tip moves at a bounded speed (the autonomy's 0.1 m/s) through the task
+layout's points in task order, moving on to the next one when the measured tip is within a
+tolerance. Runs differ by their tracker noise and, optionally, by per-run controller gains.
 
-:class:`BatchLoop` steps the N runs with :mod:`app.control.batch` and :mod:`app.sim.batch`
-per numpy call; :class:`ScalarLoop` is the same workload for one run on the scalar core
+One definition serves one run and N runs: :class:`ClosedLoop` steps the core's own functions
 (:func:`~app.control.lowlevel.control_step`, :func:`~app.sim.robot.step`,
-:func:`~app.sim.tracker.sample`), the reference the batch is held to.
+:func:`~app.sim.tracker.sample`), on floats for one run and on (N,) arrays for a batch
+(:mod:`app.core.num`), as a headless trial's batch does (:mod:`app.study.batch`).
 """
 
 from __future__ import annotations
 
 import math
 import random
-from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from collections.abc import Mapping
+from dataclasses import fields, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from app.control import batch as cb
 from app.control.lowlevel import ControlGains, ControlState, control_step
-from app.core.arrays import check_dt, check_n
+from app.core import num
+from app.core.draws import Rng, RunStream, Streams
 from app.core.scene import Scene
 from app.core.vectors import Vec3
 from app.sim import robot as rb
-from app.sim.batch import initial_states, sample, step_unchecked
-from app.sim.tracker import sample as sample_scalar
+from app.sim.tracker import sample
 from app.sim.world import SimParams
 
 Array = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+GAIN_NAMES = tuple(f.name for f in fields(ControlGains))
+SITE = "tracker"  # the tracker noise's stream name (app.core.draws)
 
 
 def layout_waypoints(scene: Scene) -> Array:
@@ -45,21 +45,32 @@ def layout_waypoints(scene: Scene) -> Array:
     return np.array(points, dtype=float)
 
 
-class BatchLoop:
-    """N closed loops (controller, robot, tracker) through the same waypoints, stepped at once.
+def run_seed(seed: int, run: int) -> int:
+    """The tracker-noise seed of run ``run`` of a batch reset with ``seed``: distinct for every
+    (seed, run), so a run alone (``reset(stream=RunStream(run_seed(...), site=SITE))``) can draw
+    what it draws in the batch."""
+    return (int(seed) << 32) + int(run)
+
+
+class ClosedLoop:
+    """Closed loops (controller, robot, tracker) through the same waypoints.
 
     Gymnasium-style: :meth:`reset` with a seed, then :meth:`step`; the same seed gives the same
-    arrays to the last bit. Read the runs from the attributes: ``robot`` (a
-    :class:`BatchRobotState`, true tips in ``robot.tip``), ``tip`` (the measured tips, (N, 3)),
-    ``desired`` (N, 3), ``target`` (index of each run's current waypoint) and ``visits`` (how
-    many waypoints each run has reached). ``per_run`` sets controller gains per run for sweeps,
-    e.g. ``{"epsilon": values}``. Parameters are keyword-only; the scene sets the table height,
-    the start pose and (unless ``waypoints`` is given) the waypoints.
+    numbers to the last bit. ``n=None`` is one run on floats (the scalar core, noise from
+    ``random.Random(seed)``); ``n`` runs step at once on (N,) arrays, each with its own noise
+    stream, and need the pure Python core (``SGM_ACCEL=0``, as the batch engine).
+
+    Read the runs from the attributes: ``robot`` (a :class:`~app.sim.robot.RobotState`),
+    ``tip`` (the measured tip), ``desired``, ``control``, ``target`` (each run's current
+    waypoint) and ``visits`` (how many waypoints each run has reached); :meth:`points` gives a
+    3-vector of a batch as an (N, 3) array. ``per_run`` sets controller gains per run for
+    sweeps, e.g. ``{"epsilon": values}``. The scene sets the table height, the start pose and
+    (unless ``waypoints`` is given) the waypoints.
     """
 
     def __init__(
         self,
-        n: int,
+        n: int | None = None,
         *,
         scene: Scene | None = None,
         params: SimParams | None = None,
@@ -70,46 +81,70 @@ class BatchLoop:
         tolerance: float = 0.003,
         dt: float = 0.01,
     ) -> None:
-        self.n = check_n(n)
+        if n is not None:
+            if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+                raise ValueError(f"n: need an integer number of runs >= 1, got {n!r}")
+            if not num.BATCHES:
+                raise RuntimeError("N runs at once need the pure Python core: SGM_ACCEL=0")
+        elif per_run:
+            raise ValueError("per_run: needs a batch (n runs)")
+        self.n = None if n is None else int(n)
         self.scene = scene or Scene()
         sim = params or SimParams()
         self.robot_params = replace(sim.robot, table_z=self.scene.table_z)
         self.tracker_params = sim.tracker
-        self.gains = cb.BatchGains.broadcast(self.n, base=gains, per_run=per_run)
+        self.gains = _gains(self.n, base=gains or ControlGains(), per_run=per_run or {})
         wp = layout_waypoints(self.scene) if waypoints is None else np.asarray(waypoints, float)
         if wp.ndim != 2 or wp.shape[0] < 1 or wp.shape[1] != 3 or not np.all(np.isfinite(wp)):
             raise ValueError(
                 f"waypoints: need finite points of shape (W, 3), W >= 1, got {wp.shape}"
             )
-        self.waypoints = wp.copy()
-        _check_positive(speed=speed, tolerance=tolerance)
-        check_dt(dt)
+        self.waypoints: tuple[Vec3, ...] = tuple((float(x), float(y), float(z)) for x, y, z in wp)
+        for name, value in (("speed", speed), ("tolerance", tolerance), ("dt", dt)):
+            if not (isinstance(value, float | int) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name}: need a finite value > 0, got {value!r}")
         self.dt, self.speed, self.tolerance = float(dt), float(speed), float(tolerance)
         self.reset(seed=0)
 
-    def reset(self, *, seed: int | None = None) -> None:
-        """All runs at rest at the scene's start pose, heading for the first waypoint."""
-        self._rng = np.random.default_rng(seed)
-        self.robot = initial_states(self.n, self.scene.start_tip, params=self.robot_params)
-        self.control = cb.BatchControlState.initial(self.n)
-        self.tip = self.robot.tip.copy()
-        self.desired = self.robot.tip.copy()
-        self.target: IntArray = np.zeros(self.n, dtype=np.int64)
-        self.visits: IntArray = np.zeros(self.n, dtype=np.int64)
-        self._goal = np.tile(self.waypoints[0], (self.n, 1))
+    def reset(self, *, seed: int | None = None, stream: RunStream | None = None) -> None:
+        """All runs at rest at the scene's start pose, heading for the first waypoint.
+
+        ``stream``: one run (``n=None``) drawing a batch run's noise instead of
+        ``random.Random(seed)`` (see :func:`run_seed`).
+        """
+        rng: Rng
+        if self.n is None:
+            rng = stream if stream is not None else random.Random(seed)
+        else:
+            if stream is not None:
+                raise ValueError("stream: only for one run (n=None)")
+            base = 0 if seed is None else seed
+            rng = Streams([run_seed(base, i) for i in range(self.n)], site=SITE)
+        self._rng = rng
+        self.robot = rb.initial_state(self.scene.start_tip, params=self.robot_params)
+        self.control = ControlState()
+        self.tip: Vec3 = self.robot.tip
+        self.desired: Vec3 = self.robot.tip
+        self.target: Any = 0 if self.n is None else np.zeros(self.n, dtype=np.int64)
+        self.visits: Any = 0 if self.n is None else np.zeros(self.n, dtype=np.int64)
 
     @property
     def t(self) -> float:
         return self.robot.t
 
+    def points(self, v: Vec3) -> Array:
+        """A 3-vector of these runs (``robot.tip``, ``tip``, ``desired``) as an (N, 3) array
+        (one row for one run)."""
+        return np.stack(np.broadcast_arrays(*v), axis=-1).reshape(-1, 3).astype(float)
+
     def step(self) -> None:
         """One control period of every run: control, robot, tracker, then the desired points."""
         dt = self.dt
-        self.control, steer, reel, _ = cb.step_unchecked(
-            self.control, self.desired, self.tip, self.robot.pressure, dt, self.gains
+        self.control, cmd, _ = control_step(
+            self.control, self.desired, self.tip, self.robot.pressure, dt, gains=self.gains
         )
         before = self.robot
-        self.robot = step_unchecked(before, steer, reel, dt, self.robot_params)
+        self.robot = rb.step(before, cmd, dt, params=self.robot_params)
         self.tip = sample(
             self.tip,
             t0=before.t,
@@ -119,13 +154,14 @@ class BatchLoop:
             params=self.tracker_params,
             rng=self._rng,
         )
-        e = self.tip - self._goal
-        near = e[:, 0] ** 2 + e[:, 1] ** 2 + e[:, 2] ** 2 <= self.tolerance**2
-        if near.any():
-            self.visits += near
-            self.target = np.where(near, (self.target + 1) % len(self.waypoints), self.target)
-            self._goal = self.waypoints[self.target]
-        self.desired = _toward(self.desired, self._goal, self.speed * dt)
+        goal = num.pick(self.waypoints, self.target)
+        ex, ey, ez = self.tip[0] - goal[0], self.tip[1] - goal[1], self.tip[2] - goal[2]
+        near = ex**2 + ey**2 + ez**2 <= self.tolerance**2
+        if num.any_(near):
+            self.visits = self.visits + near
+            self.target = num.where(near, (self.target + 1) % len(self.waypoints), self.target)
+            goal = num.pick(self.waypoints, self.target)
+        self.desired = _toward(self.desired, goal, self.speed * dt)
 
     def run(self, seconds: float) -> None:
         """Step for ``seconds`` of simulated time."""
@@ -133,100 +169,35 @@ class BatchLoop:
             self.step()
 
 
-def _toward(d: Array, goal: Array, max_step: float) -> Array:
-    """Each desired point toward its goal by at most ``max_step``: steering (x, y) and eversion
-    (z) bounded separately, as the autonomy's command (app.control.paradigms.autonomy_step)."""
-    dx = goal[:, 0] - d[:, 0]
-    dy = goal[:, 1] - d[:, 1]
-    dz = np.maximum(-max_step, np.minimum(max_step, goal[:, 2] - d[:, 2]))
-    n = np.hypot(dx, dy)
-    s = np.where(n <= max_step, 1.0, max_step / np.maximum(n, max_step))
-    out = np.empty_like(d)
-    out[:, 0] = d[:, 0] + s * dx
-    out[:, 1] = d[:, 1] + s * dy
-    out[:, 2] = d[:, 2] + dz
-    return out
+def _toward(d: Vec3, goal: Vec3, m: float) -> Vec3:
+    """The desired point toward its goal by at most ``m``: steering (x, y) and eversion (z)
+    bounded apart, as the autonomy's command (app.control.paradigms.autonomy_step)."""
+    dx, dy = goal[0] - d[0], goal[1] - d[1]
+    dz = num.clamp(goal[2] - d[2], -m, m)
+    n = num.hypot(dx, dy)
+    s = num.where(n <= m, 1.0, m / num.maximum(n, m))
+    return (d[0] + s * dx, d[1] + s * dy, d[2] + dz)
 
 
-class ScalarLoop:
-    """One run of :class:`BatchLoop`'s workload on the scalar core (``robot.step``,
-    ``control_step``, ``tracker.sample``): the reference the batch is held to, and the
-    one-run figure of the benchmark. Same attributes, as tuples and ints."""
-
-    def __init__(
-        self,
-        *,
-        scene: Scene | None = None,
-        params: SimParams | None = None,
-        gains: ControlGains | None = None,
-        waypoints: Sequence[Vec3] | None = None,
-        speed: float = 0.10,
-        tolerance: float = 0.003,
-        dt: float = 0.01,
-    ) -> None:
-        self.scene = scene or Scene()
-        sim = params or SimParams()
-        self.robot_params = replace(sim.robot, table_z=self.scene.table_z)
-        self.tracker_params = sim.tracker
-        self.gains = gains or ControlGains()
-        pts = layout_waypoints(self.scene) if waypoints is None else np.asarray(waypoints, float)
-        self.waypoints: list[Vec3] = [(float(x), float(y), float(z)) for x, y, z in pts]
-        if not self.waypoints:
-            raise ValueError("waypoints: need at least one point")
-        _check_positive(speed=speed, tolerance=tolerance)
-        check_dt(dt)
-        self.dt, self.speed, self.tolerance = float(dt), float(speed), float(tolerance)
-        self.reset(seed=0)
-
-    def reset(self, *, seed: int | None = None) -> None:
-        self._rng = random.Random(seed)
-        self.robot = rb.initial_state(self.scene.start_tip, params=self.robot_params)
-        self.control = ControlState()
-        self.tip: Vec3 = self.robot.tip
-        self.desired: Vec3 = self.robot.tip
-        self.target = 0
-        self.visits = 0
-
-    @property
-    def t(self) -> float:
-        return self.robot.t
-
-    def step(self) -> None:
-        dt = self.dt
-        self.control, cmd, _ = control_step(
-            self.control, self.desired, self.tip, self.robot.pressure, dt, gains=self.gains
-        )
-        before = self.robot
-        self.robot = rb.step(before, cmd, dt, params=self.robot_params)
-        self.tip = sample_scalar(
-            self.tip,
-            t0=before.t,
-            dt=dt,
-            tip0=before.tip,
-            tip1=self.robot.tip,
-            params=self.tracker_params,
-            rng=self._rng,
-        )
-        goal = self.waypoints[self.target]
-        ex, ey, ez = self.tip[0] - goal[0], self.tip[1] - goal[1], self.tip[2] - goal[2]
-        if ex**2 + ey**2 + ez**2 <= self.tolerance**2:
-            self.visits += 1
-            self.target = (self.target + 1) % len(self.waypoints)
-            goal = self.waypoints[self.target]
-        m = self.speed * dt
-        d = self.desired
-        dx, dy = goal[0] - d[0], goal[1] - d[1]
-        dz = max(-m, min(m, goal[2] - d[2]))
-        n = math.hypot(dx, dy)
-        s = 1.0 if n <= m else m / max(n, m)
-        self.desired = (d[0] + s * dx, d[1] + s * dy, d[2] + dz)
-
-    def run(self, seconds: float) -> None:
-        for _ in range(round(seconds / self.dt)):
-            self.step()
+def _gains(n: int | None, *, base: ControlGains, per_run: Mapping[str, ArrayLike]) -> ControlGains:
+    """``base`` with the fields in ``per_run`` as (N,) arrays, one value per run."""
+    unknown = set(per_run) - set(GAIN_NAMES)
+    if unknown:
+        raise ValueError(f"per_run: unknown gains {sorted(unknown)}; known: {GAIN_NAMES}")
+    values: dict[str, Any] = {}
+    for name, raw in per_run.items():
+        arr = np.asarray(raw, dtype=float)
+        if arr.shape != (n,):
+            raise ValueError(f"per_run[{name!r}]: need shape ({n},), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"per_run[{name!r}]: values must be finite (got NaN or inf)")
+        values[name] = arr.copy()
+    return replace(base, **values)
 
 
-def _check_positive(**values: float) -> None:
-    for name, value in values.items():
-        if not (math.isfinite(value) and value > 0.0):
-            raise ValueError(f"{name}: need a finite value > 0, got {value!r}")
+def gains_of(gains: ControlGains, run: int) -> ControlGains:
+    """Run ``run``'s gains of a batch's (per-run arrays become that run's float)."""
+    values = {f: getattr(gains, f) for f in GAIN_NAMES}
+    return ControlGains(
+        **{f: float(np.asarray(v)[run]) if np.ndim(v) else v for f, v in values.items()}
+    )

@@ -8,6 +8,11 @@ Compiled without fast-math: the same IEEE operations in the same order as one ru
 
 numba is imported only here, and only a batch imports this module; the compiled kernels are
 cached on disk (``cache=True``), so a later process loads them instead of compiling.
+
+The compiled code may evaluate both sides of a guarded division (``x / r if r > 0 else 1``)
+and keep the right one, which sets the CPU's invalid or divide flag for a 0/0 it never uses;
+numpy would report that as a warning, so the kernels' calls leave those two flags unreported
+(their results are the scalar code's: tests/sim/test_robot.py, tests/control/test_kinematics.py).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from __future__ import annotations
 from typing import Any
 
 import numba
+import numpy as np
 from numba.extending import register_jitable
 
 from app.core import kinematics as kin
@@ -40,4 +46,5 @@ def _motor_error_runs(
 
 def motor_error(*args: Any) -> tuple[Any, Any, Any, Any]:
     """:func:`app.core.kinematics.motor_error_one` per run: four (N,) arrays."""
-    return _motor_error_runs(*args)
+    with np.errstate(invalid="ignore", divide="ignore"):  # (see the module docstring)
+        return _motor_error_runs(*args)

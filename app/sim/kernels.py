@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numba
+import numpy as np
 from numba.extending import register_jitable
 
 from app.sim import robot as rb
@@ -43,4 +44,5 @@ def _advance_runs(
 
 def advance(*args: Any) -> tuple[Any, ...]:
     """:func:`app.sim.robot.advance` per run: fifteen (N,) arrays."""
-    return _advance_runs(*args)
+    with np.errstate(invalid="ignore", divide="ignore"):  # (app.core.kernels: compiled guards)
+        return _advance_runs(*args)
