@@ -9,10 +9,11 @@ because the tracker's millimetre noise over a 10 ms tick is a large angle rate.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from app.core import num
-from app.core.kinematics import motor_error_scalar
+from app.core.kinematics import motor_error_one
 from app.core.messages import MotorCommand
 from app.core.vectors import Vec3
 
@@ -49,30 +50,56 @@ def control_step(
     *,
     gains: ControlGains,
 ) -> tuple[ControlState, MotorCommand, Vec4]:
-    """One control period: returns the new state, the motor command and the error psi."""
-    psi = motor_error_scalar(desired, tip, gains.epsilon)
-    length = num.sqrt(tip[0] ** 2 + tip[1] ** 2 + tip[2] ** 2)
-    scale = length / gains.length_ref_m
-    if state.primed:  # the runs of a batch tick together, so this is one bool for all
-        a = 1.0 - num.exp(-dt / gains.derivative_tau_s)
-        p0, q0 = state.psi, state.dpsi
-        inv = 1.0 / dt
-        dpsi = (
-            q0[0] + a * ((psi[0] - p0[0]) * inv - q0[0]),
-            q0[1] + a * ((psi[1] - p0[1]) * inv - q0[1]),
-            q0[2] + a * ((psi[2] - p0[2]) * inv - q0[2]),
-        )
+    """One control period: returns the new state, the motor command and the error psi.
+
+    Per run in a batch (fields that are (N,) arrays: :mod:`app.control.kernels`).
+    """
+    g = gains
+    args = (
+        *desired, *tip, pressure, dt, *state.psi, *state.dpsi, state.primed,
+        *(g.kp_steer, g.kd_steer, g.length_ref_m, g.derivative_tau_s),
+        *(g.kp_eversion, g.ff_passive_per_pa, g.pressure_yield_pa, g.epsilon),
+    )  # fmt: skip
+    if num.BATCHES and num.any_batch(*args):
+        from app.control import kernels  # numba, loaded by the first batch only
+
+        r = kernels.control(*args)
     else:
-        dpsi = (0.0, 0.0, 0.0)
-    kp, kd = gains.kp_steer * scale, gains.kd_steer * scale
-    over = num.maximum(pressure - gains.pressure_yield_pa, 0.0)
-    cmd = MotorCommand(
-        kp * psi[0] + kd * dpsi[0],
-        kp * psi[1] + kd * dpsi[1],
-        kp * psi[2] + kd * dpsi[2],
-        gains.kp_eversion * psi[3] - gains.ff_passive_per_pa * over,
-    )
-    return ControlState(psi, dpsi, True), cmd, psi
+        r = control_one(*args)
+    psi = (r[0], r[1], r[2], r[3])
+    cmd = MotorCommand(r[7], r[8], r[9], r[10])
+    return ControlState(psi, (r[4], r[5], r[6]), True), cmd, psi
+
+
+def control_one(
+    d0: float, d1: float, d2: float, a0: float, a1: float, a2: float,
+    pressure: float, dt: float,
+    p0: float, p1: float, p2: float, p3: float, q0: float, q1: float, q2: float, primed: bool,
+    kp_steer: float, kd_steer: float, length_ref_m: float, derivative_tau_s: float,
+    kp_eversion: float, ff_passive_per_pa: float, pressure_yield_pa: float, epsilon: float,
+) -> tuple[float, ...]:  # fmt: skip
+    """:func:`control_step` on plain floats, :class:`ControlGains` field by field (compiled as
+    is for a batch): (psi 1-4, dpsi 1-3, motor command s1, s2, s3, reel)."""
+    e0, e1, e2, e3 = motor_error_one(d0, d1, d2, a0, a1, a2, epsilon)
+    length = math.sqrt(a0**2 + a1**2 + a2**2)
+    scale = length / length_ref_m
+    if primed:  # the runs of a batch tick together, so this is one bool for all
+        a = 1.0 - math.exp(-dt / derivative_tau_s)
+        inv = 1.0 / dt
+        r0 = q0 + a * ((e0 - p0) * inv - q0)
+        r1 = q1 + a * ((e1 - p1) * inv - q1)
+        r2 = q2 + a * ((e2 - p2) * inv - q2)
+    else:
+        r0 = r1 = r2 = 0.0
+    kp, kd = kp_steer * scale, kd_steer * scale
+    over = pressure - pressure_yield_pa
+    if over < 0.0:  # max(over, 0.0) to the bit
+        over = 0.0
+    return (
+        *(e0, e1, e2, e3, r0, r1, r2),
+        *(kp * e0 + kd * r0, kp * e1 + kd * r1, kp * e2 + kd * r2),
+        kp_eversion * e3 - ff_passive_per_pa * over,
+    )  # fmt: skip
 
 
 def hold_brake(cmd: MotorCommand, *, tip: Vec3, velocity: Vec3, damping: float) -> MotorCommand:
