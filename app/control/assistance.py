@@ -51,21 +51,25 @@ class FixedParams:
     window_s: float = 0.5  # moving average (50 samples at 100 Hz)
 
 
-def classify(m: Real, slope: Real, *, th_d: Real, th_m: Real) -> AanMode:
-    """The operator's state from the distance and its slope (per run in a batch)."""
-    if not (num.is_batch(m) or num.is_batch(slope) or num.is_batch(th_d) or num.is_batch(th_m)):
-        if m <= th_d:
-            return "reached"
-        if slope <= -th_m:
-            return "closer"
-        if slope >= th_m:
-            return "away"
-        return "steady"
-    return num.where(
-        m <= th_d,
-        "reached",
-        num.where(slope <= -th_m, "closer", num.where(slope >= th_m, "away", "steady")),
-    )
+MODES: tuple[AanMode, ...] = ("start", "reached", "steady", "away", "closer")
+_REACHED, _STEADY, _AWAY, _CLOSER = 1, 2, 3, 4  # their places in MODES
+
+
+def classify(m: float, slope: float, *, th_d: float, th_m: float) -> AanMode:
+    """The operator's state from the distance and its slope (one run; a batch classifies
+    inside :func:`aan_step`)."""
+    return MODES[mode_of(m, slope, th_d, th_m)]
+
+
+def mode_of(m: float, slope: float, th_d: float, th_m: float) -> int:
+    """:func:`classify` as the mode's place in :data:`MODES`."""
+    if m <= th_d:
+        return _REACHED
+    if slope <= -th_m:
+        return _CLOSER
+    if slope >= th_m:
+        return _AWAY
+    return _STEADY
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,9 +89,8 @@ def _front(history: tuple[tuple[float, Real], ...], since: Real) -> tuple[Real, 
                 return t0, m0
         return history[-1]
     runs = np.asarray(since)
-    old = runs <= history[0][0]
-    if old.all():  # no goal jumped within the window: the window's front for every run
-        return history[0][0], np.broadcast_to(history[0][1], runs.shape)  # type: ignore[return-value]
+    if num.all_(runs <= history[0][0]):  # type: ignore[arg-type]  # no jump in the window
+        return history[0]
     times = np.array([h[0] for h in history])
     j = np.minimum(np.searchsorted(times, runs, side="left"), len(history) - 1)
     ms = np.stack([np.broadcast_to(h[1], runs.shape) for h in history])
@@ -106,28 +109,54 @@ def aan_step(
     """Advance the stiffness state machine; returns the state and |f|.
 
     ``fresh``: the goal jumped this tick, so the distance's slope starts again from here (its
-    history means nothing). Per run in a batch (:mod:`app.core.num`).
+    history means nothing). Per run in a batch (fields that are (N,) arrays:
+    :mod:`app.control.kernels`).
     """
     hist = (*state.history, (t, m))
     while len(hist) > 2 and hist[1][0] <= t - params.slope_window_s:
         hist = hist[1:]
     since = num.where(fresh, t, state.since)
     t0, m0 = _front(hist, since)
-    moved = t > t0
-    slope = num.where(moved, (m - m0) / num.where(moved, t - t0, 1.0), 0.0)
-    mode = classify(m, slope, th_d=params.th_d, th_m=params.th_m)
-    steady_or_away = ((mode == "steady") | (mode == "away")) & (
-        (state.mode == "steady") | (state.mode == "away")
+    p = params
+    args = (
+        *(m, t, t0, m0, num.index_in(MODES, state.mode), state.tau, state.k, dt),
+        *(p.th_d, p.th_m, p.delta, p.k_max, p.f_max, p.xi_s, p.xi_c, p.xi_a),
     )
-    tau = num.where((mode == state.mode) | steady_or_away, state.tau + dt, 0.0)
-    k = state.k
-    rate = params.delta * dt
-    reached = mode == "reached"
-    up = ((mode == "steady") & (tau > params.xi_s)) | ((mode == "away") & (tau > params.xi_a))
-    down = (mode == "closer") & (tau > params.xi_c)
-    k = num.where(reached, k - rate, num.where(up, k + rate, num.where(down, k - rate, k)))
-    k = num.minimum(num.maximum(k, 0.0), params.k_max)
-    return AanState(mode, tau, k, hist, since), aan_magnitude(k, m, f_max=params.f_max)
+    if num.BATCHES and num.any_batch(*args):
+        from app.control import kernels  # numba, loaded by the first batch only
+
+        r = kernels.aan(*args)
+    else:
+        r = aan_one(*args)
+    mode: AanMode = num.name_in(MODES, r[0])
+    return AanState(mode, r[1], r[2], hist, since), r[3]
+
+
+def aan_one(
+    m: float, t: float, t0: float, m0: float, mode0: int, tau0: float, k0: float, dt: float,
+    th_d: float, th_m: float, delta: float, k_max: float, f_max: float,
+    xi_s: float, xi_c: float, xi_a: float,
+) -> tuple[int, float, float, float]:  # fmt: skip
+    """:func:`aan_step` past the slope window, on plain floats (compiled as is for a batch):
+    (the mode's place in :data:`MODES`, tau, k, |f|), from the distance ``m`` at ``t`` and the
+    window's front ``(t0, m0)``."""
+    slope = (m - m0) / (t - t0) if t > t0 else 0.0
+    mode = mode_of(m, slope, th_d, th_m)
+    steady_or_away = mode in (_STEADY, _AWAY) and mode0 in (_STEADY, _AWAY)  # they share tau
+    tau = tau0 + dt if (mode == mode0 or steady_or_away) else 0.0
+    rate = delta * dt
+    if mode == _REACHED:
+        k = k0 - rate
+    elif (mode == _STEADY and tau > xi_s) or (mode == _AWAY and tau > xi_a):
+        k = k0 + rate
+    elif mode == _CLOSER and tau > xi_c:
+        k = k0 - rate
+    else:
+        k = k0
+    k = 0.0 if k < 0.0 else k  # min(max(k, 0.0), k_max) to the bit
+    k = k_max if k_max < k else k
+    km = k * m
+    return mode, tau, k, f_max if f_max < km else km
 
 
 def aan_magnitude(k: Real, m: Real, *, f_max: Real) -> Real:

@@ -8,13 +8,16 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from app.control import assistance as assist
 from app.control import lowlevel as ll
 from app.core import kernels as _core  # noqa: F401  (registers the kinematics' helpers)
 from app.core import kinematics as kin
 
 register_jitable(kin.motor_error_one)
+register_jitable(assist.mode_of)
 
 _control = numba.njit(cache=True)(ll.control_one)
+_aan = numba.njit(cache=True)(assist.aan_one)
 
 _IN, _OUT = 24, 11
 
@@ -43,3 +46,28 @@ def control(*args: Any) -> tuple[Any, ...]:
     """:func:`app.control.lowlevel.control_one` per run: eleven (N,) arrays."""
     with np.errstate(invalid="ignore", divide="ignore"):  # (app.core.kernels: compiled guards)
         return _control_runs(*args)
+
+
+_AAN_IN, _AAN_OUT = 16, 4
+
+
+@numba.guvectorize(
+    [f"void({', '.join(['float64'] * _AAN_IN)}, {', '.join(['float64[:]'] * _AAN_OUT)})"],
+    f"{','.join(['()'] * _AAN_IN)}->{','.join(['()'] * _AAN_OUT)}",
+    cache=True,
+)
+def _aan_runs(
+    a0: Any, a1: Any, a2: Any, a3: Any, a4: Any, a5: Any, a6: Any, a7: Any, a8: Any,
+    a9: Any, a10: Any, a11: Any, a12: Any, a13: Any, a14: Any, a15: Any,
+    o0: Any, o1: Any, o2: Any, o3: Any,
+) -> None:  # fmt: skip
+    o0[0], o1[0], o2[0], o3[0] = _aan(
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15
+    )
+
+
+def aan(*args: Any) -> tuple[Any, ...]:
+    """:func:`app.control.assistance.aan_one` per run: four (N,) arrays (the mode's place as a
+    float)."""
+    with np.errstate(invalid="ignore", divide="ignore"):  # (app.core.kernels: compiled guards)
+        return _aan_runs(*args)

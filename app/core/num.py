@@ -57,6 +57,42 @@ def where(c: Any, a: Any, b: Any) -> Any:
     return a if c else b
 
 
+def index_in(names: tuple[str, ...], x: Any) -> Any:
+    """Name ``x``'s place in ``names``; per run in a batch (:class:`Codes` to integers)."""
+    if BATCHES and isinstance(x, np.ndarray):
+        return _places(names)[x.view(np.ndarray)]
+    return names.index(x)
+
+
+def name_in(names: tuple[str, ...], i: Any) -> Any:
+    """``names[i]``; per run in a batch (integers, or floats holding them, to :class:`Codes`)."""
+    if BATCHES and isinstance(i, np.ndarray):
+        return _codes_of(names)[i.astype(np.intp)].view(Codes)
+    return names[i]
+
+
+_TABLES: dict[tuple[str, ...], tuple[Any, Any]] = {}
+
+
+def _tables(names: tuple[str, ...]) -> tuple[Any, Any]:
+    """(each name's code by its place, each code's place or -1), made once per ``names``."""
+    found = _TABLES.get(names)
+    if found is None:
+        codes = np.array([_code(n) for n in names])
+        places = np.full(int(codes.max()) + 1, -1)
+        places[codes] = np.arange(len(names))
+        found = _TABLES[names] = (codes, places)
+    return found
+
+
+def _codes_of(names: tuple[str, ...]) -> Any:
+    return _tables(names)[0]
+
+
+def _places(names: tuple[str, ...]) -> Any:
+    return _tables(names)[1]
+
+
 def codes(x: Any) -> Any:
     """A name's integer code, or a batch's :class:`Codes` as plain integers."""
     return _code(x)

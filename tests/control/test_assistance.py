@@ -101,3 +101,49 @@ def test_force_points_at_the_goal() -> None:
     f = toward((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 2.0)
     assert f == (0.0, 0.0, 2.0)
     assert toward((1.0, 0.0, 0.0), (1.0, 0.0, 0.0), 3.0) == (0.0, 0.0, 0.0)
+
+
+def test_aan_step_of_a_batch_is_each_runs_to_the_bit() -> None:
+    """A batch runs the one-run state machine compiled per run (app.control.kernels): with
+    per-run factors, goal jumps at different ticks and distances through every mode, each
+    run's mode, tau, k and |f| are those of the run alone, to the bit, tick for tick."""
+    import numpy as np
+
+    from app.study.batch import stack
+
+    n, ticks, dt = 60, 400, 0.01
+    rng = np.random.default_rng(5)
+    params = [
+        AanParams(k_max=float(k), delta=float(d), xi_s=float(x), th_m=float(th))
+        for k, d, x, th in zip(
+            rng.uniform(30, 90, n),
+            rng.uniform(10, 40, n),
+            rng.uniform(0.2, 1.5, n),
+            rng.uniform(0.005, 0.02, n),
+            strict=True,
+        )
+    ]
+    batch_params = stack(params)
+    # distances: random walks with pauses, dips inside th_D and steps where goals jump
+    m = np.abs(np.cumsum(rng.normal(0.0, 0.002, (ticks, n)), axis=0) + 0.05)
+    m[rng.random((ticks, n)) < 0.02] = 0.01
+    jumps = rng.random((ticks, n)) < 0.01
+    batch, singles = AanState(), [AanState() for _ in range(n)]
+    modes = set()
+    for j in range(ticks):
+        t = (j + 1) * dt
+        batch, f = aan_step(batch, m=m[j], t=t, dt=dt, params=batch_params, fresh=jumps[j])
+        for i in range(n):
+            singles[i], fi = aan_step(
+                singles[i], m=float(m[j, i]), t=t, dt=dt, params=params[i], fresh=bool(jumps[j, i])
+            )
+            s = singles[i]
+            assert ((batch.mode == s.mode)[i], batch.tau[i], batch.k[i], f[i]) == (
+                True,
+                s.tau,
+                s.k,
+                fi,
+            ), (j, i)
+            modes.add(s.mode)
+    assert modes == {"reached", "steady", "away", "closer"}
+    assert max(s.k for s in singles) > 0.0
