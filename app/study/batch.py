@@ -138,9 +138,8 @@ def run_batch(
     state = initial(cfg, tip=obs.tip, paradigm=paradigm)
     controls = (paradigm.alpha[0] < 1.0, paradigm.alpha[1] < 1.0, paradigm.alpha[2] < 1.0)
     force_device: Any = (0.0, 0.0, 0.0)
-    tally = Tally(len(cfg.scene.items))
+    tally = Tally(len(cfg.scene.items), runs=n)
     ids = np.arange(n)  # the runs still going, by their place in ``seeds``
-    active = np.ones(n, dtype=bool)  # all of them: a run that ends leaves the batch
     results: list[Metrics | None] = [None] * n
 
     def report(i: int, *, completed: bool) -> None:
@@ -165,16 +164,16 @@ def run_batch(
                 gripper=cmd.gripper,
                 grasped=cmd.grasped,
             )
-            tally.add(r.sample, active)  # type: ignore[arg-type]  # per run (app.core.num)
+            tally.add(r.sample)  # per run (app.core.num)
             state, obs, force_device = r.state, r.obs, r.out.force_device
-            done = np.broadcast_to(np.asarray(r.done, dtype=bool), active.shape)
+            done = np.broadcast_to(np.asarray(r.done, dtype=bool), ids.shape)
             if not done.any():
                 continue
             for i in np.flatnonzero(done):
                 report(int(i), completed=True)
             # the runs that ended leave the batch: the others tick on without them
             going = np.flatnonzero(~done)
-            ids, active = ids[going], active[going]
+            ids = ids[going]
             if not going.size:
                 break
             parts = (world, human, tally, state, obs, force_device, cfg)

@@ -20,7 +20,6 @@ import numpy as np
 
 from app.control.goals import PHASES
 from app.core import num
-from app.core.num import Flag
 from app.core.scene import Scene
 from app.core.vectors import Vec3
 from app.study.samples import Sample
@@ -91,17 +90,18 @@ def _phase_column(codes: Any) -> Any:
 
 class Tally:
     """The metrics' running sums, fed one sample at a time: :func:`compute` for one trial, and
-    the batch runner (:mod:`app.study.batch`) for N runs at once, where a sample holds one tick
-    of every run ((N,) arrays, :mod:`app.core.num`) and ``active`` marks the runs still going.
+    the batch runner (:mod:`app.study.batch`) for ``runs`` runs at once, where a sample holds
+    one tick of every run ((N,) arrays, :mod:`app.core.num`). Every run of a batch is going: a
+    run that ends leaves it (:func:`app.core.runs.keep` cuts the sums with the rest).
     """
 
-    def __init__(self, n_items: int) -> None:
+    def __init__(self, n_items: int, *, runs: int | None = None) -> None:
         self.n = n_items
         self.first: Sample | None = None
         self.last: Sample | None = None
         self.count: Any = 0
         self.t_end: Any = 0.0
-        self.final: Any = None  # the last active sample's cube positions
+        self.final: Any = None  # the last sample's cube positions
         self.released: list[Any] = [False] * n_items
         self.has_rest: list[Any] = [False] * n_items
         self.rest: list[Any] = [(0.0, 0.0, 0.0)] * n_items
@@ -109,57 +109,46 @@ class Tally:
         self.path: Any = 0
         self.true_path = True  # every tip_true is a number (the simulator's)
         self.phases: list[dict[str, Any]] = [{} for _ in range(n_items)]
-        self._times: Any = None  # a batch's (N, items x phases) times, see add
+        # a batch's time per run and (item, phase), item-major (one run: ``phases``)
+        self._times: Any = None if runs is None else np.zeros((runs, n_items * len(_OPEN_PHASES)))
 
-    def add(self, s: Sample, active: Flag = True) -> None:
+    def add(self, s: Sample) -> None:
         prev = self.last
         self.last = s
-        everyone = num.all_(active)  # (a batch's runs all go on until the first is done)
-
-        def only(x: Any, old: Any = 0.0) -> Any:
-            return x if everyone else num.where(active, x, old)
-
-        self.count = self.count + only(1, 0)
-        self.t_end = only(s.t, self.t_end)
-        self.final = (
-            s.items
-            if self.final is None or everyone
-            else num.where_vec_tuple(active, s.items, self.final)
-        )
+        self.count = self.count + 1
+        self.t_end = s.t
+        self.final = s.items
         for i in range(self.n):
             st = s.item_status[i]
             moving = (st == "held") | (st == "falling")
-            self.released[i] = self.released[i] | (moving & active)
-            take = active & num.not_(moving) & self.released[i] & num.not_(self.has_rest[i])
-            self.has_rest[i] = num.where(active & moving, False, self.has_rest[i] | take)
+            released = self.released[i] | moving
+            take = num.not_(moving) & released & num.not_(self.has_rest[i])
+            self.released[i] = released
+            self.has_rest[i] = num.where(moving, False, self.has_rest[i] | take)
             if num.any_(take):
                 self.rest[i] = num.where_vec(take, s.items[i], self.rest[i])
         f = num.sqrt(s.force[0] ** 2 + s.force[1] ** 2 + s.force[2] ** 2)
-        self.force = self.force + only(f)
+        self.force = self.force + f
         if self.true_path and num.any_(num.isnan(s.tip_true[0])):
             self.true_path = False
         if prev is None:
             self.first = s
             return
         if self.true_path:
-            self.path = self.path + only(num.dist(s.tip_true, prev.tip_true))
+            self.path = self.path + num.dist(s.tip_true, prev.tip_true)
         step = s.t - prev.t
-        if not num.is_batch(active):  # one run: the phase it was in
-            if prev.phase != "done" and active:
+        if self._times is None:  # one run: the phase it was in
+            if prev.phase != "done":
                 d = self.phases[prev.item - 1]
                 d[prev.phase] = d.get(prev.phase, 0.0) + step
             return
-        # a batch: each run's time per (item, phase) in one table, added where the run is
-        runs = np.asarray(active).shape[0]
-        if self._times is None:
-            self._times = np.zeros((runs, self.n * len(_OPEN_PHASES)))
-        phase = np.broadcast_to(np.asarray(num.codes(prev.phase)), (runs,))
-        col = _phase_column(phase)
+        # a batch: each run's time in its (item, phase), in one table
+        runs = self._times.shape[0]
+        col = np.broadcast_to(_phase_column(np.asarray(num.codes(prev.phase))), (runs,))
         item = np.broadcast_to(np.asarray(prev.item), (runs,)) - 1
-        ok = np.asarray(active) & (col >= 0)
-        if ok.any():
-            rows = np.nonzero(ok)[0]
-            np.add.at(self._times, (rows, item[rows] * len(_OPEN_PHASES) + col[rows]), step)
+        rows = np.flatnonzero(col >= 0)
+        if rows.size:  # (one cell per run: a plain indexed add)
+            self._times[rows, item[rows] * len(_OPEN_PHASES) + col[rows]] += step
 
     def metrics(self, scene: Scene, *, completed: bool, run: int | None = None) -> Metrics:
         """The metrics of the trial (``run``: of that run of a batch)."""
