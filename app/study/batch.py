@@ -166,9 +166,9 @@ def run_batch(
             )
             tally.add(r.sample)  # per run (app.core.num)
             state, obs, force_device = r.state, r.obs, r.out.force_device
-            done = np.broadcast_to(np.asarray(r.done, dtype=bool), ids.shape)
-            if not done.any():
+            if not num.any_(r.done):
                 continue
+            done = np.broadcast_to(np.asarray(r.done, dtype=bool), ids.shape)
             for i in np.flatnonzero(done):
                 report(int(i), completed=True)
             # the runs that ended leave the batch: the others tick on without them

@@ -143,12 +143,15 @@ class Tally:
                 d[prev.phase] = d.get(prev.phase, 0.0) + step
             return
         # a batch: each run's time in its (item, phase), in one table
-        runs = self._times.shape[0]
-        col = np.broadcast_to(_phase_column(np.asarray(num.codes(prev.phase))), (runs,))
-        item = np.broadcast_to(np.asarray(prev.item), (runs,)) - 1
-        rows = np.flatnonzero(col >= 0)
-        if rows.size:  # (one cell per run: a plain indexed add)
-            self._times[rows, item[rows] * len(_OPEN_PHASES) + col[rows]] += step
+        col = _phase_column(np.asarray(num.codes(prev.phase)))  # -1: done
+        cell = (np.asarray(prev.item) - 1) * len(_OPEN_PHASES) + col
+        if cell.ndim == 0:  # every run in the same cell
+            if col >= 0:
+                self._times[:, int(cell)] += step
+            return
+        rows = np.flatnonzero(col >= 0) if col.ndim else np.arange(cell.shape[0])
+        if col.ndim or col >= 0:  # (one cell per run: a plain indexed add)
+            self._times[rows, cell[rows]] += step
 
     def metrics(self, scene: Scene, *, completed: bool, run: int | None = None) -> Metrics:
         """The metrics of the trial (``run``: of that run of a batch)."""
