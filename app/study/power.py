@@ -57,11 +57,12 @@ TRIAL_CPU_S: dict[str, float] = {
 ANALYSIS_CPU_S = 0.5  # one study's comparison at one count, same run (in the main process)
 ACCEL_SPEEDUP = 2.4
 TICK_CPU_S = 100e-6  # the per-tick figure of TRIAL_CPU_S: its trial's mean ticks are the ratio
-# The batch engine (pure Python core, same machine, 2026-12-17): about 1.5 ms a tick whatever the
-# batch's size and 7 us a tick per run, for every tick of its longest run, which was about twice
-# the mean (the tuning study's 192 runs: longest 216 s, median 110 s; docs/studies.md).
-BATCH_TICK_S = 1.5e-3
-BATCH_RUN_TICK_S = 7e-6
+# The batch engine (pure Python core, same machine, 2026-12-24, the study bench's tick row: 0.62 ms
+# for 1 run, 1.16 ms for 192): about 0.6 ms a tick whatever the batch's size and 3 us a tick per
+# run, for every tick of its longest run, which was about twice the mean (the tuning study's 192
+# runs: longest 216 s, median 112 s; docs/studies.md).
+BATCH_TICK_S = 0.62e-3
+BATCH_RUN_TICK_S = 2.8e-6
 BATCH_LONGEST = 2.0
 
 
