@@ -8,6 +8,7 @@ forces go back through the transposed axis map, saturated at the device's f_MAX.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from app.core import num
@@ -39,12 +40,17 @@ DEFAULT_MAPPINGS: dict[Device, DeviceMapping] = {
 
 def to_robot(vec: Vec3, m: DeviceMapping) -> Vec3:
     """Device vector to robot axes, with the deadzone removed (continuous at its edge)."""
-    out = [0.0, 0.0, 0.0]
-    for i in range(3):
-        v = vec[m.axes[i]]
-        mag = abs(v) - m.deadzone
-        out[i] = num.where(mag > 0.0, m.signs[i] * num.copysign(mag, v), 0.0)
-    return (out[0], out[1], out[2])
+    return (
+        robot_axis(vec[m.axes[0]], m.signs[0], m.deadzone),
+        robot_axis(vec[m.axes[1]], m.signs[1], m.deadzone),
+        robot_axis(vec[m.axes[2]], m.signs[2], m.deadzone),
+    )
+
+
+def robot_axis(v: float, sign: float, deadzone: float) -> float:
+    """One robot axis of :func:`to_robot` from its device axis ``v`` (plain floats)."""
+    mag = abs(v) - deadzone
+    return sign * math.copysign(mag, v) if mag > 0.0 else 0.0
 
 
 def to_device_force(force: Vec3, m: DeviceMapping) -> Vec3:

@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-from app.core import num
 from app.core.vectors import Vec3
 
 Guidance = Literal["none", "assist-as-needed", "fixed"]
@@ -76,35 +75,43 @@ def blended(alpha: tuple[float, ...] | list[float], guidance: str = "none") -> P
 def blend(alpha: Vec3, auto: Vec3, cmd: Vec3) -> Vec3:
     """The desired tip position d from the two commands."""
     return (
-        alpha[0] * auto[0] + (1.0 - alpha[0]) * cmd[0],
-        alpha[1] * auto[1] + (1.0 - alpha[1]) * cmd[1],
-        alpha[2] * auto[2] + (1.0 - alpha[2]) * cmd[2],
+        mix(alpha[0], auto[0], cmd[0]),
+        mix(alpha[1], auto[1], cmd[1]),
+        mix(alpha[2], auto[2], cmd[2]),
     )
 
 
-def ramp(current: Vec3, target: Vec3, max_step: float) -> Vec3:
-    """Move each weight toward its target by at most ``max_step`` (bumpless switching)."""
-    return (
-        current[0] + num.clamp(target[0] - current[0], -max_step, max_step),
-        current[1] + num.clamp(target[1] - current[1], -max_step, max_step),
-        current[2] + num.clamp(target[2] - current[2], -max_step, max_step),
-    )
+def mix(alpha: float, auto: float, cmd: float) -> float:
+    """d_i = alpha_i a_i + (1 - alpha_i) c_i (per run in a batch)."""
+    return alpha * auto + (1.0 - alpha) * cmd
 
 
-def autonomy_step(
-    auto: Vec3, goal: Vec3, desired: Vec3, alpha: Vec3, *, steer_step: float, evert_step: float
-) -> Vec3:
-    """The autonomous command: parked on d along manual axes, else toward g at bounded speed.
+def approach(current: float, target: float, max_step: float) -> float:
+    """One weight toward its target by at most ``max_step`` (bumpless switching)."""
+    return current + _clamp(target - current, -max_step, max_step)
 
-    Steering (x, y) and eversion (z) are separate actuators, so each has its own speed bound.
-    """
-    on = (alpha[0] > 0.0, alpha[1] > 0.0, alpha[2] > 0.0)
-    a = [num.where(on[i], auto[i], desired[i]) for i in range(3)]
-    dx = num.where(on[0], goal[0] - a[0], 0.0)
-    dy = num.where(on[1], goal[1] - a[1], 0.0)
-    dz = num.where(on[2], goal[2] - a[2], 0.0)
-    n = num.hypot(dx, dy)
-    near = n <= steer_step
-    s = num.where(near, 1.0, steer_step / num.where(near, 1.0, n))
-    dz = num.clamp(dz, -evert_step, evert_step)
-    return (a[0] + s * dx, a[1] + s * dy, a[2] + dz)
+
+def autonomy_one(
+    a_x: float, a_y: float, a_z: float, g_x: float, g_y: float, g_z: float,
+    d_x: float, d_y: float, d_z: float, al_x: float, al_y: float, al_z: float,
+    steer_step: float, evert_step: float,
+) -> tuple[float, float, float]:  # fmt: skip
+    """The autonomous command a: parked on d along manual axes (alpha_i = 0), else toward the
+    goal g at bounded speed. Steering (x, y) and eversion (z) are separate actuators, so each
+    has its own bound per tick. Plain floats (compiled per run for a batch, in the tick's)."""
+    a0 = a_x if al_x > 0.0 else d_x
+    a1 = a_y if al_y > 0.0 else d_y
+    a2 = a_z if al_z > 0.0 else d_z
+    dx = g_x - a0 if al_x > 0.0 else 0.0
+    dy = g_y - a1 if al_y > 0.0 else 0.0
+    dz = g_z - a2 if al_z > 0.0 else 0.0
+    n = math.hypot(dx, dy)
+    s = 1.0 if n <= steer_step else steer_step / n
+    dz = _clamp(dz, -evert_step, evert_step)
+    return (a0 + s * dx, a1 + s * dy, a2 + dz)
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    """``max(lo, min(hi, x))`` to the bit (:func:`app.core.num.clamp` on floats)."""
+    m = x if x < hi else hi
+    return m if m > lo else lo

@@ -9,19 +9,15 @@ hardware) is stepped with its motor command outside it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from app.control import assistance as assist
 from app.control import goals
 from app.control.lowlevel import ControlGains, ControlState, control_step, hold_brake
-from app.control.mapping import (
-    DEFAULT_MAPPINGS,
-    DeviceMapping,
-    to_device_force,
-    to_robot,
-)
-from app.control.paradigms import PRESETS, Paradigm, autonomy_step, blend, ramp
+from app.control.mapping import DEFAULT_MAPPINGS, DeviceMapping, robot_axis, to_device_force
+from app.control.paradigms import PRESETS, Paradigm, approach, autonomy_one, mix
 from app.core import num
 from app.core.messages import Device, Mode, MotorCommand
 from app.core.scene import Scene
@@ -164,20 +160,6 @@ def _replace(s: ControllerState, **kw: object) -> ControllerState:
     return replace(s, **kw)  # type: ignore[arg-type]
 
 
-def _clamp(p: Vec3, ws: Workspace) -> Vec3:
-    r = num.hypot(p[0], p[1])
-    inside = r <= ws.xy_max
-    z = num.minimum(num.maximum(p[2], ws.z_min), ws.z_max)
-    if num.all_(inside):
-        return (p[0], p[1], z)
-    safe = num.where(inside, 1.0, r)
-    return (
-        num.where(inside, p[0], p[0] * ws.xy_max / safe),
-        num.where(inside, p[1], p[1] * ws.xy_max / safe),
-        z,
-    )
-
-
 def tick(
     state: ControllerState, inp: TickInput, dt: float, *, config: ControlConfig
 ) -> tuple[ControllerState, TickOutput]:
@@ -189,23 +171,6 @@ def tick(
     """
     cfg = config
     tip = inp.tip
-    # tip velocity (low-passed) for damping and the readouts
-    a_v = 1.0 - num.exp(-dt / cfg.velocity_tau_s)
-    v0 = state.velocity
-    if state.tick:
-        inv = 1.0 / dt
-        rx, ry, rz = (
-            (tip[0] - state.tip[0]) * inv,
-            (tip[1] - state.tip[1]) * inv,
-            (tip[2] - state.tip[2]) * inv,
-        )
-    else:
-        rx = ry = rz = 0.0
-    velocity: Vec3 = (
-        v0[0] + a_v * (rx - v0[0]),
-        v0[1] + a_v * (ry - v0[1]),
-        v0[2] + a_v * (rz - v0[2]),
-    )
 
     # goal selection
     grasped = (inp.holding_truth is not None) if cfg.use_grasp_sensor else inp.grasped
@@ -220,66 +185,36 @@ def tick(
     )
     goal = gstate.goal
 
-    # operator command c, re-indexed to d where the operator has no say (bumpless)
+    # the tip's velocity, the weights, the operator's command c, the autonomous command a, the
+    # blend d and the distance to the goal: plain numbers (compiled per run for a batch)
     mapping = cfg.mappings[inp.device]
-    dev = to_robot(inp.vector, mapping)
-    alpha = ramp(state.alpha, par.alpha, cfg.alpha_rate * dt)
-    prev_d = state.desired
-    if inp.hold:
-        # stop where it is (DESIGN.md, "Safety"): the robot is slower than a rate command, so
-        # the desired point runs ahead of the tip; the first tick of a hold moves it back to the
-        # measured tip (steering error and eversion error zero) and later ticks keep it there
-        prev_d = prev_d if state.held else _clamp(tip, cfg.workspace)
-    if inp.mode == "position":
-        base = (
-            cfg.scene.start_tip[0] + mapping.position_scale * dev[0],
-            cfg.scene.start_tip[1] + mapping.position_scale * dev[1],
-            cfg.scene.start_tip[2] + mapping.position_scale * dev[2],
-        )
-        clutch = state.clutch
-        if state.mode != "position":  # entering position mode: keep c where it was
-            clutch = (state.cmd[0] - base[0], state.cmd[1] - base[1], state.cmd[2] - base[2])
-        if inp.hold:
-            clutch = (prev_d[0] - base[0], prev_d[1] - base[1], prev_d[2] - base[2])
-        else:
-            on = (alpha[0] >= 1.0, alpha[1] >= 1.0, alpha[2] >= 1.0)
-            clutch = (
-                num.where(on[0], prev_d[0] - base[0], clutch[0]),
-                num.where(on[1], prev_d[1] - base[1], clutch[1]),
-                num.where(on[2], prev_d[2] - base[2], clutch[2]),
-            )
-        cmd = (base[0] + clutch[0], base[1] + clutch[1], base[2] + clutch[2])
-    else:
-        clutch = state.clutch
-        if inp.hold:
-            cmd = prev_d
-        else:
-            g = mapping.rate_gain * dt
-            c = state.cmd
-            cmd = (
-                num.where(alpha[0] >= 1.0, prev_d[0], c[0]) + g * dev[0],
-                num.where(alpha[1] >= 1.0, prev_d[1], c[1]) + g * dev[1],
-                num.where(alpha[2] >= 1.0, prev_d[2], c[2]) + g * dev[2],
-            )
-    cmd = _clamp(cmd, cfg.workspace)
+    v, ws = inp.vector, cfg.workspace
+    vel_args = (*tip, *state.tip, *state.velocity, state.tick > 0, dt, cfg.velocity_tau_s)
+    args = (
+        *tip, *(v[mapping.axes[0]], v[mapping.axes[1]], v[mapping.axes[2]]),
+        *mapping.signs, mapping.deadzone, mapping.position_scale, mapping.rate_gain,
+        *state.alpha, *par.alpha, cfg.alpha_rate, dt,
+        inp.hold, state.held, inp.mode == "position", state.mode == "position",
+        *state.desired, *state.cmd, *state.clutch, *cfg.scene.start_tip,
+        *(ws.xy_max, ws.z_min, ws.z_max), *state.auto, *goal,
+        cfg.auto_steer_speed, cfg.auto_evert_speed,
+    )  # fmt: skip
+    if num.BATCHES and num.any_batch(*vel_args, *args):
+        from app.control import kernels  # numba, loaded by the first batch only
 
-    # autonomous command and the blend
-    if inp.hold:
-        auto, desired = state.auto, prev_d
+        velocity: Vec3 = kernels.velocity(*vel_args)
+        r = kernels.command(*args)
     else:
-        auto = autonomy_step(
-            state.auto,
-            goal,
-            prev_d,
-            alpha,
-            steer_step=cfg.auto_steer_speed * dt,
-            evert_step=cfg.auto_evert_speed * dt,
-        )
-        desired = blend(alpha, auto, cmd)
+        velocity = velocity_one(*vel_args)
+        r = command_one(*args)
+    alpha: Vec3 = (r[0], r[1], r[2])
+    clutch: Vec3 = (r[3], r[4], r[5])
+    cmd: Vec3 = (r[6], r[7], r[8])
+    auto: Vec3 = (r[9], r[10], r[11])
+    desired: Vec3 = (r[12], r[13], r[14])
+    m = r[15]
 
     # guidance force toward the goal
-    dx, dy, dz = goal[0] - tip[0], goal[1] - tip[1], goal[2] - tip[2]
-    m = num.sqrt(dx * dx + dy * dy + dz * dz)
     aan, fixed, magnitude = _NO_AAN, _NO_FIXED, 0.0
     if par.guidance == "assist-as-needed":
         g0 = state.goal.goal
@@ -331,3 +266,105 @@ def tick(
         psi=psi,
     )
     return new, out
+
+
+def velocity_one(
+    x: float, y: float, z: float, px: float, py: float, pz: float,
+    vx: float, vy: float, vz: float, primed: bool, dt: float, tau: float,
+) -> tuple[float, float, float]:  # fmt: skip
+    """The tip's velocity, low-passed over ``tau`` (fixed assistance's damping, the readouts),
+    from the tip (x, y, z), the last tick's (px, py, pz) and the last velocity, if there was a
+    last tick (``primed``); plain floats (compiled as is for a batch)."""
+    a = 1.0 - math.exp(-dt / tau)
+    if primed:
+        inv = 1.0 / dt
+        rx, ry, rz = (x - px) * inv, (y - py) * inv, (z - pz) * inv
+    else:
+        rx = ry = rz = 0.0
+    return (vx + a * (rx - vx), vy + a * (ry - vy), vz + a * (rz - vz))
+
+
+def command_one(
+    x: float, y: float, z: float, dev_x: float, dev_y: float, dev_z: float,
+    sign_x: float, sign_y: float, sign_z: float,
+    deadzone: float, position_scale: float, rate_gain: float,
+    al_x: float, al_y: float, al_z: float, to_x: float, to_y: float, to_z: float,
+    alpha_rate: float, dt: float, hold: bool, held: bool, position: bool, was_position: bool,
+    d_x: float, d_y: float, d_z: float, c_x: float, c_y: float, c_z: float,
+    k_x: float, k_y: float, k_z: float, s_x: float, s_y: float, s_z: float,
+    xy_max: float, z_min: float, z_max: float,
+    a_x: float, a_y: float, a_z: float, g_x: float, g_y: float, g_z: float,
+    auto_steer_speed: float, auto_evert_speed: float,
+) -> tuple[float, ...]:  # fmt: skip
+    """The tick's arithmetic from the measured tip to the desired point, on plain floats
+    (compiled as is for a batch): the tip (x, y, z); the device vector in robot axis order and
+    the device mapping; the weights and their targets; the levels; the last d, c and clutch,
+    the start tip, the workspace, the last a and the goal g. Returns (alpha, clutch, c, a, d,
+    |g - tip|).
+    """
+    # operator command c, re-indexed to d where the operator has no say (bumpless)
+    e0 = robot_axis(dev_x, sign_x, deadzone)
+    e1 = robot_axis(dev_y, sign_y, deadzone)
+    e2 = robot_axis(dev_z, sign_z, deadzone)
+    step = alpha_rate * dt
+    al0 = approach(al_x, to_x, step)
+    al1 = approach(al_y, to_y, step)
+    al2 = approach(al_z, to_z, step)
+    if hold and not held:
+        # stop where it is (DESIGN.md, "Safety"): the robot is slower than a rate command, so
+        # the desired point runs ahead of the tip; the first tick of a hold moves it back to the
+        # measured tip (steering error and eversion error zero) and later ticks keep it there
+        d_x, d_y, d_z = _in_workspace(x, y, z, xy_max, z_min, z_max)
+    cl0, cl1, cl2 = k_x, k_y, k_z
+    if position:
+        b0 = s_x + position_scale * e0
+        b1 = s_y + position_scale * e1
+        b2 = s_z + position_scale * e2
+        if not was_position:  # entering position mode: keep c where it was
+            cl0, cl1, cl2 = c_x - b0, c_y - b1, c_z - b2
+        if hold:
+            cl0, cl1, cl2 = d_x - b0, d_y - b1, d_z - b2
+        else:
+            if al0 >= 1.0:
+                cl0 = d_x - b0
+            if al1 >= 1.0:
+                cl1 = d_y - b1
+            if al2 >= 1.0:
+                cl2 = d_z - b2
+        c0, c1, c2 = b0 + cl0, b1 + cl1, b2 + cl2
+    elif hold:
+        c0, c1, c2 = d_x, d_y, d_z
+    else:
+        g = rate_gain * dt
+        c0 = (d_x if al0 >= 1.0 else c_x) + g * e0
+        c1 = (d_y if al1 >= 1.0 else c_y) + g * e1
+        c2 = (d_z if al2 >= 1.0 else c_z) + g * e2
+    c0, c1, c2 = _in_workspace(c0, c1, c2, xy_max, z_min, z_max)
+
+    # autonomous command and the blend
+    if hold:
+        a0, a1, a2, o0, o1, o2 = a_x, a_y, a_z, d_x, d_y, d_z
+    else:
+        a0, a1, a2 = autonomy_one(
+            a_x, a_y, a_z, g_x, g_y, g_z, d_x, d_y, d_z, al0, al1, al2,
+            auto_steer_speed * dt, auto_evert_speed * dt,
+        )  # fmt: skip
+        o0, o1, o2 = mix(al0, a0, c0), mix(al1, a1, c1), mix(al2, a2, c2)
+    dx, dy, dz = g_x - x, g_y - y, g_z - z
+    m = math.sqrt(dx * dx + dy * dy + dz * dz)
+    return (
+        *(al0, al1, al2, cl0, cl1, cl2, c0, c1, c2),
+        *(a0, a1, a2, o0, o1, o2, m),
+    )  # fmt: skip
+
+
+def _in_workspace(
+    x: float, y: float, z: float, xy_max: float, z_min: float, z_max: float
+) -> tuple[float, float, float]:
+    """The point clamped into the workspace: radially in (x, y), z into [z_min, z_max]."""
+    r = math.hypot(x, y)
+    zz = z_min if z_min > z else z
+    zz = z_max if z_max < zz else zz
+    if r <= xy_max:
+        return (x, y, zz)
+    return (x * xy_max / r, y * xy_max / r, zz)

@@ -75,8 +75,9 @@ def test_one_robot_step_of_n_runs_is_n_steps_of_one() -> None:
 
 @pytest.mark.parametrize("name", ["assist-as-needed", "fixed-assistance", "mostly-autonomous"])
 def test_one_tick_of_n_runs_is_n_ticks_of_one(name: str) -> None:
-    """Random operator inputs and tips, 80 ticks: every output of the batch's tick is the
-    scalar tick's, run by run. The assist-as-needed factors differ per run."""
+    """Random operator inputs and tips, 80 ticks in rate mode, then a hold and position mode:
+    every output of the batch's tick is the scalar tick's, run by run. The assist-as-needed
+    factors differ per run."""
     rng = np.random.default_rng(7)
     par = PRESETS[name]
     configs = [
@@ -88,13 +89,17 @@ def test_one_tick_of_n_runs_is_n_ticks_of_one(name: str) -> None:
     singles = [initial(c, tip=tip0, paradigm=par) for c in configs]
     batch = initial(configs[0], tip=tip0, paradigm=par)
     tip = [np.full(N, tip0[k]) for k in range(3)]
-    for _ in range(80):
+    for j in range(120):
         tip = [tip[k] + rng.normal(0.0, 0.002, N) for k in range(3)]
         vec = [rng.normal(0.0, 0.03, N) for _ in range(3)]
         grasped = rng.random(N) < 0.5
+        hold = 80 <= j < 90  # a hold (the watchdog's), then position mode
+        mode = "position" if j >= 95 else "rate"
         inp = TickInput(
             vector=(vec[0], vec[1], vec[2]),
+            mode=mode,
             grasped=grasped,  # type: ignore[arg-type]
+            hold=hold,
             tip=(tip[0], tip[1], tip[2]),
             pressure=10000.0,
         )
@@ -103,7 +108,9 @@ def test_one_tick_of_n_runs_is_n_ticks_of_one(name: str) -> None:
         for i in range(N):
             one = TickInput(
                 vector=(float(vec[0][i]), float(vec[1][i]), float(vec[2][i])),
+                mode=mode,
                 grasped=bool(grasped[i]),
+                hold=hold,
                 tip=(float(tip[0][i]), float(tip[1][i]), float(tip[2][i])),
                 pressure=10000.0,
             )
