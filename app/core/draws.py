@@ -63,7 +63,6 @@ class Streams:
             raise ValueError("seeds: need one seed per run, at least one run")
         self.keys = np.array([_key(int(s), site) for s in seeds], dtype=np.uint64)
         self.count = np.zeros(len(seeds), dtype=np.uint64)
-        self._cols: dict[int, NDArray[np.uint64]] = {}
         self._block: dict[int, NDArray[np.float64]] = {}
         self._block_at: dict[int, int] = {}
 
@@ -80,13 +79,11 @@ class Streams:
 
     def uniforms(self, k: int, where: Any = True) -> NDArray[np.float64]:
         """(N, k) uniforms in [0, 1); only the runs in ``where`` use up their ``k`` draws."""
-        cols = self._cols.get(k)
-        if cols is None:
-            cols = self._cols[k] = np.arange(k, dtype=np.uint64)
-        with np.errstate(over="ignore"):
-            z = _mix(self.keys[:, None] + (self.count[:, None] + cols) * _GOLDEN)
-            self.count += np.asarray(where, dtype=np.uint64) * np.uint64(k)
-        return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+        from app.core import kernels  # numba: the hash compiled, one call for all the draws
+
+        u: NDArray[np.float64] = kernels.uniforms(self.keys, self.count, k)
+        self.count += np.asarray(where, dtype=np.uint64) * np.uint64(k)
+        return u
 
     def normals_block(self, k: int, *, block: int = 64) -> NDArray[np.float64]:
         """(k, N) standard normals that every run draws: the numbers of ``normals(k)``, made

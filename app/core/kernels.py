@@ -23,6 +23,7 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from app.core import draws
 from app.core import kinematics as kin
 
 register_jitable(kin.steering_inverse_scalar)  # callable from compiled code: compiled with it
@@ -48,3 +49,27 @@ def motor_error(*args: Any) -> tuple[Any, Any, Any, Any]:
     """:func:`app.core.kinematics.motor_error_one` per run: four (N,) arrays."""
     with np.errstate(invalid="ignore", divide="ignore"):  # (see the module docstring)
         return _motor_error_runs(*args)
+
+
+_GOLDEN, _M1, _M2 = draws._GOLDEN, draws._M1, draws._M2  # SplitMix64's, as draws._mix
+_S11, _S27, _S30, _S31 = np.uint64(11), np.uint64(27), np.uint64(30), np.uint64(31)
+_UNIT = 1.0 / 9007199254740992.0  # 2**-53
+
+
+@numba.njit(cache=True)
+def _uniforms(keys: Any, count: Any, k: int, out: Any) -> None:  # pragma: no cover (compiled)
+    for i in range(keys.shape[0]):
+        for j in range(k):
+            z = keys[i] + (count[i] + np.uint64(j)) * _GOLDEN
+            z = (z ^ (z >> _S30)) * _M1
+            z = (z ^ (z >> _S27)) * _M2
+            z = z ^ (z >> _S31)
+            out[i, j] = np.float64(z >> _S11) * _UNIT
+
+
+def uniforms(keys: Any, count: Any, k: int) -> Any:
+    """:meth:`app.core.draws.Streams.uniforms`' numbers: (N, k) uniforms in [0, 1), draw
+    ``count + j`` of each run's stream (SplitMix64's output function, as ``draws._mix``)."""
+    out = np.empty((keys.shape[0], k))
+    _uniforms(keys, count, k, out)
+    return out
