@@ -16,8 +16,8 @@ import numpy as np
 
 from app.core import num
 from app.core.draws import Rng, gauss, uniform
-from app.core.messages import GripperEvent
-from app.core.num import Flag
+from app.core.messages import GripperEvent, ItemEventKind
+from app.core.num import Flag, Real
 from app.core.vectors import Vec3
 
 Status = Literal["table", "held", "falling"]
@@ -56,25 +56,6 @@ def held_index(items: tuple[Item, ...]) -> int | None:
     return None
 
 
-def _merge(mask: Flag, new: Item, old: Item) -> Item:
-    """``new if mask else old``, per run."""
-    if not num.is_batch(mask):
-        return new if mask else old
-
-    def v(a: Vec3, b: Vec3) -> Vec3:
-        return (num.where(mask, a[0], b[0]), num.where(mask, a[1], b[1]),
-                num.where(mask, a[2], b[2]))  # fmt: skip
-
-    return Item(
-        v(new.pos, old.pos),
-        num.where(mask, new.status, old.status),
-        num.where(mask, new.release_in, old.release_in),
-        num.where(mask, new.t0, old.t0),
-        v(new.p0, old.p0),
-        v(new.vel, old.vel),
-    )
-
-
 def step_items(
     items: tuple[Item, ...],
     *,
@@ -90,10 +71,10 @@ def step_items(
 ) -> tuple[tuple[Item, ...], list[GripperEvent]]:
     """Advance the cubes by ``dt`` given the gripper level and the (true) tip motion.
 
-    Per run in a batch (:mod:`app.core.num`, :mod:`app.core.draws`); a batch reports no events.
+    Per run in a batch (:mod:`app.core.num`, :mod:`app.core.draws`; each cube's step past its
+    random draws compiled per run: :mod:`app.sim.kernels`); a batch reports no events.
     """
     events: list[GripperEvent] = []
-    batch = num.is_batch(gripper_on) or any(num.is_batch(it.status) for it in items)
     holding: Flag = False  # a cube was held when the step began (none can be caught then)
     resting: Flag = True
     for it in items:
@@ -102,56 +83,93 @@ def step_items(
     if num.all_(num.not_(holding) & num.not_(gripper_on) & resting):
         return items, events  # cubes at rest and nothing to catch them: nothing changes
     out = list(items)
+    p = params
     rest_z = table_z - 0.5 * cube
     for i, it in enumerate(items):
-        new = it
+        # the draws first, where they fall (so a run draws what it drew before): the release
+        # delay when the magnet starts to let go, the scatter when it does
+        release_in = it.release_in
+        sx: Real = 0.0
+        sy: Real = 0.0
         held = it.status == "held"
         if num.any_(held):
-            release_in = it.release_in
             waiting = num.isinf(release_in)
             starts = held & num.not_(gripper_on) & waiting
             delay = 0.0
             if num.any_(starts):
-                lo, hi = params.release_delay_min_s, params.release_delay_max_s
-                delay = uniform(rng, lo, hi, where=starts)
+                delay = uniform(rng, p.release_delay_min_s, p.release_delay_max_s, where=starts)
             release_in = num.where(gripper_on, math.inf, num.where(waiting, delay, release_in - dt))
-            pos = (tip[0], tip[1], tip[2] + 0.5 * cube)
             lets_go = held & (release_in <= 0.0)
-            kept = Item(pos, "held", release_in=release_in)
             if num.any_(lets_go):
-                drop = num.maximum(rest_z - pos[2], 0.0)
-                sd = params.release_scatter_m + params.scatter_per_drop * drop
+                drop = num.maximum(rest_z - (tip[2] + 0.5 * cube), 0.0)
+                sd = p.release_scatter_m + p.scatter_per_drop * drop
                 sx, sy = gauss(rng, 0.0, sd, where=lets_go), gauss(rng, 0.0, sd, where=lets_go)
-                p0 = (pos[0] + sx, pos[1] + sy, pos[2])
-                gone = Item(p0, "falling", t0=t + dt, p0=p0, vel=(tip_vel[0], tip_vel[1], 0.0))
-                kept = _merge(lets_go, gone, kept)
-                if not batch:
-                    events.append(GripperEvent("released", i, p0))
-            new = _merge(held, kept, new)
-        falling = it.status == "falling"
-        if num.any_(falling):
-            tau = t + dt - it.t0
-            x = it.p0[0] + it.vel[0] * tau
-            y = it.p0[1] + it.vel[1] * tau
-            z = it.p0[2] + 0.5 * GRAVITY * tau * tau
-            landed = z >= rest_z
-            fell = Item((x, y, z), "falling", t0=it.t0, p0=it.p0, vel=it.vel)
-            if num.any_(landed & falling):
-                fall = num.sqrt(2.0 * num.maximum(rest_z - it.p0[2], 0.0) / GRAVITY)
-                pos = (it.p0[0] + it.vel[0] * fall, it.p0[1] + it.vel[1] * fall, rest_z)
-                fell = _merge(landed, Item(pos), fell)
-                if not batch:
-                    events.append(GripperEvent("landed", i, pos))
-            new = _merge(falling, fell, new)
-        catch = (it.status == "table") & gripper_on & num.not_(holding)
-        if num.any_(catch):
-            top = (it.pos[0], it.pos[1], it.pos[2] - 0.5 * cube)
-            caught = catch & (num.dist(top, tip) <= params.capture_radius_m)
-            if num.any_(caught):
-                grabbed = Item((tip[0], tip[1], tip[2] + 0.5 * cube), "held")
-                new = _merge(caught, grabbed, new)
-                holding = holding | caught
-                if not batch:
-                    events.append(GripperEvent("captured", i, grabbed.pos))
-        out[i] = new
+        args = (
+            num.index_in(STATUSES, it.status), *it.pos, it.release_in, release_in, it.t0,
+            *it.p0, *it.vel, gripper_on, holding, *tip, tip_vel[0], tip_vel[1], t, dt,
+            cube, rest_z, p.capture_radius_m, sx, sy,
+        )  # fmt: skip
+        if num.BATCHES and num.any_batch(*args):
+            from app.sim import kernels  # numba, loaded by the first batch only
+
+            r = kernels.item(*args)
+        else:
+            r = item_one(*args)
+        out[i] = Item(
+            (r[1], r[2], r[3]),
+            num.name_in(STATUSES, r[0]),
+            release_in=r[4],
+            t0=r[5],
+            p0=(r[6], r[7], r[8]),
+            vel=(r[9], r[10], r[11]),
+        )
+        holding = r[12] if num.is_batch(r[12]) else bool(r[12])
+        if not num.is_batch(r[13]) and r[13]:
+            events.append(GripperEvent(EVENTS[int(r[13]) - 1], i, out[i].pos))
     return tuple(out), events
+
+
+STATUSES: tuple[Status, ...] = ("table", "held", "falling")
+_TABLE, _HELD, _FALLING = 0, 1, 2  # their places in STATUSES
+EVENTS: tuple[ItemEventKind, ...] = ("released", "landed", "captured")  # item_one event - 1
+
+
+def item_one(
+    status: int, x: float, y: float, z: float, release_was: float, release_in: float,
+    t0: float, p0x: float, p0y: float, p0z: float, vx: float, vy: float, vz: float,
+    gripper_on: bool, holding: bool, tip_x: float, tip_y: float, tip_z: float,
+    tip_vx: float, tip_vy: float, t: float, dt: float, cube: float, rest_z: float,
+    capture_radius: float, sx: float, sy: float,
+) -> tuple[float, ...]:  # fmt: skip
+    """One cube's step past its draws, on plain floats (compiled as is for a batch).
+
+    ``status`` is the cube's place in :data:`STATUSES`; ``release_was`` its release timer,
+    ``release_in`` the timer this step (held: counted down, or the drawn delay); ``holding``
+    whether a cube was held when the step began, or has been caught by an earlier cube of it;
+    ``sx, sy`` the drawn scatter of a release. Returns the cube's new (status, pos, release_in,
+    t0, p0, vel), ``holding`` after it and its event (0: none, else ``EVENTS[event - 1]``).
+    """
+    if status == _HELD:
+        px, py, pz = tip_x, tip_y, tip_z + 0.5 * cube
+        if release_in <= 0.0:  # the magnet lets go: it falls from where the tip is now
+            qx, qy = px + sx, py + sy
+            return (_FALLING, qx, qy, pz, math.inf, t + dt, qx, qy, pz, tip_vx, tip_vy, 0.0,
+                    holding, 1)  # fmt: skip
+        return (_HELD, px, py, pz, release_in, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, holding, 0)
+    if status == _FALLING:
+        tau = t + dt - t0
+        fz = p0z + 0.5 * GRAVITY * tau * tau
+        if fz >= rest_z:  # landed where the fall's parabola meets the table
+            drop = rest_z - p0z
+            drop = 0.0 if drop < 0.0 else drop  # max(drop, 0.0) to the bit
+            fall = math.sqrt(2.0 * drop / GRAVITY)
+            return (_TABLE, p0x + vx * fall, p0y + vy * fall, rest_z, math.inf, 0.0,
+                    0.0, 0.0, 0.0, 0.0, 0.0, 0.0, holding, 2)  # fmt: skip
+        return (_FALLING, p0x + vx * tau, p0y + vy * tau, fz, math.inf, t0,
+                p0x, p0y, p0z, vx, vy, vz, holding, 0)  # fmt: skip
+    if gripper_on and not holding:
+        ex, ey, ez = x - tip_x, y - tip_y, (z - 0.5 * cube) - tip_z
+        if math.sqrt(ex * ex + ey * ey + ez * ez) <= capture_radius:  # caught by the magnet
+            return (_HELD, tip_x, tip_y, tip_z + 0.5 * cube, math.inf, 0.0,
+                    0.0, 0.0, 0.0, 0.0, 0.0, 0.0, True, 3)  # fmt: skip
+    return (status, x, y, z, release_was, t0, p0x, p0y, p0z, vx, vy, vz, holding, 0)

@@ -8,12 +8,14 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from app.sim import gripper as gr
 from app.sim import robot as rb
 
 for _f in (rb.tip_position, rb._lag, rb._clamp, rb._pos):
     register_jitable(_f)
 
 _advance = numba.njit(cache=True)(rb.advance)
+_item = numba.njit(cache=True)(gr.item_one)
 
 _IN, _OUT = 37, 15
 
@@ -46,3 +48,45 @@ def advance(*args: Any) -> tuple[Any, ...]:
     """:func:`app.sim.robot.advance` per run: fifteen (N,) arrays."""
     with np.errstate(invalid="ignore", divide="ignore"):  # (app.core.kernels: compiled guards)
         return _advance_runs(*args)
+
+
+_ITEM_IN, _ITEM_OUT = 27, 14
+
+
+@numba.guvectorize(
+    [f"void({', '.join(['float64'] * _ITEM_IN)}, {', '.join(['float64[:]'] * _ITEM_OUT)})"],
+    f"{','.join(['()'] * _ITEM_IN)}->{','.join(['()'] * _ITEM_OUT)}",
+    cache=True,
+)
+def _item_runs(
+    i0: Any, i1: Any, i2: Any, i3: Any, i4: Any, i5: Any, i6: Any, i7: Any, i8: Any, i9:
+    Any, i10: Any, i11: Any, i12: Any, i13: Any, i14: Any, i15: Any, i16: Any, i17: Any,
+    i18: Any, i19: Any, i20: Any, i21: Any, i22: Any, i23: Any, i24: Any, i25: Any, i26:
+    Any,
+    o0: Any, o1: Any, o2: Any, o3: Any, o4: Any, o5: Any, o6: Any, o7: Any, o8: Any, o9:
+    Any, o10: Any, o11: Any, o12: Any, o13: Any,
+) -> None:  # fmt: skip
+    r = _item(
+        i0, i1, i2, i3, i4, i5, i6, i7, i8, i9, i10, i11, i12, i13, i14, i15, i16, i17, i18,
+        i19, i20, i21, i22, i23, i24, i25, i26,
+    )  # fmt: skip
+    o0[0] = r[0]
+    o1[0] = r[1]
+    o2[0] = r[2]
+    o3[0] = r[3]
+    o4[0] = r[4]
+    o5[0] = r[5]
+    o6[0] = r[6]
+    o7[0] = r[7]
+    o8[0] = r[8]
+    o9[0] = r[9]
+    o10[0] = r[10]
+    o11[0] = r[11]
+    o12[0] = r[12]
+    o13[0] = r[13]
+
+
+def item(*args: Any) -> tuple[Any, ...]:
+    """:func:`app.sim.gripper.item_one` per run: fourteen (N,) arrays."""
+    with np.errstate(invalid="ignore", divide="ignore"):  # (app.core.kernels: compiled guards)
+        return _item_runs(*args)
