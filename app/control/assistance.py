@@ -93,7 +93,9 @@ def _front(history: tuple[tuple[float, Real], ...], since: Real) -> tuple[Real, 
         return history[0]
     times = np.array([h[0] for h in history])
     j = np.minimum(np.searchsorted(times, runs, side="left"), len(history) - 1)
-    ms = np.stack([np.broadcast_to(h[1], runs.shape) for h in history])
+    ms = np.empty((len(history), runs.shape[0]))
+    for i, h in enumerate(history):
+        ms[i] = h[1]  # (a float or the runs' array: assignment broadcasts, at no call's cost)
     return times[j], ms[j, np.arange(runs.shape[0])]  # type: ignore[return-value]
 
 

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib
 import json
+import logging
 import multiprocessing
 import os
 import queue
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
@@ -32,6 +35,8 @@ from app.sim.world import SimParams
 from app.study.design import plan
 from app.study.metrics import Metrics
 from app.study.spec import StudySpec, Value, apply, split_network, split_port
+
+log = logging.getLogger(__name__)
 
 Record = dict[str, Any]
 CACHE_VERSION = 3  # bump when a change to the simulator or metrics invalidates cached runs
@@ -264,16 +269,36 @@ def _run_batches(todo: Sequence[RunSpec], workers: int, done: Callable[[Record],
             pool.submit(execute_batch, c, records) for c in chunks
         }
         _restore("SGM_ACCEL", before)
+        warming: threading.Thread | None = None
         while pending:
             finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
             _drain(records, done)
             for fut in finished:
                 fut.result()  # a worker's exception stops the study (what ended is cached)
+            if finished and pending and warming is None:  # a core is free from here on
+                warming = threading.Thread(target=_warm_analysis, name="warm-analysis")
+                warming.start()
         _drain(records, done)
+        if warming is not None:
+            warming.join()
     finally:
         _restore("SGM_ACCEL", before)
         pool.shutdown(wait=True, cancel_futures=True)
         manager.shutdown()
+
+
+# what a study's analysis imports (app.study.anova, app.study.findings): seconds of imports
+ANALYSIS_MODULES = ("scipy.stats", "statsmodels.formula.api", "statsmodels.stats.anova")
+
+
+def _warm_analysis() -> None:
+    """Import the analysis's modules on a core that a finished worker left free, so that the
+    analysis after the runs does not wait for them (about 1.5 s on the development VM)."""
+    for name in ANALYSIS_MODULES:
+        try:
+            importlib.import_module(name)
+        except Exception:  # the analysis will say so itself, if it needs the module
+            log.debug("warm-up import of %s failed", name, exc_info=True)
 
 
 def _drain(records: Any, done: Callable[[Record], None]) -> None:
