@@ -57,12 +57,13 @@ TRIAL_CPU_S: dict[str, float] = {
 ANALYSIS_CPU_S = 0.5  # one study's comparison at one count, same run (in the main process)
 ACCEL_SPEEDUP = 2.4
 TICK_CPU_S = 100e-6  # the per-tick figure of TRIAL_CPU_S: its trial's mean ticks are the ratio
-# The batch engine (pure Python core, same machine, 2026-12-24, the study bench's tick row: 0.62 ms
-# for 1 run, 1.16 ms for 192): about 0.6 ms a tick whatever the batch's size and 3 us a tick per
-# run, for every tick of its longest run, which was about twice the mean (the tuning study's 192
-# runs: longest 216 s, median 112 s; docs/studies.md).
-BATCH_TICK_S = 0.62e-3
-BATCH_RUN_TICK_S = 2.8e-6
+# The batch engine (pure Python core, same machine, 2026-12-24): about 0.3 ms a tick whatever the
+# batch's size and 3.5 us a tick per run, for every tick of its longest run, which was about
+# twice the mean (the tuning study's 192 runs: longest 216 s, median 112 s). Calibrated on one
+# worker's 96 tuning runs, 13.5 s of CPU; the study bench's first 20 s cost a little less
+# (0.24 ms and 2.5 us: no run has got far yet; docs/studies.md).
+BATCH_TICK_S = 0.3e-3
+BATCH_RUN_TICK_S = 3.5e-6
 BATCH_LONGEST = 2.0
 
 
