@@ -149,38 +149,14 @@ def exp(x: Real) -> Real:
     return np.exp(x) if BATCHES and isinstance(x, np.ndarray) else math.exp(x)
 
 
-def log(x: Real) -> Real:
-    return np.log(x) if BATCHES and isinstance(x, np.ndarray) else math.log(x)
-
-
 def log2(x: Real) -> Real:
     return np.log2(x) if BATCHES and isinstance(x, np.ndarray) else math.log2(x)
-
-
-def sin(x: Real) -> Real:
-    return np.sin(x) if BATCHES and isinstance(x, np.ndarray) else math.sin(x)
-
-
-def cos(x: Real) -> Real:
-    return np.cos(x) if BATCHES and isinstance(x, np.ndarray) else math.cos(x)
 
 
 def hypot(x: Real, y: Real) -> Real:
     if BATCHES and (isinstance(x, np.ndarray) or isinstance(y, np.ndarray)):
         return np.hypot(x, y)
     return math.hypot(x, y)
-
-
-def atan2(y: Real, x: Real) -> Real:
-    if BATCHES and (isinstance(x, np.ndarray) or isinstance(y, np.ndarray)):
-        return np.arctan2(y, x)
-    return math.atan2(y, x)
-
-
-def copysign(x: Real, y: Real) -> Real:
-    if BATCHES and (isinstance(x, np.ndarray) or isinstance(y, np.ndarray)):
-        return np.copysign(x, y)
-    return math.copysign(x, y)
 
 
 def isinf(x: Real) -> Flag:
@@ -219,13 +195,6 @@ def where_vec(c: Any, a: Any, b: Any) -> Any:
     if not (BATCHES and isinstance(c, np.ndarray)):
         return a if c else b
     return (np.where(c, a[0], b[0]), np.where(c, a[1], b[1]), np.where(c, a[2], b[2]))
-
-
-def where_vec_tuple(c: Any, a: Any, b: Any) -> Any:
-    """:func:`where_vec` over a tuple of 3-vectors."""
-    if not (BATCHES and isinstance(c, np.ndarray)):
-        return a if c else b
-    return tuple(where_vec(c, x, y) for x, y in zip(a, b, strict=True))
 
 
 def isnan(x: Real) -> Flag:
