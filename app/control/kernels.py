@@ -17,7 +17,7 @@ from app.core import kinematics as kin
 
 register_jitable(kin.motor_error_one)
 register_jitable(assist.mode_of)
-for _f in (mapping.robot_axis, paradigms.approach, paradigms.mix, paradigms._clamp):
+for _f in (mapping.robot_axis, paradigms.approach, paradigms.mix):
     register_jitable(_f)
 register_jitable(paradigms.autonomy_one)
 register_jitable(tk._in_workspace)

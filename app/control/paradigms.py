@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal, get_args
 
+from app.core import num
 from app.core.vectors import Vec3
 
 Guidance = Literal["none", "assist-as-needed", "fixed"]
@@ -88,7 +89,7 @@ def mix(alpha: float, auto: float, cmd: float) -> float:
 
 def approach(current: float, target: float, max_step: float) -> float:
     """One weight toward its target by at most ``max_step`` (bumpless switching)."""
-    return current + _clamp(target - current, -max_step, max_step)
+    return current + num.clamp_float(target - current, -max_step, max_step)
 
 
 def autonomy_one(
@@ -107,11 +108,5 @@ def autonomy_one(
     dz = g_z - a2 if al_z > 0.0 else 0.0
     n = math.hypot(dx, dy)
     s = 1.0 if n <= steer_step else steer_step / n
-    dz = _clamp(dz, -evert_step, evert_step)
+    dz = num.clamp_float(dz, -evert_step, evert_step)
     return (a0 + s * dx, a1 + s * dy, a2 + dz)
-
-
-def _clamp(x: float, lo: float, hi: float) -> float:
-    """``max(lo, min(hi, x))`` to the bit (:func:`app.core.num.clamp` on floats)."""
-    m = x if x < hi else hi
-    return m if m > lo else lo

@@ -23,10 +23,11 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from app.core import draws
+from app.core import draws, num
 from app.core import kinematics as kin
 
 register_jitable(kin.steering_inverse_scalar)  # callable from compiled code: compiled with it
+register_jitable(num.clamp_float)
 
 _motor_error = numba.njit(cache=True)(kin.motor_error_one)
 

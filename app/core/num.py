@@ -141,6 +141,13 @@ def clamp(x: Real, lo: Real, hi: Real) -> Real:
     return maximum(lo, minimum(hi, x))
 
 
+def clamp_float(x: float, lo: float, hi: float) -> float:
+    """:func:`clamp` of plain floats, to the bit: the per-run functions that a batch compiles
+    (:mod:`app.core.kernels`) call it."""
+    m = x if x < hi else hi
+    return m if m > lo else lo
+
+
 def sqrt(x: Real) -> Real:
     return np.sqrt(x) if BATCHES and isinstance(x, np.ndarray) else math.sqrt(x)
 

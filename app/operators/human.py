@@ -29,7 +29,7 @@ from typing import Literal
 from app.core import num
 from app.core.draws import Rng, RunStream, Streams, expovariate, gauss, gausses, random01
 from app.core.messages import OperatorCommand, OperatorView
-from app.core.num import Flag
+from app.core.num import Flag, Real
 from app.core.scene import Scene
 from app.core.vectors import Vec3
 
@@ -223,29 +223,31 @@ class SimulatedOperator:
         t, tip = view.t, view.tip
         speed = num.dist(tip, self.last_tip) / dt if dt > 0 else 0.0
         self.last_tip = tip
-        vel: list[float] = [0.0, 0.0, 0.0]
+        phase: Real = 0.0  # of the submovement under way, 0 to 1
         if num.any_(self.moving):
-            s = (t - self.move_start) / self.move_duration
-            ends = self.moving & (s >= 1.0)
+            phase = (t - self.move_start) / self.move_duration
+            ends = self.moving & (phase >= 1.0)
             if num.any_(ends):
                 self.moving = self.moving & num.not_(ends)
                 rest = self._reaction(t, ends) + expovariate(
                     self.rng, 1.0 / p.hesitation_s, where=ends
                 )
                 self.busy_until = num.where(ends, rest, self.busy_until)
-            on = self.moving & (s >= 0.0)
-            if num.any_(on):
-                shape = 30.0 * s * s * (1.0 - s) * (1.0 - s) / self.move_duration
-                vel = [num.where(on, d * shape, 0.0) for d in self.move_delta]
+        # hand: device travel for the intended velocity, plus the guidance pushing it
+        d, f = self.move_delta, view.force_device
+        args = (
+            *(phase, self.move_duration, self.moving, *d, *f),
+            *(p.rate_gain, p.hand_stiffness, p.device_max),
+        )
+        if num.BATCHES and num.any_batch(*args):
+            from app.operators import kernels  # numba, loaded by the first batch only
+
+            vec = kernels.hand(*args)
+        else:
+            vec = hand_one(*args)
         free = num.not_(self.moving) & (t >= self.busy_until)
         if num.any_(free):
             self._decide(view, speed, free)
-        # hand: device travel for the intended velocity, plus the guidance pushing it
-        k = p.hand_stiffness
-        vec = tuple(
-            num.clamp(vel[i] / p.rate_gain + view.force_device[i] / k, -p.device_max, p.device_max)
-            for i in range(3)
-        )
         return OperatorCommand(
             vector=(vec[0], vec[1], vec[2]),
             mode="rate",
@@ -335,3 +337,24 @@ class SimulatedOperator:
                 busy = num.where(held, t + 0.1, busy)
         self.stage = new_stage
         self.busy_until = busy
+
+
+def hand_one(
+    phase: float, duration: float, moving: bool, d_x: float, d_y: float, d_z: float,
+    f_x: float, f_y: float, f_z: float, rate_gain: float, stiffness: float, device_max: float,
+) -> tuple[float, float, float]:  # fmt: skip
+    """The hand's device vector, on plain floats (compiled as is for a batch): the minimum-jerk
+    velocity of the submovement ``d`` at its ``phase`` (while ``moving``) as device travel, plus
+    the guidance force ``f`` pushing the compliant hand, within the device's travel."""
+    if moving and phase >= 0.0:
+        s = phase
+        shape = 30.0 * s * s * (1.0 - s) * (1.0 - s) / duration
+        v_x, v_y, v_z = d_x * shape, d_y * shape, d_z * shape
+    else:
+        v_x = v_y = v_z = 0.0
+    lim = device_max
+    return (
+        num.clamp_float(v_x / rate_gain + f_x / stiffness, -lim, lim),
+        num.clamp_float(v_y / rate_gain + f_y / stiffness, -lim, lim),
+        num.clamp_float(v_z / rate_gain + f_z / stiffness, -lim, lim),
+    )

@@ -8,10 +8,11 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from app.core import kernels as _core  # noqa: F401  (registers the core's plain helpers)
 from app.sim import gripper as gr
 from app.sim import robot as rb
 
-for _f in (rb.tip_position, rb._lag, rb._clamp, rb._pos):
+for _f in (rb.tip_position, rb._lag, rb._pos):
     register_jitable(_f)
 
 _advance = numba.njit(cache=True)(rb.advance)

@@ -122,12 +122,6 @@ def _lag(value: float, target: float, dt: float, tau: float) -> float:
     return target + (value - target) * math.exp(-dt / tau)
 
 
-def _clamp(x: float, lo: float, hi: float) -> float:
-    """``max(lo, min(hi, x))`` to the bit."""
-    m = x if x < hi else hi
-    return m if m > lo else lo
-
-
 def _pos(x: float) -> float:
     """``max(x, 0.0)`` to the bit."""
     return 0.0 if x < 0.0 else x
@@ -185,9 +179,9 @@ def advance(
     tau = motor_tau_s + motor_tau_per_m * length
     wmax = motor_speed_max / (1.0 + length / motor_speed_len_m)
     decay = math.exp(-dt / tau)
-    u1 = _clamp(s1, -wmax, wmax)
-    u2 = _clamp(s2, -wmax, wmax)
-    u3 = _clamp(s3, -wmax, wmax)
+    u1 = num.clamp_float(s1, -wmax, wmax)
+    u2 = num.clamp_float(s2, -wmax, wmax)
+    u3 = num.clamp_float(s3, -wmax, wmax)
     w1, w2, w3 = u1 + (o1 - u1) * decay, u2 + (o2 - u2) * decay, u3 + (o3 - u3) * decay
     # motor travel this step (trapezoid of the velocity)
     h = 0.5 * dt
@@ -212,11 +206,11 @@ def advance(
 
     pressure = _lag(pressure, pressure_op_pa, dt, pressure_tau_s)
     over = _pos(pressure - pressure_yield_pa)
-    reel_cmd = _clamp(reel_in, -reel_speed_max, reel_speed_max)
+    reel_cmd = num.clamp_float(reel_in, -reel_speed_max, reel_speed_max)
     reel = _lag(reel, reel_cmd, dt, reel_tau_s)
     free = growth_per_pa * over / (1.0 + length / growth_len_m)
     pushed = reel + passive_per_pa * over
     rate = free if free < pushed else pushed
-    length = _clamp(length + rate * dt, length_min, length_max)
+    length = num.clamp_float(length + rate * dt, length_min, length_max)
     x, y, z = tip_position(tx, ty, length, table_z)
     return (tx, ty, q1 + d1, q2 + d2, q3 + d3, w1, w2, w3, wrinkle, length, reel, pressure, x, y, z)
