@@ -11,7 +11,9 @@ is 150 mm or more above the table.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
+
+import numpy as np
 
 from app.core import num
 from app.core.num import Flag
@@ -42,28 +44,28 @@ class GoalState:
 
 def lift_goal(tip: Vec3, height: float) -> Vec3:
     """A point back along the body (towards the base) ``height`` above the tip."""
-    low = tip[2] <= height
-    if num.all_(low):
-        return (0.0, 0.0, num.maximum(tip[2] - height, 0.0))
-    s = 1.0 - height / num.where(low, 1.0, tip[2])
-    if not num.any_(low):
-        return (tip[0] * s, tip[1] * s, tip[2] * s)
-    return (
-        num.where(low, 0.0, tip[0] * s),
-        num.where(low, 0.0, tip[1] * s),
-        num.where(low, num.maximum(tip[2] - height, 0.0), tip[2] * s),
-    )
+    return lift_goal_one(tip[0], tip[1], tip[2], height)
+
+
+def lift_goal_one(x: float, y: float, z: float, height: float) -> tuple[float, float, float]:
+    """:func:`lift_goal` of plain floats (a batch compiles it in :func:`goal_one`)."""
+    if z <= height:
+        low = z - height
+        return (0.0, 0.0, 0.0 if low < 0.0 else low)  # max(z - height, 0.0) to the bit
+    s = 1.0 - height / z
+    return (x * s, y * s, z * s)
 
 
 def start(scene: Scene) -> GoalState:
     return GoalState("grasping", 0, scene.item_grasp_point(0))
 
 
-_POINTS: dict[int, tuple[Scene, tuple[Vec3, ...], tuple[Vec3, ...]]] = {}
+_POINTS: dict[int, tuple[Scene, tuple[Vec3, ...], tuple[Vec3, ...], Any, Any]] = {}
 
 
-def _points(scene: Scene) -> tuple[tuple[Vec3, ...], tuple[Vec3, ...]]:
-    """The scene's grasp and place points, computed once per scene."""
+def _points(scene: Scene) -> tuple[tuple[Vec3, ...], tuple[Vec3, ...], Any, Any]:
+    """The scene's grasp and place points (tuples, and (n, 3) arrays for a batch's kernel),
+    computed once per scene."""
     hit = _POINTS.get(id(scene))
     if hit is None or hit[0] is not scene:
         n = len(scene.items)
@@ -71,13 +73,9 @@ def _points(scene: Scene) -> tuple[tuple[Vec3, ...], tuple[Vec3, ...]]:
         place = tuple(scene.target_place_point(i) for i in range(n))
         if len(_POINTS) > 64:
             _POINTS.clear()
-        hit = _POINTS[id(scene)] = (scene, grasp, place)
-    return hit[1], hit[2]
-
-
-def _set(mask: Flag, new: Vec3, old: Vec3) -> Vec3:
-    return (num.where(mask, new[0], old[0]), num.where(mask, new[1], old[1]),
-            num.where(mask, new[2], old[2]))  # fmt: skip
+        arrays = (np.array(grasp, dtype=float), np.array(place, dtype=float))
+        hit = _POINTS[id(scene)] = (scene, grasp, place, *arrays)
+    return hit[1], hit[2], hit[3], hit[4]
 
 
 def step_goal(
@@ -91,50 +89,79 @@ def step_goal(
 ) -> GoalState:
     """One transition check; phases may chain within a call (the reference loops until stable).
 
-    Per run in a batch (:mod:`app.core.num`): the phases are then string arrays, the items int
-    arrays. ``eversion_automated`` is the paradigm's, one for the whole batch.
+    Per run in a batch (:mod:`app.core.num`; compiled per run: :mod:`app.control.kernels`): the
+    phases are then names per run, the items int arrays. ``eversion_automated`` is the
+    paradigm's, one for the whole batch.
     """
-    phase, item, goal = state.phase, state.item, state.goal
-    lifted_z = scene.table_z - params.lift_height_m
-    n = len(scene.items)
-    grasp_points, place_points = _points(scene)
-    lifted = tip[2] <= lifted_z
-    for _ in range(len(PHASES) + 1):
-        grab = (phase == "grasping") & grasped
-        up = (phase == "lifting-with-item") & lifted
-        drop = (phase == "placing") & num.not_(grasped)
-        clear = (phase == "lifting-without-item") & lifted
-        if not num.any_(grab | up | drop | clear):
+    grasp, place, grasp_rows, place_rows = _points(scene)
+    args = (
+        num.index_in(PHASES, state.phase), state.item, *state.goal, *tip, grasped,
+        eversion_automated, scene.table_z - params.lift_height_m, params.lift_height_m,
+        len(scene.items),
+    )  # fmt: skip
+    if num.BATCHES and num.any_batch(*args):
+        from app.control import kernels  # numba, loaded by the first batch only
+
+        r = kernels.goal(*args, grasp_rows, place_rows)
+        if not num.any_(r[5]):
+            return state  # the common case: nothing happened this tick
+        item = r[1].astype(np.int64)
+    else:
+        r = goal_one(*args, grasp, place)
+        if not r[5]:
+            return state
+        item = r[1]
+    return GoalState(num.name_in(PHASES, r[0]), item, (r[2], r[3], r[4]))
+
+
+_GRASPING, _LIFT_WITH, _PLACING, _LIFT_WITHOUT, _DONE = 0, 1, 2, 3, 4  # places in PHASES
+
+
+def goal_one(
+    phase0: int, item0: int, g0_x: float, g0_y: float, g0_z: float,
+    x: float, y: float, z: float, grasped: bool, automated: bool,
+    lifted_z: float, lift_height: float, n: int,
+    grasp: tuple[Vec3, ...], place: tuple[Vec3, ...],
+) -> tuple[Any, ...]:  # fmt: skip
+    """:func:`step_goal` on plain numbers (compiled as is for a batch, the points as (n, 3)
+    arrays): the phase's place in :data:`PHASES`, the item, the goal, the tip, the grasp level,
+    whether eversion is automated, the height that counts as lifted, the lift, the number of
+    items and their grasp and place points. Returns (phase, item, goal, whether any changed).
+    """
+    phase, item, g_x, g_y, g_z = phase0, item0, g0_x, g0_y, g0_z
+    lifted = z <= lifted_z
+    for _ in range(6):  # (len(PHASES) + 1: every phase at most once)
+        grab = phase == _GRASPING and grasped
+        up = phase == _LIFT_WITH and lifted
+        drop = phase == _PLACING and not grasped
+        clear = phase == _LIFT_WITHOUT and lifted
+        if not (grab or up or drop or clear):
             break
         last = item + 1 >= n
-        finish = (drop | clear) & last  # the task ends with the last cube placed
-        if eversion_automated:
-            lift = grab | (drop & num.not_(last))
-            place = up
-            advance = clear & num.not_(last)
+        finish = (drop or clear) and last  # the task ends with the last cube placed
+        if automated:
+            lift = grab or (drop and not last)
+            put = up
+            advance = clear and not last
         else:
             lift = False
-            place = grab
-            advance = drop & num.not_(last)
-        if num.any_(lift):
-            was = phase
-            phase = num.where(lift, num.where(was == "grasping", "lifting-with-item",
-                                              "lifting-without-item"), phase)  # fmt: skip
-            goal = _set(lift, lift_goal(tip, params.lift_height_m), goal)
-        if num.any_(place):
-            phase = num.where(place, "placing", phase)
-            goal = _set(place, num.pick(place_points, item), goal)
-        if num.any_(advance):  # the next item (``finish`` covers the last)
-            phase = num.where(advance, "grasping", phase)
-            goal = _set(advance, num.pick(grasp_points, item + 1), goal)
-            item = num.where(advance, item + 1, item)
-        if num.any_(finish):
-            phase = num.where(finish, "done", phase)
-    done = phase == "done"
-    if num.any_(done):
-        goal = _set(done, tip, goal)
-    same = (phase == state.phase) & (item == state.item) & (goal[0] == state.goal[0])
-    same = same & (goal[1] == state.goal[1]) & (goal[2] == state.goal[2])
-    if num.all_(same):
-        return state  # the common case: nothing happened this tick
-    return GoalState(phase, item, goal)
+            put = grab
+            advance = drop and not last
+        if lift:
+            phase = _LIFT_WITH if phase == _GRASPING else _LIFT_WITHOUT
+            g_x, g_y, g_z = lift_goal_one(x, y, z, lift_height)
+        elif put:
+            phase = _PLACING
+            p = place[int(item)]  # (an index: a batch's kernel holds numbers as floats)
+            g_x, g_y, g_z = p[0], p[1], p[2]
+        elif advance:  # the next item (``finish`` covers the last)
+            phase = _GRASPING
+            p = grasp[int(item) + 1]
+            g_x, g_y, g_z = p[0], p[1], p[2]
+            item = item + 1
+        elif finish:
+            phase = _DONE
+    if phase == _DONE:
+        g_x, g_y, g_z = x, y, z
+    same = phase == phase0 and item == item0 and g_x == g0_x and g_y == g0_y and g_z == g0_z
+    return (phase, item, g_x, g_y, g_z, not same)

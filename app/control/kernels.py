@@ -9,8 +9,8 @@ import numpy as np
 from numba.extending import register_jitable
 
 from app.control import assistance as assist
+from app.control import goals, mapping, paradigms
 from app.control import lowlevel as ll
-from app.control import mapping, paradigms
 from app.control import tick as tk
 from app.core import kernels as _core  # noqa: F401  (registers the kinematics' helpers)
 from app.core import kinematics as kin
@@ -21,11 +21,13 @@ for _f in (mapping.robot_axis, paradigms.approach, paradigms.mix):
     register_jitable(_f)
 register_jitable(paradigms.autonomy_one)
 register_jitable(tk._in_workspace)
+register_jitable(goals.lift_goal_one)
 
 _control = numba.njit(cache=True)(ll.control_one)
 _aan = numba.njit(cache=True)(assist.aan_one)
 _command = numba.njit(cache=True)(tk.command_one)
 _velocity = numba.njit(cache=True)(tk.velocity_one)
+_goal = numba.njit(cache=True)(goals.goal_one)
 
 _IN, _OUT = 24, 11
 
@@ -144,3 +146,27 @@ def command(*args: Any) -> tuple[Any, ...]:
     """:func:`app.control.tick.command_one` per run: sixteen (N,) arrays."""
     with np.errstate(invalid="ignore", divide="ignore"):  # (app.core.kernels: compiled guards)
         return _command_runs(*args)
+
+
+@numba.guvectorize(
+    [
+        f"void({', '.join(['float64'] * 13)}, float64[:, :], float64[:, :], "
+        f"{', '.join(['float64[:]'] * 6)})"
+    ],
+    f"{','.join(['()'] * 13)},(n,k),(n,k)->(),(),(),(),(),()",
+    cache=True,
+)
+def _goal_runs(
+    a0: Any, a1: Any, a2: Any, a3: Any, a4: Any, a5: Any, a6: Any, a7: Any, a8: Any,
+    a9: Any, a10: Any, a11: Any, a12: Any, grasp: Any, place: Any,
+    o0: Any, o1: Any, o2: Any, o3: Any, o4: Any, o5: Any,
+) -> None:  # fmt: skip
+    r = _goal(a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, grasp, place)
+    o0[0], o1[0], o2[0], o3[0], o4[0], o5[0] = r[0], r[1], r[2], r[3], r[4], r[5]
+
+
+def goal(*args: Any) -> tuple[Any, ...]:
+    """:func:`app.control.goals.goal_one` per run: six (N,) arrays (the phase's place, the item
+    and the changed flag as floats)."""
+    with np.errstate(invalid="ignore", divide="ignore"):  # (app.core.kernels: compiled guards)
+        return _goal_runs(*args)

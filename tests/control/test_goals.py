@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
+
 from app.control.goals import GoalParams, GoalState, lift_goal, start, step_goal
 from app.core.scene import Scene
 
@@ -59,3 +62,33 @@ def test_lift_goal_lies_on_the_body() -> None:
     g = lift_goal(tip, 0.15)
     cross = (tip[1] * g[2] - tip[2] * g[1], tip[2] * g[0] - tip[0] * g[2])
     assert max(abs(c) for c in cross) < 1e-12 and abs(g[2] - 0.45) < 1e-12
+
+
+@pytest.mark.parametrize("auto", [False, True], ids=["manual-eversion", "automated-eversion"])
+def test_a_batch_steps_each_runs_goal_as_that_run_alone(auto: bool) -> None:
+    """A batch runs the state machine compiled per run (app.control.kernels): 200 runs whose
+    tips wander between the table and the lift height while their grasp levels switch at random,
+    through every phase to done: each run's phase, item and goal equal the run alone's, to the
+    bit, tick for tick."""
+    n, ticks = 200, 300
+    rng = np.random.default_rng(4)
+    batch = start(S)
+    singles = [start(S) for _ in range(n)]
+    z = np.full(n, S.table_z - 0.05)
+    grasped = np.zeros(n, dtype=bool)
+    seen: set[str] = set()
+    for _ in range(ticks):
+        z = np.clip(z + rng.normal(0.0, 0.03, n), 0.3, S.table_z)
+        xy = [rng.normal(0.0, 0.1, n), rng.normal(0.0, 0.1, n)]
+        grasped = np.where(rng.random(n) < 0.1, ~grasped, grasped)
+        batch = go(batch, tip=(xy[0], xy[1], z), grasped=grasped, auto=auto)  # type: ignore[arg-type]
+        for i in range(n):
+            tip = (float(xy[0][i]), float(xy[1][i]), float(z[i]))
+            singles[i] = go(singles[i], tip=tip, grasped=bool(grasped[i]), auto=auto)
+            s = singles[i]
+            assert bool(np.broadcast_to(batch.phase == s.phase, (n,))[i]), i
+            assert int(np.broadcast_to(batch.item, (n,))[i]) == s.item
+            assert tuple(float(np.broadcast_to(g, (n,))[i]) for g in batch.goal) == s.goal
+            seen.add(s.phase)
+    want = {"grasping", "placing", "done"}
+    assert seen >= (want | {"lifting-with-item", "lifting-without-item"} if auto else want)
