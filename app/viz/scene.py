@@ -146,6 +146,7 @@ class SceneView:
         self._tick = -1
         self._scene_version = -1
         self.frames = 0
+        self.looks = 0  # ticks the redraw loop has looked at, drawn for or not
         self._h: dict[str, Any] = {}
         self.replay: Replay | None = None
         self._viewer_controls: set[str] = set()
@@ -186,6 +187,7 @@ class SceneView:
         assert self.server is not None
         while True:
             await self.runtime.next_tick()
+            self.looks += 1
             now = time.monotonic()
             if now - last < self.period * 0.95 or not self.server.get_clients():
                 continue

@@ -79,6 +79,12 @@ def test_the_view_draws_only_while_somebody_watches(live_server_factory, free_po
     while view.server.get_clients():
         assert time.monotonic() < deadline + 90, "viser kept the watcher"
         time.sleep(0.05)
+    # a redraw that began while the watcher was there may still be finishing: the loop's next
+    # look at a tick comes after it, and sees nobody
+    looked = view.looks
+    while view.looks < looked + 2:
+        assert time.monotonic() < deadline + 120, "the redraw loop stopped looking"
+        time.sleep(0.05)
     frames = view.frames
     while rt.latest().tick < tick + 100:
         time.sleep(0.05)
