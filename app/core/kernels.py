@@ -102,8 +102,6 @@ def per_run(
 register_jitable(kin.steering_inverse_scalar)  # callable from compiled code: compiled with it
 register_jitable(num.clamp_float)
 
-motor_error = per_run(kin.motor_error_one, 4)
-
 
 _GOLDEN, _M1, _M2 = draws._GOLDEN, draws._M1, draws._M2  # SplitMix64's, as draws._mix
 _S11, _S27, _S30, _S31 = np.uint64(11), np.uint64(27), np.uint64(30), np.uint64(31)

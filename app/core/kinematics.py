@@ -17,8 +17,6 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from app.core import num
-from app.core.num import Real
 from app.core.vectors import Vec3
 
 SQRT3 = math.sqrt(3.0)
@@ -120,20 +118,11 @@ def steering_inverse_scalar(x: float, y: float) -> Vec3:
     return (-2.0 * r, 0.0, -r - x)
 
 
-def motor_error_scalar(d: Vec3, a: Vec3, epsilon: Real) -> tuple[Real, Real, Real, Real]:
-    """:func:`motor_error` of one pair: (psi_s1, psi_s2, psi_s3, eversion error); per run of
-    a batch when given (N,) arrays."""
-    if num.BATCHES and num.any_batch(*d, *a, epsilon):
-        from app.core import kernels  # numba, loaded by the first batch only
-
-        return kernels.motor_error(d[0], d[1], d[2], a[0], a[1], a[2], epsilon)
-    return motor_error_one(d[0], d[1], d[2], a[0], a[1], a[2], epsilon)
-
-
 def motor_error_one(
     d0: float, d1: float, d2: float, a0: float, a1: float, a2: float, epsilon: float
 ) -> tuple[float, float, float, float]:
-    """:func:`motor_error_scalar` on plain floats (compiled as is for a batch)."""
+    """:func:`motor_error` of one pair on plain floats: (psi_s1, psi_s2, psi_s3, eversion
+    error). A batch compiles it per run, within the controller's step (app.control.kernels)."""
     la = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     ld = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     scale = la / ld if ld > 0.0 else 1.0

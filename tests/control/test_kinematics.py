@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from app.core.kinematics import (
     eversion_length,
     motor_error,
-    motor_error_scalar,
+    motor_error_one,
     proxy,
     redistribute,
     steering_forward,
@@ -79,12 +79,12 @@ def test_proxy_keeps_length_and_direction() -> None:
     assert math.isclose(float(eversion_length([3.0, 4.0, 12.0])), 13.0)
 
 
-def test_motor_error_scalar_matches_vectorised() -> None:
+def test_motor_error_one_matches_vectorised() -> None:
     rng = np.random.default_rng(1)
     d = rng.normal(size=(500, 3))
     a = rng.normal(size=(500, 3))
     vec = motor_error(d, a, epsilon=0.3)
-    sc = np.array([motor_error_scalar(tuple(x), tuple(y), 0.3) for x, y in zip(d, a, strict=True)])
+    sc = np.array([motor_error_one(*x, *y, 0.3) for x, y in zip(d, a, strict=True)])
     np.testing.assert_allclose(vec, sc, atol=1e-13)
 
 
@@ -98,15 +98,19 @@ def test_motor_error_eversion_term_and_zero_at_goal() -> None:
 
 
 def test_motor_error_of_a_batch_is_each_runs_to_the_bit() -> None:
-    # the batch runs the one-run function compiled per run (app.core.kernels): the same IEEE
-    # operations in the same order, so equal bits; null motors shared or not, zero lengths
+    # a batch runs the one-run function compiled per run (within the controller's step, as
+    # app.core.kernels.per_run compiles it here): the same IEEE operations in the same order,
+    # so equal bits; null motors shared or not, zero lengths
+    from app.core.kernels import per_run
+
+    motor_error_runs = per_run(motor_error_one, 4)
     rng = np.random.default_rng(2)
     d = rng.normal(size=(3, 400))
     a = rng.normal(size=(3, 400))
     a[1, :50] = 0.0  # on the s3 axis: s1 = s2 = 0 for a, often for t too
     d[:, 50:60] = 0.0
     a[:, 60:70] = 0.0
-    got = motor_error_scalar(tuple(d), tuple(a), 0.3)
+    got = motor_error_runs(*d, *a, 0.3)
     for i in range(400):
-        one = motor_error_scalar(tuple(d[:, i]), tuple(a[:, i]), 0.3)
+        one = motor_error_one(*d[:, i], *a[:, i], 0.3)
         assert tuple(float(g[i]) for g in got) == one
