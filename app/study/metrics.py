@@ -74,18 +74,7 @@ def path_length(samples: Sequence[Sample]) -> float:
 _OPEN_PHASES = tuple(p for p in PHASES if p != "done")  # goal selection's, in order
 
 
-_LUT: list[Any] = []
-
-
-def _phase_column(codes: Any) -> Any:
-    """A batch's phase codes (:class:`app.core.num.Codes`) to their index in the open phases
-    (-1: done)."""
-    if not _LUT:
-        lut = np.full(max(num.codes(p) for p in (*_OPEN_PHASES, "done")) + 1, -1)
-        for j, p in enumerate(_OPEN_PHASES):
-            lut[num.codes(p)] = j
-        _LUT.append(lut)
-    return _LUT[0][codes]
+_BY_COLUMN = (*_OPEN_PHASES, "done")  # a phase's place: its column, or past the last
 
 
 class Tally:
@@ -143,14 +132,15 @@ class Tally:
                 d[prev.phase] = d.get(prev.phase, 0.0) + step
             return
         # a batch: each run's time in its (item, phase), in one table
-        col = _phase_column(np.asarray(num.codes(prev.phase)))  # -1: done
+        col = np.asarray(num.index_in(_BY_COLUMN, prev.phase))
+        going = col < len(_OPEN_PHASES)  # (done has no column)
         cell = (np.asarray(prev.item) - 1) * len(_OPEN_PHASES) + col
         if cell.ndim == 0:  # every run in the same cell
-            if col >= 0:
+            if going:
                 self._times[:, int(cell)] += step
             return
-        rows = np.flatnonzero(col >= 0) if col.ndim else np.arange(cell.shape[0])
-        if col.ndim or col >= 0:  # (one cell per run: a plain indexed add)
+        rows = np.flatnonzero(going) if col.ndim else np.arange(cell.shape[0])
+        if col.ndim or going:  # (one cell per run: a plain indexed add)
             self._times[rows, cell[rows]] += step
 
     def metrics(self, scene: Scene, *, completed: bool, run: int | None = None) -> Metrics:
