@@ -60,14 +60,14 @@ def where(c: Any, a: Any, b: Any) -> Any:
 def index_in(names: tuple[str, ...], x: Any) -> Any:
     """Name ``x``'s place in ``names``; per run in a batch (:class:`Codes` to integers)."""
     if BATCHES and isinstance(x, np.ndarray):
-        return _places(names)[x.view(np.ndarray)]
+        return _tables(names)[1][x.view(np.ndarray)]
     return names.index(x)
 
 
 def name_in(names: tuple[str, ...], i: Any) -> Any:
     """``names[i]``; per run in a batch (integers, or floats holding them, to :class:`Codes`)."""
     if BATCHES and isinstance(i, np.ndarray):
-        return _codes_of(names)[i.astype(np.intp)].view(Codes)
+        return _tables(names)[0][i.astype(np.intp)].view(Codes)
     return names[i]
 
 
@@ -83,14 +83,6 @@ def _tables(names: tuple[str, ...]) -> tuple[Any, Any]:
         places[codes] = np.arange(len(names))
         found = _TABLES[names] = (codes, places)
     return found
-
-
-def _codes_of(names: tuple[str, ...]) -> Any:
-    return _tables(names)[0]
-
-
-def _places(names: tuple[str, ...]) -> Any:
-    return _tables(names)[1]
 
 
 def codes(x: Any) -> Any:
