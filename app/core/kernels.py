@@ -11,7 +11,11 @@ packages (``kernels.py``), each built with :func:`per_run`.
 numba is imported only by these modules, and only a batch imports them. The compiled code is
 cached on disk, in a directory named by a digest of every source it may be compiled from
 (:func:`source_digest`): numba's own cache checks only the file of the function it caches,
-so a kernel would otherwise keep the old code of a function it calls from another file.
+so a kernel would otherwise keep the old code of a function it calls from another file. Each
+kernel is compiled (or loaded) under a lock on that directory: numba writes a generalized
+ufunc's cache in two files, and two processes compiling one at once (two test workers, the
+batch engine's two) can leave a pair that crashes every later call (numba issue #10128; seen
+here once, a segfault in the robot's kernel after a parallel test run).
 
 The compiled code may evaluate both sides of a guarded division (``x / r if r > 0 else 1``)
 and keep the right one, which sets the CPU's invalid or divide flag for a 0/0 it never uses;
@@ -21,12 +25,14 @@ numpy would report that as a warning, so the kernels' calls leave those two flag
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import inspect
 import os
 import shutil
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +72,15 @@ CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = str(CACHE_DIR)  # type: ignore[attr-defined]  # (read at each decoration)
 
 
+@contextlib.contextmanager
+def _compiling() -> Iterator[None]:
+    """One process at a time compiles into (or loads from) the cache directory."""
+    CACHE_DIR.mkdir(parents=True, exist_ok=True)
+    with open(CACHE_DIR / ".lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # (released when the file closes)
+        yield
+
+
 def per_run(
     fn: Callable[..., tuple[Any, ...]], n_out: int, *, tables: int = 0
 ) -> Callable[..., tuple[Any, ...]]:
@@ -89,7 +104,8 @@ def per_run(
     scalars = n_in - tables
     types = ["float64"] * scalars + ["float64[:, :]"] * tables + ["float64[:]"] * n_out
     layout = ",".join(["()"] * scalars + ["(n,k)"] * tables) + "->" + ",".join(["()"] * n_out)
-    ufunc = numba.guvectorize([f"void({', '.join(types)})"], layout, cache=True)(scope[name])
+    with _compiling():
+        ufunc = numba.guvectorize([f"void({', '.join(types)})"], layout, cache=True)(scope[name])
 
     def call(*args: Any) -> tuple[Any, ...]:
         with np.errstate(invalid="ignore", divide="ignore"):  # (compiled guards: above)
@@ -108,8 +124,7 @@ _S11, _S27, _S30, _S31 = np.uint64(11), np.uint64(27), np.uint64(30), np.uint64(
 _UNIT = 1.0 / 9007199254740992.0  # 2**-53
 
 
-@numba.njit(cache=True)
-def _uniforms(keys: Any, count: Any, k: int, out: Any) -> None:  # pragma: no cover (compiled)
+def _uniforms_into(keys: Any, count: Any, k: int, out: Any) -> None:
     for i in range(keys.shape[0]):
         for j in range(k):
             z = keys[i] + (count[i] + np.uint64(j)) * _GOLDEN
@@ -117,6 +132,12 @@ def _uniforms(keys: Any, count: Any, k: int, out: Any) -> None:  # pragma: no co
             z = (z ^ (z >> _S27)) * _M2
             z = z ^ (z >> _S31)
             out[i, j] = np.float64(z >> _S11) * _UNIT
+
+
+with _compiling():  # (now, with its types: under the lock as the ufuncs are)
+    _uniforms = numba.njit("void(uint64[:], uint64[:], int64, float64[:, :])", cache=True)(
+        _uniforms_into
+    )
 
 
 def uniforms(keys: Any, count: Any, k: int) -> Any:
