@@ -45,6 +45,17 @@ from app.config import Settings
 from app.core.scene import Scene
 from app.live.runtime import Runtime
 
+
+@pytest.fixture
+def compiled_kernels(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A batch's kernels compile each pattern of operands the first time they meet it: a
+    kernel's test then checks the compiled loop against each run alone, not the Python
+    stand-in that runs a pattern met only once or twice (app.core.kernels.COMPILE_AFTER)."""
+    from app.core import kernels
+
+    monkeypatch.setattr(kernels, "COMPILE_AFTER", 1)
+
+
 EXPERIMENTER_TOKEN = "test-experimenter-token"
 OPERATOR_TOKEN = "test-operator-token"
 

@@ -23,5 +23,5 @@ for _f in _HELPERS:  # callable from the compiled functions below: compiled with
 control = per_run(ll.control_one, 11)
 aan = per_run(assist.aan_one, 4)  # (the mode's place as a float)
 velocity = per_run(tk.velocity_one, 3)
-command = per_run(tk.command_one, 16)  # (47 + 16 operands: a ufunc takes 64)
+command = per_run(tk.command_one, 16)
 goal = per_run(goals.goal_one, 6, tables=2)  # (the phase's place, the item, changed: floats)

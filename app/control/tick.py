@@ -199,13 +199,17 @@ def tick(
         *(ws.xy_max, ws.z_min, ws.z_max), *state.auto, *goal,
         cfg.auto_steer_speed, cfg.auto_evert_speed,
     )  # fmt: skip
-    if num.BATCHES and num.any_batch(*vel_args, *args):
+    if num.BATCHES and num.any_batch(*vel_args):
         from app.control import kernels  # numba, loaded by the first batch only
 
         velocity: Vec3 = kernels.velocity(*vel_args)
-        r = kernels.command(*args)
     else:
         velocity = velocity_one(*vel_args)
+    if num.BATCHES and num.any_batch(*args):
+        from app.control import kernels
+
+        r = kernels.command(*args)
+    else:
         r = command_one(*args)
     alpha: Vec3 = (r[0], r[1], r[2])
     clutch: Vec3 = (r[3], r[4], r[5])

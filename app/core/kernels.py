@@ -1,32 +1,34 @@
-"""The per-run functions compiled for a batch: one numpy call for N runs.
+"""The per-run functions compiled for a batch: one call for N runs.
 
 A batch (:mod:`app.study.batch`) would otherwise pay numpy's per-call overhead for every
 operation of its arithmetic. The plain scalar definitions (the very functions one run calls)
-are compiled with numba and looped over the runs by a generalized ufunc (:func:`per_run`), so
-each is one call per tick whatever it does inside; numbers given as Python floats broadcast to
-every run. Compiled without fast-math: the same IEEE operations in the same order as one run.
-The core's are here; the controller's, the simulator's and the operator's sit in their own
-packages (``kernels.py``), each built with :func:`per_run`.
+are compiled with numba and looped over the runs by a numba function written from each one's
+parameters (:func:`per_run`), so each is one call per tick whatever it does inside; numbers
+given as Python floats stand for every run. Compiled without fast-math: the same IEEE
+operations in the same order as one run. The core's are here; the controller's, the
+simulator's and the operator's sit in their own packages (``kernels.py``), each built with
+:func:`per_run`.
 
 numba is imported only by these modules, and only a batch imports them. The compiled code is
 cached on disk, in a directory named by a digest of every source it may be compiled from
 (:func:`source_digest`): numba's own cache checks only the file of the function it caches,
 so a kernel would otherwise keep the old code of a function it calls from another file. Each
-kernel is compiled (or loaded) under a lock on that directory: numba writes a generalized
-ufunc's cache in two files, and two processes compiling one at once (two test workers, the
-batch engine's two) can leave a pair that crashes every later call (numba issue #10128; seen
-here once, a segfault in the robot's kernel after a parallel test run).
+kernel is compiled (or loaded) under a lock on that directory: two processes compiling one at
+once (two test workers, the batch engine's two) could otherwise race on its cache files (numba
+issue #10128: for a generalized ufunc's two files, a pair that crashes every later call; seen
+here once, a segfault in the robot's kernel after a parallel test run, when the kernels were
+generalized ufuncs).
 
-The compiled code may evaluate both sides of a guarded division (``x / r if r > 0 else 1``)
-and keep the right one, which sets the CPU's invalid or divide flag for a 0/0 it never uses;
-numpy would report that as a warning, so the kernels' calls leave those two flags unreported
-(their results are the scalar code's: tests/sim/test_robot.py, tests/control/test_kinematics.py).
+Compiled code raises no numpy warnings: a guarded division (``x / r if r > 0 else 1``) whose
+unused side is a 0/0 only sets a CPU flag, and the results are the scalar code's
+(tests/sim/test_robot.py, tests/control/test_kinematics.py).
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import inspect
 import os
@@ -38,7 +40,8 @@ from typing import Any
 
 import numba
 import numpy as np
-from numba.extending import register_jitable
+from numba import types as nbtypes
+from numba.extending import overload, register_jitable
 
 from app.core import draws, num
 from app.core import kinematics as kin
@@ -81,35 +84,140 @@ def _compiling() -> Iterator[None]:
         yield
 
 
+def _at(x: Any, j: Any) -> Any:  # (compiled only: its overload below)
+    raise NotImplementedError
+
+
+@overload(_at)
+def _at_typed(x: Any, j: Any) -> Any:
+    """Run ``j``'s value of an operand as a float: an (N,) array's element, or the number
+    itself (one value for every run), cast as numpy casts bools and integers to floats."""
+    if isinstance(x, nbtypes.Array):
+        if isinstance(x.dtype, nbtypes.Boolean):
+
+            def flag(x: Any, j: Any) -> Any:
+                return 1.0 if x[j] else 0.0
+
+            return flag
+
+        def element(x: Any, j: Any) -> Any:
+            return float(x[j])
+
+        return element
+    if isinstance(x, nbtypes.Boolean):
+
+        def truth(x: Any, j: Any) -> Any:
+            return 1.0 if x else 0.0
+
+        return truth
+
+    def number(x: Any, j: Any) -> Any:
+        return float(x)
+
+    return number
+
+
+def _runs(x: Any, n: Any) -> Any:  # (compiled only: its overload below)
+    raise NotImplementedError
+
+
+@overload(_runs)
+def _runs_typed(x: Any, n: Any) -> Any:
+    """The batch's size so far (``n``, -1 before the first array) checked against an operand."""
+    if not isinstance(x, nbtypes.Array):
+
+        def same(x: Any, n: Any) -> Any:
+            return n
+
+        return same
+
+    def size(x: Any, n: Any) -> Any:
+        if x.ndim != 1 or (n >= 0 and x.shape[0] != n):
+            raise ValueError("a batch's operands are numbers or (N,) arrays of one N")
+        return x.shape[0]
+
+    return size
+
+
+COMPILE_AFTER = 3  # a kernel's pattern of operand types met this often is compiled (or loaded)
+_LOOPS: dict[Callable[..., Any], Any] = {}  # each per-run function's numba loop
+
+
+def compiled(fn: Callable[..., Any]) -> int:
+    """How many patterns of operands :func:`per_run`'s loop of ``fn`` has compiled (or loaded)."""
+    return len(_LOOPS[fn].signatures)
+
+
+_NO_ARRAY = "no operand is an (N,) array: one run calls the plain function"
+
+
+def _each(fn: Callable[..., tuple[Any, ...]], n_out: int, scalars: int, *args: Any) -> Any:
+    """What a kernel's compiled loop returns, from ``fn`` called run by run in Python."""
+    n = -1
+    for a in args[:scalars]:
+        if isinstance(a, np.ndarray):
+            if a.ndim != 1 or (n >= 0 and a.shape[0] != n):
+                raise ValueError("a batch's operands are numbers or (N,) arrays of one N")
+            n = a.shape[0]
+    if n < 0:
+        raise ValueError(_NO_ARRAY)
+    out = np.empty((n_out, n))
+    for j in range(out.shape[1]):
+        values = [float(a[j]) if isinstance(a, np.ndarray) else float(a) for a in args[:scalars]]
+        out[:, j] = fn(*values, *args[scalars:])
+    return out
+
+
 def per_run(
     fn: Callable[..., tuple[Any, ...]], n_out: int, *, tables: int = 0
 ) -> Callable[..., tuple[Any, ...]]:
-    """``fn`` compiled and looped over a batch's runs: called with its arguments as floats or
+    """``fn`` compiled and looped over a batch's runs: called with its arguments as numbers or
     (N,) arrays, it returns its ``n_out`` results as (N,) arrays.
 
     ``fn`` takes plain floats and returns a tuple of ``n_out`` floats; its last ``tables``
-    parameters may instead be (n, k) arrays that every run reads (the scene's points). A
-    generalized ufunc's kernel has one parameter per operand, so its source is written here.
+    parameters may instead be (n, k) arrays that every run reads (the scene's points). The loop
+    is a numba function written here from ``fn``'s parameters: numba compiles (or loads) one
+    version per pattern of numbers and arrays among the operands, the first time it meets it.
+    Its results come back as the rows of one (n_out, N) array: one array to hand to Python
+    instead of ``n_out`` (a generalized ufunc took twice as long a call, mostly numpy's cost
+    per operand: 136 against 65 us a tick of 96 runs).
     """
     n_in = len(inspect.signature(fn).parameters)
-    if n_in + n_out > 64:
-        raise ValueError(f"{fn.__qualname__}: {n_in} + {n_out} operands, a ufunc takes 64")
     name = f"_{fn.__module__.replace('.', '_')}_{fn.__name__}_runs"
     ins = [f"i{k}" for k in range(n_in)]
-    outs = [f"o{k}" for k in range(n_out)]
-    src = f"def {name}({', '.join(ins + outs)}):\n    r = _fn({', '.join(ins)})\n"
-    src += "".join(f"    o{k}[0] = r[{k}]\n" for k in range(n_out))
-    scope = {"_fn": numba.njit(cache=True)(fn), "__name__": __name__}  # (a module to cache by)
-    exec(compile(src, __file__, "exec"), scope)
     scalars = n_in - tables
-    types = ["float64"] * scalars + ["float64[:, :]"] * tables + ["float64[:]"] * n_out
-    layout = ",".join(["()"] * scalars + ["(n,k)"] * tables) + "->" + ",".join(["()"] * n_out)
-    with _compiling():
-        ufunc = numba.guvectorize([f"void({', '.join(types)})"], layout, cache=True)(scope[name])
+    src = f"def {name}({', '.join(ins)}):\n    n = -1\n"
+    src += "".join(f"    n = _runs(i{k}, n)\n" for k in range(scalars))
+    src += "    if n < 0:\n        raise ValueError(_NO_ARRAY)\n"
+    src += f"    out = np.empty(({n_out}, n))\n    for j in range(n):\n"
+    args = [f"_at(i{k}, j)" for k in range(scalars)] + ins[scalars:]
+    src += f"        r = _fn({', '.join(args)})\n"
+    src += "".join(f"        out[{k}, j] = r[{k}]\n" for k in range(n_out))
+    src += "    return out\n"
+    scope = {"_fn": numba.njit(cache=True)(fn), "_at": _at, "_runs": _runs, "np": np}
+    scope["_NO_ARRAY"] = _NO_ARRAY
+    scope["__name__"] = __name__  # (a module to cache by)
+    exec(compile(src, __file__, "exec"), scope)
+    loop: Any = numba.njit(cache=True)(scope[name])  # (a numba Dispatcher)
+    compile_for_args = loop._compile_for_args
+    met: dict[tuple[Any, ...], int] = {}
+
+    def unmet(*args: Any) -> Callable[..., Any]:
+        """numba meets a pattern of operand types it has no loop for: compile (or load) one
+        when the pattern recurs, or else run ``fn`` per run in Python this time (the state's
+        first ticks, as plain numbers, give patterns that never come back)."""
+        key = tuple(loop.typeof_pyval(a) for a in args)
+        met[key] = seen = met.get(key, 0) + 1
+        if seen < COMPILE_AFTER:
+            return functools.partial(_each, fn, n_out, scalars)
+        with _compiling():
+            return compile_for_args(*args)
+
+    loop._compile_for_args = unmet  # (the dispatcher looks it up on the instance)
+    _LOOPS[fn] = loop
 
     def call(*args: Any) -> tuple[Any, ...]:
-        with np.errstate(invalid="ignore", divide="ignore"):  # (compiled guards: above)
-            return ufunc(*args)
+        return tuple(loop(*args))
 
     call.__doc__ = f":func:`{fn.__module__}.{fn.__qualname__}` per run: {n_out} (N,) arrays."
     return call
@@ -134,7 +242,7 @@ def _uniforms_into(keys: Any, count: Any, k: int, out: Any) -> None:
             out[i, j] = np.float64(z >> _S11) * _UNIT
 
 
-with _compiling():  # (now, with its types: under the lock as the ufuncs are)
+with _compiling():  # (now, with its types: under the lock as the loops are)
     _uniforms = numba.njit("void(uint64[:], uint64[:], int64, float64[:, :])", cache=True)(
         _uniforms_into
     )

@@ -103,6 +103,7 @@ def test_force_points_at_the_goal() -> None:
     assert toward((1.0, 0.0, 0.0), (1.0, 0.0, 0.0), 3.0) == (0.0, 0.0, 0.0)
 
 
+@pytest.mark.usefixtures("compiled_kernels")
 def test_aan_step_of_a_batch_is_each_runs_to_the_bit() -> None:
     """A batch runs the one-run state machine compiled per run (app.control.kernels): with
     per-run factors, goal jumps at different ticks and distances through every mode, each

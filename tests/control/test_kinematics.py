@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -97,6 +98,7 @@ def test_motor_error_eversion_term_and_zero_at_goal() -> None:
     assert math.isclose(float(psi[3]), 0.2 * float(np.linalg.norm(a)))
 
 
+@pytest.mark.usefixtures("compiled_kernels")
 def test_motor_error_of_a_batch_is_each_runs_to_the_bit() -> None:
     # a batch runs the one-run function compiled per run (within the controller's step, as
     # app.core.kernels.per_run compiles it here): the same IEEE operations in the same order,

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from app.operators.human import hand_one
 
 
+@pytest.mark.usefixtures("compiled_kernels")
 def test_the_hand_of_a_batch_is_each_runs_to_the_bit() -> None:
     """A batch runs the hand's arithmetic compiled per run (app.operators.kernels): moving and
     still runs, phases before, inside and past the submovement, forces that saturate the

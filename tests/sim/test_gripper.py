@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from app.core.draws import RunStream, Streams
 from app.core.scene import Scene
@@ -12,6 +13,7 @@ SCENE = Scene()
 P = GripperParams()
 
 
+@pytest.mark.usefixtures("compiled_kernels")
 def test_a_batch_steps_each_runs_cubes_as_that_run_alone() -> None:
     """60 runs whose tips wander over two cubes while their grippers switch at random: each
     run's cubes (status, position, timers, fall) after every step are those of the run stepped

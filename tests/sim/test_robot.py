@@ -123,6 +123,7 @@ def test_tracker_noise_is_gaussian_with_the_configured_sd() -> None:
     assert abs(inside - 0.6827) < 0.01  # one sigma, as a normal distribution has
 
 
+@pytest.mark.usefixtures("compiled_kernels")
 def test_a_batch_steps_each_run_as_that_run_alone() -> None:
     # A batch runs robot.advance compiled per run (app.sim.kernels). Tilts beyond the limit,
     # bodies on the table, pulling with and without release, per-run parameters: each run's

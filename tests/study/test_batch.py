@@ -54,6 +54,7 @@ def test_a_run_gives_the_same_numbers_in_any_batch_and_alone(compact_scene: Scen
     assert pair[1] == naive[0]
 
 
+@pytest.mark.usefixtures("compiled_kernels")
 def test_one_robot_step_of_n_runs_is_n_steps_of_one() -> None:
     rng = np.random.default_rng(5)
     p = rb.RobotParams()
@@ -74,6 +75,7 @@ def test_one_robot_step_of_n_runs_is_n_steps_of_one() -> None:
 
 
 @pytest.mark.parametrize("name", ["assist-as-needed", "fixed-assistance", "mostly-autonomous"])
+@pytest.mark.usefixtures("compiled_kernels")
 def test_one_tick_of_n_runs_is_n_ticks_of_one(name: str) -> None:
     """Random operator inputs and tips, 80 ticks in rate mode, then a hold and position mode:
     every output of the batch's tick is the scalar tick's, run by run. The assist-as-needed
