@@ -1,10 +1,12 @@
 """Wall time of the paper's tuning study on each engine, beside single ``sgm simulate`` runs.
 
 The tuning study is the paper's 2^6 x 3 = 192 assist-as-needed runs with the naive operator,
-through the study engine (no cache) and the whole analysis (ANOVA, findings). Its cost is
-quoted in single runs: ``sgm simulate`` processes of the same paradigm and operator, timed in
-this same bench run (the machine's speed changes from day to day; the ratio much less). The
-target of the batch engine (app/study/batch.py) is at most 10 single runs.
+through the study engine (no cache of runs) and the whole analysis (ANOVA, findings). Its cost
+is quoted in single runs: ``sgm simulate`` processes of the same paradigm and operator, three
+timed right before and three right after each study (the machine's speed changes from minute
+to minute; the ratio much less). The target of the batch engine (app/study/batch.py) is at
+most 10 single runs. The batch engine's compiled kernels are warm (an untimed third of the
+study runs first), as they are for any study but the first after an install or an edit.
 """
 
 from __future__ import annotations
@@ -62,16 +64,25 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
     if quick:
         spec = spec.model_copy(update={"reps": 1})
     runs = engine.run_specs(spec)
-    before = [_single(s) for s in range(3)]
     engines = ["batch"] if quick else ["batch", "pool"]
     timed: dict[str, float] = {}
+    singles: dict[str, list[float]] = {}
+    # the batch engine's kernels compile (or load) per pattern of operands the first time a
+    # process meets one: a third of the study first, untimed, fills the cache as a user's
+    # earlier study would have (a cold cache adds about 10 s of compiling, once per source)
+    warm = engine.run_specs(spec.model_copy(update={"reps": 1}))
+    with tempfile.TemporaryDirectory() as tmp:
+        if not quick:
+            engine.run(warm, workers=workers, engine="batch", cache=Path(tmp) / "c.jsonl")
     for name in engines:
+        before = [_single(s) for s in range(3)]  # (right around the study: the machine drifts)
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             out = engine.run(runs, workers=workers, engine=name, cache=Path(tmp) / "c.jsonl")
             t_runs = time.perf_counter() - t0
         result = reports.analyse(spec, out.records)
         timed[name] = time.perf_counter() - t0
+        singles[name] = before + [_single(s) for s in range(3)]
         held = sum(bool(f["holds"]) for f in result.findings)
         rows.append(
             (
@@ -80,7 +91,6 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
                 f"{t_runs:.1f} s, {timed[name]:.1f} s ({held}/{len(result.findings)} claims hold)",
             )
         )
-    after = [_single(s) for s in range(3)]
     if not quick:  # the batch's cost model, each size in a process of its own
         sizes = (1, 96, 192)
         ticks = [_tick_ms(n) for n in sizes]
@@ -90,15 +100,16 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
                 " / ".join(f"{t:.2f}" for t in ticks),
             )
         )
-    single = statistics.median(before + after)
-    rows.append(
-        (
-            "one sgm simulate process (assist-as-needed, naive), median of 6 around the studies",
-            f"{single:.2f} s (before {min(before):.2f}-{max(before):.2f}, "
-            f"after {min(after):.2f}-{max(after):.2f})",
-        )
-    )
     for name, total in timed.items():
+        around = singles[name]
+        single = statistics.median(around)
+        rows.append(
+            (
+                f"one sgm simulate process (assist-as-needed, naive), median of 6 around the "
+                f"{name} study",
+                f"{single:.2f} s ({min(around):.2f}-{max(around):.2f})",
+            )
+        )
         target = " (target: at most 10)" if name == "batch" else ""
         rows.append(
             (

@@ -24,13 +24,19 @@ def test_the_kernels_cache_is_named_by_every_source_they_compile_from(tmp_path: 
     shutil.copytree(kernels.APP_DIR, copy, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
     before = kernels.source_digest(copy)
     assert before == kernels.source_digest()
-    for rel in ("sim/robot.py", "core/num.py", "control/goals.py", "operators/human.py"):
+    for rel in (
+        "sim/robot.py",
+        "core/num.py",
+        "control/goals.py",
+        "operators/human.py",
+        "study/metrics.py",
+    ):
         path = copy / rel
         text = path.read_text()
         path.write_text(text + "\n# edited\n")
         assert kernels.source_digest(copy) != before, rel
         path.write_text(text)
-    for rel in ("study/engine.py", "api/app.py"):
+    for rel in ("study/engine.py", "study/batch.py", "api/app.py"):
         (copy / rel).write_text((copy / rel).read_text() + "\n# edited\n")
     assert kernels.source_digest(copy) == before
 

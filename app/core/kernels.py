@@ -31,6 +31,7 @@ import fcntl
 import functools
 import hashlib
 import inspect
+import math
 import os
 import shutil
 import sys
@@ -48,14 +49,15 @@ from app.core import kinematics as kin
 
 APP_DIR = Path(__file__).resolve().parents[1]
 PACKAGES = ("core", "control", "sim", "operators")  # every compiled function lives in these
+FILES = ("study/metrics.py",)  # and in these
 
 
 def source_digest(root: Path = APP_DIR) -> str:
-    """A digest of the packages' sources (and numba's version): the kernels' cache key."""
+    """A digest of the sources (and numba's version): the kernels' cache key."""
     h = hashlib.sha256(numba.__version__.encode())
-    for package in PACKAGES:
-        for path in sorted((root / package).rglob("*.py")):
-            h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    paths = [p for package in PACKAGES for p in sorted((root / package).rglob("*.py"))]
+    for path in paths + [root / f for f in FILES]:
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -221,6 +223,19 @@ def per_run(
 
     call.__doc__ = f":func:`{fn.__module__}.{fn.__qualname__}` per run: {n_out} (N,) arrays."
     return call
+
+
+@overload(math.dist)
+def _dist_typed(p: Any, q: Any) -> Any:
+    """``math.dist`` of two 3-vectors in compiled code: the square root of the summed squares, as
+    :func:`app.core.num.dist` takes it for a batch (CPython's own can differ in the last bit)."""
+    if isinstance(p, nbtypes.UniTuple) and isinstance(q, nbtypes.UniTuple) and p.count == 3:
+
+        def dist(p: Any, q: Any) -> Any:
+            return math.sqrt((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2)
+
+        return dist
+    return None
 
 
 register_jitable(kin.steering_inverse_scalar)  # callable from compiled code: compiled with it

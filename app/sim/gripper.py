@@ -75,11 +75,12 @@ def step_items(
     random draws compiled per run: :mod:`app.sim.kernels`); a batch reports no events.
     """
     events: list[GripperEvent] = []
+    places = [num.index_in(STATUSES, it.status) for it in items]  # (integers: cheap to compare)
     holding: Flag = False  # a cube was held when the step began (none can be caught then)
     resting: Flag = True
-    for it in items:
-        holding = holding | (it.status == "held")
-        resting = resting & (it.status == "table")
+    for place in places:
+        holding = holding | (place == _HELD)
+        resting = resting & (place == _TABLE)
     if num.all_(num.not_(holding) & num.not_(gripper_on) & resting):
         return items, events  # cubes at rest and nothing to catch them: nothing changes
     out = list(items)
@@ -91,7 +92,7 @@ def step_items(
         release_in = it.release_in
         sx: Real = 0.0
         sy: Real = 0.0
-        held = it.status == "held"
+        held = places[i] == _HELD
         if num.any_(held):
             waiting = num.isinf(release_in)
             starts = held & num.not_(gripper_on) & waiting
@@ -105,7 +106,7 @@ def step_items(
                 sd = p.release_scatter_m + p.scatter_per_drop * drop
                 sx, sy = gauss(rng, 0.0, sd, where=lets_go), gauss(rng, 0.0, sd, where=lets_go)
         args = (
-            num.index_in(STATUSES, it.status), *it.pos, it.release_in, release_in, it.t0,
+            places[i], *it.pos, it.release_in, release_in, it.t0,
             *it.p0, *it.vel, gripper_on, holding, *tip, tip_vel[0], tip_vel[1], t, dt,
             cube, rest_z, p.capture_radius_m, sx, sy,
         )  # fmt: skip

@@ -22,6 +22,7 @@ from app.control.goals import PHASES
 from app.core import num
 from app.core.scene import Scene
 from app.core.vectors import Vec3
+from app.sim.gripper import STATUSES
 from app.study.samples import Sample
 
 
@@ -71,10 +72,50 @@ def path_length(samples: Sequence[Sample]) -> float:
     return sum(math.dist(pts[i], pts[i - 1]) for i in range(1, len(pts)))
 
 
+def rest_one(
+    status: int,
+    released: bool,
+    has_rest: bool,
+    x: float,
+    y: float,
+    z: float,
+    rx: float,
+    ry: float,
+    rz: float,
+) -> tuple[bool, bool, float, float, float]:
+    """One cube at one sample: whether it has left the table yet, whether it has come to rest
+    since it last moved, and where (``status``: its place in ``gripper.STATUSES``). One run
+    calls it as it is; a batch compiled per run (:mod:`app.study.kernels`)."""
+    moving = status == 1 or status == 2  # held or falling
+    now_released = released != 0 or moving
+    rested = has_rest != 0
+    take = not moving and now_released and not rested  # it has just landed: its rest
+    if take:
+        rx, ry, rz = x, y, z
+    return (now_released, not moving and (rested or take), rx, ry, rz)
+
+
+def sums_one(
+    fx: float,
+    fy: float,
+    fz: float,
+    force: float,
+    x: float,
+    y: float,
+    z: float,
+    px: float,
+    py: float,
+    pz: float,
+    path: float,
+) -> tuple[float, float]:
+    """The sum of |f| and the path length, one sample on (from the tip at ``px, py, pz``)."""
+    return (force + math.sqrt(fx**2 + fy**2 + fz**2), path + math.dist((x, y, z), (px, py, pz)))
+
+
 _OPEN_PHASES = tuple(p for p in PHASES if p != "done")  # goal selection's, in order
 
 
-_BY_COLUMN = (*_OPEN_PHASES, "done")  # a phase's place: its column, or past the last
+_BY_COLUMN = (*_OPEN_PHASES, "done")  # a phase's column in a batch's table of times
 
 
 class Tally:
@@ -99,7 +140,7 @@ class Tally:
         self.true_path = True  # every tip_true is a number (the simulator's)
         self.phases: list[dict[str, Any]] = [{} for _ in range(n_items)]
         # a batch's time per run and (item, phase), item-major (one run: ``phases``)
-        self._times: Any = None if runs is None else np.zeros((runs, n_items * len(_OPEN_PHASES)))
+        self._times: Any = None if runs is None else np.zeros((runs, n_items * len(_BY_COLUMN)))
 
     def add(self, s: Sample) -> None:
         prev = self.last
@@ -108,40 +149,44 @@ class Tally:
         self.t_end = s.t
         self.final = s.items
         for i in range(self.n):
-            st = s.item_status[i]
-            moving = (st == "held") | (st == "falling")
-            released = self.released[i] | moving
-            take = num.not_(moving) & released & num.not_(self.has_rest[i])
-            self.released[i] = released
-            self.has_rest[i] = num.where(moving, False, self.has_rest[i] | take)
-            if num.any_(take):
-                self.rest[i] = num.where_vec(take, s.items[i], self.rest[i])
-        f = num.sqrt(s.force[0] ** 2 + s.force[1] ** 2 + s.force[2] ** 2)
-        self.force = self.force + f
+            rest = self.rest[i]
+            args = (num.index_in(STATUSES, s.item_status[i]), self.released[i],
+                    self.has_rest[i], *s.items[i], rest[0], rest[1], rest[2])  # fmt: skip
+            if num.BATCHES and num.any_batch(*args):
+                from app.study import kernels  # numba, loaded by the first batch only
+
+                r = kernels.rest(*args)
+            else:
+                r = rest_one(*args)
+            self.released[i], self.has_rest[i], self.rest[i] = r[0], r[1], (r[2], r[3], r[4])
         if self.true_path and num.any_(num.isnan(s.tip_true[0])):
             self.true_path = False
+        # the sums of |f| and of the tip's steps (the first sample and a measured tip: no step)
+        step_from = prev.tip_true if prev is not None and self.true_path else s.tip_true
+        totals = (*s.force, self.force, *s.tip_true, *step_from, self.path)
+        if num.BATCHES and num.any_batch(*totals):
+            from app.study import kernels
+
+            self.force, path = kernels.sums(*totals)
+        else:
+            self.force, path = sums_one(*totals)
         if prev is None:
             self.first = s
             return
         if self.true_path:
-            self.path = self.path + num.dist(s.tip_true, prev.tip_true)
+            self.path = path
         step = s.t - prev.t
         if self._times is None:  # one run: the phase it was in
             if prev.phase != "done":
                 d = self.phases[prev.item - 1]
                 d[prev.phase] = d.get(prev.phase, 0.0) + step
             return
-        # a batch: each run's time in its (item, phase), in one table
-        col = np.asarray(num.index_in(_BY_COLUMN, prev.phase))
-        going = col < len(_OPEN_PHASES)  # (done has no column)
-        cell = (np.asarray(prev.item) - 1) * len(_OPEN_PHASES) + col
-        if cell.ndim == 0:  # every run in the same cell
-            if going:
-                self._times[:, int(cell)] += step
-            return
-        rows = np.flatnonzero(going) if col.ndim else np.arange(cell.shape[0])
-        if col.ndim or going:  # (one cell per run: a plain indexed add)
-            self._times[rows, cell[rows]] += step
+        # a batch: each run's time in its (item, phase), in one table (done's column unread)
+        cell = (prev.item - 1) * len(_BY_COLUMN) + num.index_in(_BY_COLUMN, prev.phase)
+        if isinstance(cell, np.ndarray):  # (one cell per run: a plain indexed add)
+            self._times[np.arange(cell.shape[0]), cell] += step
+        else:  # every run in the same cell
+            self._times[:, int(cell)] += step
 
     def metrics(self, scene: Scene, *, completed: bool, run: int | None = None) -> Metrics:
         """The metrics of the trial (``run``: of that run of a batch)."""
@@ -173,7 +218,8 @@ class Tally:
             if run is None or self._times is None:
                 out = dict(d)
             else:  # every step is > 0, so a phase the run was in has a time > 0
-                row = self._times[run, i * len(_OPEN_PHASES) : (i + 1) * len(_OPEN_PHASES)]
+                first = i * len(_BY_COLUMN)
+                row = self._times[run, first : first + len(_OPEN_PHASES)]
                 out = {p: float(v) for p, v in zip(_OPEN_PHASES, row, strict=True) if v > 0.0}
             out["total"] = sum(out.values())
             per_item.append(out)
