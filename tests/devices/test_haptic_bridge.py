@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from app.control.haptics import ForceLaw, force_at, law_dict, law_from_dict, law_of
@@ -66,13 +66,20 @@ def test_no_law_in_a_hold() -> None:
     f=st.tuples(*[st.floats(-7.0, 7.0, allow_nan=False)] * 3),
     energy=st.floats(-1.0, 1.0, allow_nan=False),
 )
+@example(v=(6.103515625e-05,) * 3, f=(0.0, 0.0, 0.0), energy=1.0)  # alpha_max binds
 def test_passivity_controller_never_lets_energy_past_the_budget(
     v: tuple[float, float, float], f: tuple[float, float, float], energy: float
 ) -> None:
     params = PassivityParams(budget=0.0, alpha_max=1e9)
-    s, out = observe(PassivityState(energy=energy), force=f, velocity=v, dt=0.001, params=params)
-    if sum(x * x for x in v) >= params.min_speed**2:
-        assert s.energy <= 1e-12
+    dt = 0.001
+    s, out = observe(PassivityState(energy=energy), force=f, velocity=v, dt=dt, params=params)
+    v2 = v[0] ** 2 + v[1] ** 2 + v[2] ** 2  # (as the controller sums it)
+    if v2 >= params.min_speed**2:
+        # the damper takes the excess, up to what its largest value takes at this speed (a
+        # speed just above min_speed with 1 J to take needs more than alpha_max: found once)
+        excess = energy + (f[0] * v[0] + f[1] * v[1] + f[2] * v[2]) * dt - params.budget
+        left = max(0.0, excess - params.alpha_max * v2 * dt)
+        assert s.energy <= params.budget + left + 1e-12
     # the controller only ever opposes the motion
     assert sum((o - a) * b for o, a, b in zip(out, f, v, strict=True)) <= 1e-12
 
