@@ -22,7 +22,7 @@ import numpy as np
 
 from app.core import num
 from app.core.num import Flag, Real
-from app.core.vectors import ZERO, Vec3
+from app.core.vectors import Vec3
 
 AanMode = Literal["start", "reached", "steady", "away", "closer"]
 
@@ -198,11 +198,23 @@ def fixed_magnitude(m: Real, speed: Real, *, params: FixedParams) -> Real:
 
 
 def toward(goal: Vec3, tip: Vec3, magnitude: Real) -> Vec3:
-    """A force of ``magnitude`` from the tip toward the goal."""
-    dx, dy, dz = goal[0] - tip[0], goal[1] - tip[1], goal[2] - tip[2]
-    m = num.sqrt(dx * dx + dy * dy + dz * dz)
-    none = (m <= 1e-9) | (magnitude <= 0.0)
-    if num.all_(none):
-        return ZERO
-    s = num.where(none, 0.0, magnitude / num.where(none, 1.0, m))
+    """A force of ``magnitude`` from the tip toward the goal (per run in a batch)."""
+    args = (*goal, *tip, magnitude)
+    if num.BATCHES and num.any_batch(*args):
+        from app.control import kernels  # numba, loaded by the first batch only
+
+        r = kernels.toward(*args)
+        return (r[0], r[1], r[2])
+    return toward_one(*args)
+
+
+def toward_one(
+    gx: float, gy: float, gz: float, tx: float, ty: float, tz: float, magnitude: float
+) -> Vec3:
+    """:func:`toward` on plain floats (compiled as is for a batch)."""
+    dx, dy, dz = gx - tx, gy - ty, gz - tz
+    m = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if m <= 1e-9 or magnitude <= 0.0:
+        return (0.0, 0.0, 0.0)
+    s = magnitude / m
     return (dx * s, dy * s, dz * s)

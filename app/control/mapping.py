@@ -54,13 +54,27 @@ def robot_axis(v: float, sign: float, deadzone: float) -> float:
 
 
 def to_device_force(force: Vec3, m: DeviceMapping) -> Vec3:
-    """Robot-frame force to the device frame, saturated at ``f_max``."""
-    out = [0.0, 0.0, 0.0]
-    for i in range(3):
-        out[m.axes[i]] = m.signs[i] * force[i]
-    n = num.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
-    over = n > m.f_max
-    if num.any_(over):
-        s = num.where(over, m.f_max / num.where(over, n, 1.0), 1.0)
-        out = [o * s for o in out]
-    return (out[0], out[1], out[2])
+    """Robot-frame force to the device frame, saturated at ``f_max`` (per run in a batch)."""
+    args = (*force, *m.axes, *m.signs, m.f_max)
+    if num.BATCHES and num.any_batch(*args):
+        from app.control import kernels  # numba, loaded by the first batch only
+
+        r = kernels.device_force(*args)
+        return (r[0], r[1], r[2])
+    return device_force_one(*args)
+
+
+def device_force_one(
+    f0: float, f1: float, f2: float, a0: int, a1: int, a2: int,
+    s0: float, s1: float, s2: float, f_max: float,
+) -> Vec3:  # fmt: skip
+    """:func:`to_device_force` on plain floats (compiled as is for a batch): device axis k is
+    sign_i * force_i for the last robot axis i that maps to it."""
+    o0 = s2 * f2 if a2 == 0 else (s1 * f1 if a1 == 0 else (s0 * f0 if a0 == 0 else 0.0))
+    o1 = s2 * f2 if a2 == 1 else (s1 * f1 if a1 == 1 else (s0 * f0 if a0 == 1 else 0.0))
+    o2 = s2 * f2 if a2 == 2 else (s1 * f1 if a1 == 2 else (s0 * f0 if a0 == 2 else 0.0))
+    n = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)  # (products: pow(x, 2) can be an ulp off)
+    if n > f_max:
+        s = f_max / n
+        return (o0 * s, o1 * s, o2 * s)
+    return (o0, o1, o2)

@@ -109,7 +109,8 @@ def sums_one(
     path: float,
 ) -> tuple[float, float]:
     """The sum of |f| and the path length, one sample on (from the tip at ``px, py, pz``)."""
-    return (force + math.sqrt(fx**2 + fy**2 + fz**2), path + math.dist((x, y, z), (px, py, pz)))
+    f = math.sqrt(fx * fx + fy * fy + fz * fz)  # (products: pow(x, 2) can be an ulp off)
+    return (force + f, path + math.dist((x, y, z), (px, py, pz)))
 
 
 _OPEN_PHASES = tuple(p for p in PHASES if p != "done")  # goal selection's, in order

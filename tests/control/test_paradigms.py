@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
 import pytest
 
 from app.control.paradigms import PRESETS, SLUGS, ParadigmError, blend, blended, preset
@@ -134,3 +135,45 @@ def test_force_goes_back_in_the_device_frame_saturated() -> None:
     f = to_device_force((-6.0, 6.0, 0.0), m)
     assert math.isclose(math.sqrt(sum(x * x for x in f)), 7.0)
     assert f[2] > 0 and f[0] > 0 and f[1] == 0.0
+
+
+@pytest.mark.usefixtures("compiled_kernels")
+def test_guidance_force_of_a_batch_is_each_runs_to_the_bit() -> None:
+    """A batch runs toward_one and device_force_one compiled per run: per run the one-run
+    functions' bits, with goals at the tip, zero and negative magnitudes, forces past the
+    device's f_max, and each mapping (swapped axes, flipped signs, a repeated axis: its last
+    robot axis wins, as the device vector was always built)."""
+    from app.control.assistance import toward
+    from app.control.mapping import DeviceMapping, to_device_force
+
+    n = 300
+    rng = np.random.default_rng(5)
+    goal = tuple(rng.uniform(-0.3, 0.3, n) for _ in range(3))
+    tip = tuple(rng.uniform(-0.3, 0.3, n) for _ in range(3))
+    for v in tip:
+        v[::30] = 0.0
+    for g in goal:
+        g[::30] = 0.0  # at the tip
+    magnitude = rng.uniform(-1.0, 12.0, n)
+    force = toward(goal, tip, magnitude)  # type: ignore[arg-type]
+    for i in range(n):
+        one = toward(
+            (float(goal[0][i]), float(goal[1][i]), float(goal[2][i])),
+            (float(tip[0][i]), float(tip[1][i]), float(tip[2][i])),
+            float(magnitude[i]),
+        )
+        assert tuple(float(c[i]) for c in force) == one, i  # type: ignore[index]
+    for axes, signs in (((0, 1, 2), (1.0, 1.0, 1.0)), ((1, 0, 2), (-1.0, 1.0, -1.0)),
+                        ((2, 2, 0), (1.0, -1.0, 1.0))):  # fmt: skip
+        m = DeviceMapping(axes=axes, signs=signs, f_max=7.0)
+        dev = to_device_force(force, m)
+        for i in range(n):
+            f = tuple(float(c[i]) for c in force)  # type: ignore[index]
+            want = [0.0, 0.0, 0.0]
+            for k in range(3):  # the device vector as it was always built
+                want[axes[k]] = signs[k] * f[k]
+            norm = math.sqrt(want[0] * want[0] + want[1] * want[1] + want[2] * want[2])
+            if norm > m.f_max:
+                want = [w * (m.f_max / norm) for w in want]
+            assert to_device_force(f, m) == tuple(want), (axes, i)  # type: ignore[arg-type]
+            assert tuple(float(c[i]) for c in dev) == tuple(want), (axes, i)  # type: ignore[index]
