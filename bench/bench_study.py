@@ -5,8 +5,9 @@ through the study engine (no cache of runs) and the whole analysis (ANOVA, findi
 is quoted in single runs: ``sgm simulate`` processes of the same paradigm and operator, three
 timed right before and three right after each study (the machine's speed changes from minute
 to minute; the ratio much less). The target of the batch engine (app/study/batch.py) is at
-most 10 single runs. The batch engine's compiled kernels are warm (an untimed third of the
-study runs first), as they are for any study but the first after an install or an edit.
+most 10 single runs; the batch engine's study runs three times (the median is quoted). Its
+compiled kernels are warm (an untimed third of the study runs first), as they are for any
+study but the first after an install or an edit.
 """
 
 from __future__ import annotations
@@ -65,8 +66,6 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
         spec = spec.model_copy(update={"reps": 1})
     runs = engine.run_specs(spec)
     engines = ["batch"] if quick else ["batch", "pool"]
-    timed: dict[str, float] = {}
-    singles: dict[str, list[float]] = {}
     # the batch engine's kernels compile (or load) per pattern of operands the first time a
     # process meets one: a third of the study first, untimed, fills the cache as a user's
     # earlier study would have (a cold cache adds about 10 s of compiling, once per source)
@@ -74,23 +73,36 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
     with tempfile.TemporaryDirectory() as tmp:
         if not quick:
             engine.run(warm, workers=workers, engine="batch", cache=Path(tmp) / "c.jsonl")
+    rounds = {"batch": 1 if quick else 3, "pool": 1}  # the batch, thrice: its ratio is the target
+    ratios: dict[str, list[float]] = {}
     for name in engines:
-        before = [_single(s) for s in range(3)]  # (right around the study: the machine drifts)
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            out = engine.run(runs, workers=workers, engine=name, cache=Path(tmp) / "c.jsonl")
-            t_runs = time.perf_counter() - t0
-        result = reports.analyse(spec, out.records)
-        timed[name] = time.perf_counter() - t0
-        singles[name] = before + [_single(s) for s in range(3)]
-        held = sum(bool(f["holds"]) for f in result.findings)
-        rows.append(
-            (
-                f"tuning study, {len(runs)} runs, {name} engine, {workers} processes: runs, "
-                "+ analysis",
-                f"{t_runs:.1f} s, {timed[name]:.1f} s ({held}/{len(result.findings)} claims hold)",
+        for _ in range(rounds[name]):
+            before = [_single(s) for s in range(3)]  # (right around the study: the machine drifts)
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                out = engine.run(runs, workers=workers, engine=name, cache=Path(tmp) / "c.jsonl")
+                t_runs = time.perf_counter() - t0
+            result = reports.analyse(spec, out.records)
+            total = time.perf_counter() - t0
+            around = before + [_single(s) for s in range(3)]
+            single = statistics.median(around)
+            ratios.setdefault(name, []).append(total / single)
+            held = sum(bool(f["holds"]) for f in result.findings)
+            rows.append(
+                (
+                    f"tuning study, {len(runs)} runs, {name} engine, {workers} processes: runs, "
+                    "+ analysis",
+                    f"{t_runs:.1f} s, {total:.1f} s ({held}/{len(result.findings)} claims hold)",
+                )
             )
-        )
+            rows.append(
+                (
+                    "  one sgm simulate process (assist-as-needed, naive), median of the 6 "
+                    "around it",
+                    f"{single:.2f} s ({min(around):.2f}-{max(around):.2f}): "
+                    f"{total / single:.1f} single runs",
+                )
+            )
     if not quick:  # the batch's cost model, each size in a process of its own
         sizes = (1, 96, 192)
         ticks = [_tick_ms(n) for n in sizes]
@@ -100,21 +112,13 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
                 " / ".join(f"{t:.2f}" for t in ticks),
             )
         )
-    for name, total in timed.items():
-        around = singles[name]
-        single = statistics.median(around)
-        rows.append(
-            (
-                f"one sgm simulate process (assist-as-needed, naive), median of 6 around the "
-                f"{name} study",
-                f"{single:.2f} s ({min(around):.2f}-{max(around):.2f})",
-            )
-        )
+    for name, each in ratios.items():
         target = " (target: at most 10)" if name == "batch" else ""
+        spread = f" (each: {', '.join(f'{r:.1f}' for r in each)})" if len(each) > 1 else ""
         rows.append(
             (
-                f"  tuning study on the {name} engine, in single runs{target}",
-                f"{total / single:.1f}",
+                f"tuning study on the {name} engine, in single runs{target}",
+                f"{statistics.median(each):.1f}{spread}",
             )
         )
     return rows

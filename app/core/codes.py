@@ -31,9 +31,11 @@ class Codes(np.ndarray):
     """It compares equal to the names, as a string would, at the cost of an integer compare."""
 
     def __eq__(self, other: object) -> Any:
-        return np.equal(self.view(np.ndarray), code(other))
+        found = _CODE.get(other) if type(other) is str else None  # (the common case, inline)
+        return np.equal(self.view(np.ndarray), code(other) if found is None else found)
 
     def __ne__(self, other: object) -> Any:
-        return np.not_equal(self.view(np.ndarray), code(other))
+        found = _CODE.get(other) if type(other) is str else None
+        return np.not_equal(self.view(np.ndarray), code(other) if found is None else found)
 
     __hash__ = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from app.core import num
 from app.core.draws import Rng, normal3
 from app.core.vectors import Vec3
 
@@ -39,9 +40,19 @@ def sample(
         return last
     ts = k1 / params.rate_hz
     a = min(max((ts - t0) / dt, 0.0), 1.0)
-    ex, ey, ez = normal3(rng, params.noise_m)
-    return (
-        tip0[0] + a * (tip1[0] - tip0[0]) + ex,
-        tip0[1] + a * (tip1[1] - tip0[1]) + ey,
-        tip0[2] + a * (tip1[2] - tip0[2]) + ez,
-    )
+    args = (*tip0, *tip1, a, *normal3(rng, params.noise_m))
+    if num.BATCHES and num.any_batch(*args):
+        from app.sim import kernels  # numba, loaded by the first batch only
+
+        r = kernels.seen(*args)
+        return (r[0], r[1], r[2])
+    return seen_one(*args)
+
+
+def seen_one(
+    x0: float, y0: float, z0: float, x1: float, y1: float, z1: float, a: float,
+    ex: float, ey: float, ez: float,
+) -> Vec3:  # fmt: skip
+    """The sample a of the way from tip0 to tip1, with its noise e (compiled as is for a
+    batch)."""
+    return (x0 + a * (x1 - x0) + ex, y0 + a * (y1 - y0) + ey, z0 + a * (z1 - z0) + ez)
