@@ -16,7 +16,6 @@ import json
 import logging
 import multiprocessing
 import os
-import queue
 import threading
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -261,13 +260,18 @@ def _run_batches(todo: Sequence[RunSpec], workers: int, done: Callable[[Record],
     before = os.environ.get("SGM_ACCEL")
     os.environ["SGM_ACCEL"] = "0"  # for the spawned workers, which import app afresh
     ctx = multiprocessing.get_context("spawn")
-    manager = ctx.Manager()  # each run's record comes back as soon as the run ends
-    records = manager.Queue()
-    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(chunks))), mp_context=ctx)
+    # each run's record comes back as soon as the run ends, through a pipe the workers inherit
+    # (a manager's queue would start a third process, which took a second of CPU from the
+    # two workers' start; a SimpleQueue writes at once, so a finished batch has sent all)
+    records = ctx.SimpleQueue()
+    pool = ProcessPoolExecutor(
+        max_workers=max(1, min(workers, len(chunks))),
+        mp_context=ctx,
+        initializer=_sink_to,
+        initargs=(records,),
+    )
     try:
-        pending: set[Future[list[Record]]] = {
-            pool.submit(execute_batch, c, records) for c in chunks
-        }
+        pending: set[Future[list[Record]]] = {pool.submit(_execute_to_sink, c) for c in chunks}
         _restore("SGM_ACCEL", before)
         warming: threading.Thread | None = None
         while pending:
@@ -284,7 +288,7 @@ def _run_batches(todo: Sequence[RunSpec], workers: int, done: Callable[[Record],
     finally:
         _restore("SGM_ACCEL", before)
         pool.shutdown(wait=True, cancel_futures=True)
-        manager.shutdown()
+        records.close()
 
 
 # what a study's analysis imports (app.study.anova, app.study.findings): seconds of imports
@@ -302,12 +306,21 @@ def _warm_analysis() -> None:
 
 
 def _drain(records: Any, done: Callable[[Record], None]) -> None:
-    while True:
-        try:
-            rec = records.get_nowait()
-        except queue.Empty:
-            return
-        done(rec)
+    while not records.empty():
+        done(records.get())
+
+
+_SINK: Any = None  # a batch worker's queue to the study (set as the worker starts)
+
+
+def _sink_to(records: Any) -> None:
+    global _SINK
+    _SINK = records
+
+
+def _execute_to_sink(runs: Sequence[RunSpec]) -> list[Record]:
+    """:func:`execute_batch` in a batch worker, each record to the study's queue."""
+    return execute_batch(runs, _SINK)
 
 
 def _restore(name: str, value: str | None) -> None:

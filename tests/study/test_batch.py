@@ -239,6 +239,23 @@ def test_the_engine_keeps_batch_and_pool_runs_apart(tmp_path: Path) -> None:
         engine.with_engine(runs, engine="gpu")
 
 
+def test_the_batch_engines_two_workers_send_every_record_of_one(tmp_path: Path) -> None:
+    """Two spawned workers (16 runs: two batches) send each run's record through their pipe as
+    it ends, and the study gets the very records that one process gives, each once."""
+    runs = [
+        RunSpec(i, 0, i, "msae", (0.0, 0.0, 1.0), "none", "expert", 60 + i, (("max_time_s", 2.0),))
+        for i in range(16)
+    ]
+    assert len(engine.batch_chunks(engine.with_engine(runs, engine="batch"), 2)) == 2
+    one = engine.run(runs, workers=1, engine="batch", cache=tmp_path / "one.jsonl")
+    two = engine.run(runs, workers=2, engine="batch", cache=tmp_path / "two.jsonl")
+    assert two.executed == 16 and two.backend == "batch"
+    assert sorted(r["key"] for r in two.records) == sorted(r["key"] for r in one.records)
+    by_key = {r["key"]: r["summary"] for r in one.records}
+    assert all(r["summary"] == by_key[r["key"]] for r in two.records)
+    assert len((tmp_path / "two.jsonl").read_text().splitlines()) == 16  # each cached once
+
+
 def _same(a: object, b: object) -> bool:
     """Equal, floats to rounding (the batch adds and takes square roots in numpy)."""
     if isinstance(a, dict) and isinstance(b, dict):
