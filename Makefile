@@ -71,7 +71,6 @@ test: lint
 
 accel: $(STAMP)
 	$(BIN)/sgm accel build
-	SGM_ACCEL=0 $(BIN)/python -c 'import app.sim.kernels, app.control.kernels, app.operators.kernels'  # the batch engine's kernels (numba, cached)
 
 bench: accel
 	$(BIN)/python -m bench
