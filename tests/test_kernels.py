@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numba
@@ -74,3 +77,17 @@ def test_a_pattern_compiles_when_it_recurs_and_gives_the_python_stand_ins_bits(
             runs(flags, counts[:3], x)
         with pytest.raises(ValueError, match="no operand is an"):
             runs(True, 3, 1.0)
+
+
+def test_the_kernels_load_without_scipy_and_leave_it_importable() -> None:
+    """A batch worker skips numba's BLAS probe (scipy.linalg, a quarter of a second of its
+    start); scipy.linalg still imports as ever afterwards, in the same process."""
+    code = (
+        "import sys\n"
+        "import app.core.kernels, app.control.kernels\n"
+        "assert 'scipy.linalg' not in sys.modules\n"
+        "import scipy.linalg, scipy.stats\n"
+        "assert scipy.linalg.norm([3.0, 4.0]) == 5.0\n"
+    )
+    env = {**os.environ, "SGM_ACCEL": "0"}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=120)

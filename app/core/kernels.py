@@ -47,6 +47,23 @@ from numba.extending import overload, register_jitable
 from app.core import draws, num
 from app.core import kinematics as kin
 
+
+def _arrays_without_blas() -> None:
+    """Load numba's array support without its BLAS probe. The probe imports scipy.linalg for
+    ``np.dot`` and numba's linear algebra, which no kernel calls; it took 0.25-0.3 s of every
+    batch worker's start (2026-12-24). Where scipy.linalg is loaded already, nothing changes."""
+    if "scipy.linalg" in sys.modules:
+        import numba.np.arraymath
+
+        return
+    sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  # (the probe: no BLAS)
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        del sys.modules["scipy.linalg"]  # (a later import of scipy.linalg loads it as ever)
+
+
+_arrays_without_blas()
 APP_DIR = Path(__file__).resolve().parents[1]
 PACKAGES = ("core", "control", "sim", "operators")  # every compiled function lives in these
 FILES = ("study/metrics.py",)  # and in these
