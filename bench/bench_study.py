@@ -69,9 +69,9 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
     # the batch engine's kernels compile (or load) per pattern of operands the first time a
     # process meets one: a third of the study first, untimed, fills the cache as a user's
     # earlier study would have (a cold cache adds about 10 s of compiling, once per source)
-    warm = engine.run_specs(spec.model_copy(update={"reps": 1}))
-    with tempfile.TemporaryDirectory() as tmp:
-        if not quick:
+    if not quick:
+        warm = engine.run_specs(spec.model_copy(update={"reps": 1}))
+        with tempfile.TemporaryDirectory() as tmp:
             engine.run(warm, workers=workers, engine="batch", cache=Path(tmp) / "c.jsonl")
     rounds = {"batch": 1 if quick else 3, "pool": 1}  # the batch, thrice: its ratio is the target
     ratios: dict[str, list[float]] = {}

@@ -103,6 +103,9 @@ def _compiling() -> Iterator[None]:
         yield
 
 
+_MISMATCH = "a batch's operands are numbers or (N,) arrays of one N"  # (compiled and Python)
+
+
 def _at(x: Any, j: Any) -> Any:  # (compiled only: its overload below)
     raise NotImplementedError
 
@@ -152,7 +155,7 @@ def _runs_typed(x: Any, n: Any) -> Any:
 
     def size(x: Any, n: Any) -> Any:
         if x.ndim != 1 or (n >= 0 and x.shape[0] != n):
-            raise ValueError("a batch's operands are numbers or (N,) arrays of one N")
+            raise ValueError(_MISMATCH)
         return x.shape[0]
 
     return size
@@ -176,7 +179,7 @@ def _each(fn: Callable[..., tuple[Any, ...]], n_out: int, scalars: int, *args: A
     for a in args[:scalars]:
         if isinstance(a, np.ndarray):
             if a.ndim != 1 or (n >= 0 and a.shape[0] != n):
-                raise ValueError("a batch's operands are numbers or (N,) arrays of one N")
+                raise ValueError(_MISMATCH)
             n = a.shape[0]
     if n < 0:
         raise ValueError(_NO_ARRAY)
