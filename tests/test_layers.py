@@ -28,6 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("operators",),
     ("devices",),
     ("vision",),
+    ("video",),
     ("episode",),
     ("live",),
     ("viz",),
