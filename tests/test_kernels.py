@@ -141,23 +141,20 @@ def test_the_kernels_load_without_scipy_and_leave_it_importable() -> None:
 
 
 TWO_RUNS = """
-import json, sys
+import json
 import numpy as np
 from app.core import kernels
-from app.core.messages import MotorCommand
-from app.sim import robot as rb
+from app.control.tick import velocity_one
 
 kernels.COMPILE_AFTER = 1
-p = rb.RobotParams()
-state = rb.initial_state((0.05, -0.02, 0.4), params=p)
-reel = np.array([0.01, -0.02, 0.03])
-new = rb.step(state, MotorCommand(0.1, 0.0, -0.1, reel), 0.01, params=p)
-loop = rb.advance.kernel._loop.dispatcher
+n = np.arange(3.0)
+v = velocity_one((n, -n, n), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.01, 0.05)
+loop = velocity_one.kernel._loop.dispatcher
 print(json.dumps({
     "dir": str(kernels.CACHE_DIR),
     "hits": sum(loop.stats.cache_hits.values()),
     "misses": sum(loop.stats.cache_misses.values()),
-    "length": [float(x) for x in new.length],
+    "vx": [float(x) for x in v[0]],
 }))
 """
 
@@ -166,7 +163,8 @@ def test_two_checkouts_sharing_one_cache_keep_each_others_compiled_code(tmp_path
     """Two copies of app/ with different sources (two checkouts sharing one virtual
     environment, so one cache base): each compiles into its own folder, neither removes the
     other's (nor any other folder) on import, and the first then loads its loop from its
-    cache, compiling nothing. Only ``sgm accel clean`` prunes, and it keeps its own."""
+    cache, compiling nothing. Only ``sgm accel clean`` prunes, and it keeps its own. (The
+    smallest kernel, the tip's velocity, stands for all: the cache is one per source digest.)"""
     from app.core import kernels
 
     base = tmp_path / "cache"
@@ -198,7 +196,7 @@ def test_two_checkouts_sharing_one_cache_keep_each_others_compiled_code(tmp_path
     assert a["dir"] != b["dir"]
     assert Path(str(a["dir"])).parent == Path(str(b["dir"])).parent == base / "kernels"
     assert a["misses"] == 1 and b["misses"] == 1  # each compiled its own loop
-    assert a["length"] == b["length"]
+    assert a["vx"] == b["vx"]
     again = run(checkouts[0])
     assert again["misses"] == 0 and again["hits"] == 1  # the first's loop, kept and loaded
     assert other.is_dir() and (base / "accel" / "fedcba9876543210").is_dir()

@@ -4,49 +4,31 @@ qualitative results hold in simulation, measured from those runs."""
 from __future__ import annotations
 
 import math
-import multiprocessing
 import statistics
-from concurrent.futures import ProcessPoolExecutor
 
-import compiled_core
 import pytest
 
-from app import accel
 from app.control.paradigms import PRESETS, SLUGS
+from app.episode.batch import run_batch
 from app.episode.trial import run_trial
+from app.operators.human import PROFILES
 
-# 120 whole trials in its fixture, after the compiled core's build (when this test compiles it or
-# waits for tests/test_accel.py's): a guard against a hang, not a bound on time
+# 120 whole trials in its fixture, ten at a time: a guard against a hang, not a bound on time
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 SEEDS = range(10)
 OPERATORS = ("expert", "naive")
 
 
-def _one(job: tuple[str, str, int]) -> dict[str, object]:
-    slug, op, seed = job
-    return run_trial(PRESETS[slug], operator=op, seed=seed).summary()
-
-
 @pytest.fixture(scope="module")
 def runs() -> dict[tuple[str, str], list[dict[str, object]]]:
-    jobs = [(slug, op, seed) for slug in SLUGS for op in OPERATORS for seed in SEEDS]
-    # spawn: a fork of a process with other threads running (the live servers of other tests in
-    # this worker) can inherit a held lock and hang, and the shared forkserver may have
-    # imported the pure core already (app.experiments.engine preloads it)
-    ctx = multiprocessing.get_context("spawn")
-    # on the compiled core (the same numbers to the last bit, tests/test_accel.py), 2-3 times
-    # faster than the pure code even with its build: compiled here, or by another test worker
-    # (then this waits for it), or kept from an earlier run of these sources
-    accel.build()
-    build = str(accel.default_dir())
-    with ProcessPoolExecutor(
-        max_workers=2, mp_context=ctx, initializer=compiled_core.use, initargs=(build,)
-    ) as pool:
-        results = list(pool.map(_one, jobs, chunksize=4))
+    """Each paradigm and operator's ten seeds as one batch: the same trials as ten
+    ``run_trial`` calls, to the bit (tests/episode/test_batch.py), at a fraction of the CPU."""
     out: dict[tuple[str, str], list[dict[str, object]]] = {}
-    for (slug, op, _), r in zip(jobs, results, strict=True):
-        out.setdefault((slug, op), []).append(r)
+    for slug in SLUGS:
+        for op in OPERATORS:
+            batch = run_batch(PRESETS[slug], operator=PROFILES[op], seeds=list(SEEDS))
+            out[slug, op] = [{**m.to_dict(), "seed": s} for s, m in zip(SEEDS, batch, strict=True)]
     return out
 
 
