@@ -499,8 +499,9 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
         from app.experiments.numbers import num
 
         drew = "; ".join(
-            f"{op} mean {num(d['mean_n'])} N (sd {num(d['sd_n'])})"
-            for op, d in result.assistance.items()
+            f"{d['operator']} {d['paradigm']} mean {num(d['mean_n'])} N (sd {num(d['sd_n'])}, "
+            f"median {num(d['q50_n'])}, 95 % {num(d['q95_n'])})"
+            for d in result.assistance
         )
         print(f"  assistance drawn: {drew}; the paper's effects on H: {reports.paper_effects()}")
     if result.recommendation:
@@ -511,12 +512,12 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
 
 
 def _print_sweep(found: dict[str, Any], *, unit: str) -> None:
-    from app.experiments.sweep import verdict
+    from app.experiments.sweep import least_verdict, verdict
 
     u = f" {unit}" if unit else ""
     for op, by_metric in found["least_degraded"].items():
-        for m, p in by_metric.items():
-            print(f"  least degraded on {m} ({op}): {p}")
+        for m, pick in by_metric.items():
+            print(f"  least degraded on {m} ({op}): {least_verdict(pick)}")
     cond = found.get("condition")  # a with/without factor: each row is at one of its levels
     for a in found["advantage"]:
         at = f", {cond} = {str(a[cond]).lower()}" if cond else ""

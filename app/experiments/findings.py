@@ -205,21 +205,36 @@ PAPER_H_EFFECTS: dict[str, float] = {
 }
 
 
-def assistance_drawn(frame: pd.DataFrame) -> dict[str, dict[str, float | int | None]]:
-    """Per operator, the assistance H its runs drew (mean, sd, max, runs): an operator who draws
-    a fraction of a newton cannot show the paper's effects of several, whatever the factors do,
-    so the tuning claims on H are read beside it."""
-    out: dict[str, dict[str, float | int | None]] = {}
+# the paradigms that render a guidance force, whose H a study reports
+GUIDED: tuple[str, ...] = ("assist-as-needed", "fixed-assistance")
+# the quantiles of H per run that the reports give
+QUANTILES: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75, 0.95)
+
+
+def quantile_key(q: float) -> str:
+    """``q05_n`` for the 5 % quantile: the key of a quantile of H in the reports."""
+    return f"q{round(100 * q):02d}_n"
+
+
+def assistance_drawn(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    """Per operator and guided paradigm, the distribution of H (the mean guidance force of a
+    run) over its runs: mean, sd, quantiles, min and max. An operator who draws a fraction of
+    a newton cannot show the paper's effects of several, whatever the factors do, so the
+    claims on H are read beside it."""
+    out: list[dict[str, Any]] = []
     if H not in frame.columns:
         return out
-    for op, rows in frame.groupby("operator", sort=True):
+    for (op, paradigm), rows in frame.groupby(["operator", "paradigm"], sort=True):
         v = pd.to_numeric(rows[H], errors="coerce").dropna()
-        out[str(op)] = {
-            "runs": len(v),
-            "mean_n": _clean(float(v.mean())) if len(v) else None,
-            "sd_n": _clean(float(v.std(ddof=1))) if len(v) > 1 else None,
-            "max_n": _clean(float(v.max())) if len(v) else None,
-        }
+        if paradigm not in GUIDED or not len(v):
+            continue
+        row: dict[str, Any] = {"operator": str(op), "paradigm": str(paradigm), "runs": len(v)}
+        row["mean_n"] = _clean(float(v.mean()))
+        row["sd_n"] = _clean(float(v.std(ddof=1))) if len(v) > 1 else None
+        row["min_n"] = _clean(float(v.min()))
+        row.update({quantile_key(q): _clean(float(v.quantile(q))) for q in QUANTILES})
+        row["max_n"] = _clean(float(v.max()))
+        out.append(row)
     return out
 
 

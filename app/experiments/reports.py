@@ -54,7 +54,8 @@ class StudyResult:
     summary: pd.DataFrame | None = None
     findings: list[dict[str, Any]] = field(default_factory=list)
     sweep: dict[str, Any] | None = None  # analysis = "sweep": app.experiments.sweep.analyse
-    assistance: dict[str, Any] = field(default_factory=dict)  # tuning: H drawn per operator
+    # H drawn per operator and guided paradigm (the paper's studies): findings.assistance_drawn
+    assistance: list[dict[str, Any]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """The object ``--json`` prints."""
@@ -79,7 +80,7 @@ class StudyResult:
             out["sweep"] = self.sweep
         if self.assistance:
             out["assistance"] = {
-                "by_operator": self.assistance,
+                "drawn": self.assistance,
                 "paper_effects_n": findings.PAPER_H_EFFECTS,
             }
         return out
@@ -187,6 +188,7 @@ def analyse(spec: StudySpec, records: Sequence[dict[str, Any]]) -> StudyResult:
             # a claim naming an operator or paradigm the study lacks is reported untestable
             # (an --operators list without the expert, say), not refuted
             result.findings = findings.comparison(frame, alpha=spec.alpha_level, design_only=True)
+            result.assistance = findings.assistance_drawn(frame)
     return result
 
 
@@ -288,7 +290,7 @@ def markdown(result: StudyResult, *, plot_names: Sequence[str] = ()) -> str:
                 lines.append(f"| {b}{t.term}{b} | {_fmt(t.F)} | {p} | {_fmt(t.effect)} |")
             lines.append("")
     if result.assistance:
-        lines += assistance_markdown(result.assistance)
+        lines += assistance_markdown(result.assistance, tuning=spec.claims == "paper-tuning")
     if result.recommendation:
         lines += [
             "## Recommended setting",
@@ -355,22 +357,42 @@ def paper_effects() -> str:
     return ", ".join(f"{v:.1f} N ({k})" for k, v in findings.PAPER_H_EFFECTS.items())
 
 
-def assistance_markdown(drawn: dict[str, Any]) -> list[str]:
-    """The assistance each operator drew, beside the paper's effects on it."""
+# what the paper says of the assistance in its comparison: a chart, no figures in the text
+PAPER_COMPARISON_H = (
+    "The paper gives its comparison's assistance only as a chart (no figures in the text): under "
+    "assist-as-needed its experts barely perceived the force, its naive users occasionally "
+    "needed more; fixed assistance is always on. Its tuning found effects on H of "
+)
+
+
+def assistance_markdown(drawn: Sequence[dict[str, Any]], *, tuning: bool = True) -> list[str]:
+    """The distribution of H per operator and guided paradigm, beside the paper's figures."""
+    intro = (
+        f"The paper's tuning found effects on H of {paper_effects()}. An operator who draws far "
+        "less assistance than that in every cell cannot show those effects, so read the claims "
+        "on H and the recommendation beside what the simulated operator drew."
+        if tuning
+        else f"{PAPER_COMPARISON_H}{paper_effects()}."
+    )
+    quantiles = [f"{round(100 * q)} %" for q in findings.QUANTILES]
     lines = [
         "## Assistance the operator drew",
         "",
-        f"The paper's tuning found effects on H of {paper_effects()}. An operator who draws far "
-        "less assistance than that in every cell cannot show those effects, so read the claims "
-        "on H and the recommendation beside what the simulated operator drew:",
+        intro + " H is a run's mean guidance force (its integral over the trial divided by "
+        "the trial's time); the quantiles are over runs.",
         "",
-        "| operator | runs | mean H [N] | sd [N] | max [N] |",
-        "|---|---|---|---|---|",
+        "| operator | paradigm | runs | mean H [N] | sd [N] | min | "
+        + " | ".join(quantiles)
+        + " | max [N] |",
+        "|---|---|---|---|---|---|" + "---|" * len(quantiles) + "---|",
     ]
-    for op, d in drawn.items():
-        lines.append(
-            f"| {op} | {d['runs']} | {num(d['mean_n'])} | {num(d['sd_n'])} | {num(d['max_n'])} |"
-        )
+    for d in drawn:
+        cells = [
+            num(d[k])
+            for k in ("mean_n", "sd_n", "min_n", *map(findings.quantile_key, findings.QUANTILES))
+        ]
+        cells.append(num(d["max_n"]))
+        lines.append(f"| {d['operator']} | {d['paradigm']} | {d['runs']} | {' | '.join(cells)} |")
     return [*lines, ""]
 
 

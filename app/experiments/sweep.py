@@ -245,16 +245,13 @@ def _tables(
         }
         for r in failed.to_dict("records")
     ]
-    least: dict[str, dict[str, str | None]] = {}  # operator (or "all") -> metric -> paradigm
+    least: dict[str, dict[str, dict[str, Any] | None]] = {}  # operator/"all" -> metric -> pick
     for op in groups:
-        least[op] = {}
-        for m in compared:
-            rows = [
-                d
-                for d in degradation
-                if d["metric"] == m and d["operator"] == op and d["change"] is not None
-            ]
-            least[op][m] = min(rows, key=lambda d: d["change"])["paradigm"] if rows else None
+        sub = frame if op == "all" else frame[frame["operator"] == op]
+        least[op] = {
+            m: least_degraded(sub, degradation, operator=op, metric=m, factor=factor, alpha=alpha)
+            for m in compared
+        }
     return {
         "factor": factor,
         "levels": levels,
@@ -266,6 +263,77 @@ def _tables(
         "advantage": advantage,
         "incomplete": incomplete,
     }
+
+
+def least_degraded(
+    frame: pd.DataFrame,
+    degradation: Sequence[Mapping[str, Any]],
+    *,
+    operator: str,
+    metric: str,
+    factor: str,
+    alpha: float,
+) -> dict[str, Any] | None:
+    """The paradigm with the smallest mean change from the lowest level to the highest, and
+    whether it is the least degraded by test: a one-sided paired t-test (pairs: operator and
+    seed) that its change is smaller than each other paradigm's. It is when every one of those
+    tests is significant (all must hold, so no correction), so a smallest mean alone is never
+    reported as a finding."""
+    rows = [
+        d
+        for d in degradation
+        if d["metric"] == metric and d["operator"] == operator and d["change"] is not None
+    ]
+    if not rows:
+        return None
+    best = min(rows, key=lambda d: d["change"])["paradigm"]
+    levels = sorted(frame[factor].unique().tolist())
+    at = frame.set_index(["paradigm", "operator", "seed", factor])[metric]
+    at = pd.to_numeric(at, errors="coerce")
+    # one row per paradigm, operator and seed: its change from the lowest level to the highest
+    change = (at.xs(levels[-1], level=factor) - at.xs(levels[0], level=factor)).dropna()
+    changes = change.rename(metric).reset_index()
+    versus = []
+    for other in sorted({str(d["paradigm"]) for d in rows} - {best}):
+        test = PairedTest(
+            metric, {"paradigm": best}, {"paradigm": other}, "less", ("operator", "seed")
+        )
+        test.run(changes)
+        versus.append(
+            {
+                "paradigm": other,
+                "n": test.n,
+                "mean_diff": _f(test.mean_diff),
+                "p": _f(test.p),
+                "smaller": bool(test.p < alpha),
+                "testable": not too_few(test.n, alpha),
+            }
+        )
+    return {
+        "paradigm": best,
+        "significant": bool(versus) and all(v["smaller"] for v in versus),
+        "testable": all(v["testable"] for v in versus),
+        "versus": versus,
+    }
+
+
+def least_verdict(pick: Mapping[str, Any] | None) -> str:
+    """A least-degraded pick in words: by test, or only the smallest mean change."""
+    if pick is None:
+        return "–"
+    name = pick["paradigm"]
+    if pick["significant"]:
+        worst = max(v["p"] for v in pick["versus"])
+        return f"{name} (its change smaller than every other paradigm's, p <= {p_value(worst)})"
+    if not pick["testable"]:
+        n = min(v["n"] for v in pick["versus"])
+        return f"{name} has the smallest mean change; not testable with n = {n}"
+    lost = [v for v in pick["versus"] if not v["smaller"]]
+    against = ", ".join(f"{v['paradigm']} (p {p_value(v['p'])})" for v in lost)
+    return (
+        f"none by test: {name} has the smallest mean change, not significantly smaller than "
+        f"{against}"
+    )
 
 
 def figure(
@@ -410,11 +478,18 @@ def _markdown(sweep: dict[str, Any], *, labels: Mapping[str, str], unit: str) ->
             f"{_n(d['at_low'])} | {_n(d['at_high'])} | {_n(d['change'])} | "
             f"{_pct(d['change_pct'])} | {_p(d)} |"
         )
-    lines.append("")
+    lines += [
+        "",
+        "Least degraded: the paradigm whose change is smaller than every other paradigm's by a "
+        "one-sided paired t-test (pairs of operator and seed, each test p < "
+        f"{sweep['alpha']}); where a test fails, the paradigm with the smallest mean change is "
+        "named as that, not as a finding.",
+        "",
+    ]
     for op, by_metric in sweep["least_degraded"].items():
         who = "both operators" if op == "all" else f"the {op} operator"
-        for m, p in by_metric.items():
-            lines.append(f"- Least degraded on {labels.get(m, m)}, {who}: **{p}**.")
+        for m, pick in by_metric.items():
+            lines.append(f"- Least degraded on {labels.get(m, m)}, {who}: {least_verdict(pick)}.")
     lines += [
         "",
         f"Advantage over {base}: at each level, a one-sided paired t-test (uncorrected, "

@@ -182,16 +182,67 @@ def test_a_sweep_with_one_seed_says_it_cannot_tell() -> None:
     assert sweep.verdict(kept["advantage"][0], kept["levels"], " ms") == "keeps it up to 200 ms"
 
 
+def test_the_least_degraded_paradigm_is_named_by_test_not_by_its_mean() -> None:
+    kw = {"factor": "delay", "metrics": ["execution_time_s"], "baseline": "full-teleoperation"}
+    same = _sweep_frame(5, gain=0.0)  # both paradigms slow down alike: only noise differs
+    slower = same["delay"] > 0
+    less = same.assign(
+        execution_time_s=same["execution_time_s"] - 8.0 * (slower & (same["paradigm"] == "asme"))
+    )
+    picked = sweep.analyse(less, alpha=0.05, **kw)["least_degraded"]["all"]["execution_time_s"]
+    assert picked["paradigm"] == "asme" and picked["significant"]
+    assert sweep.least_verdict(picked).startswith("asme (its change smaller than every other")
+    tied = sweep.analyse(same, alpha=0.05, **kw)["least_degraded"]["all"]["execution_time_s"]
+    assert not tied["significant"] and tied["testable"]
+    assert sweep.least_verdict(tied).startswith(
+        f"none by test: {tied['paradigm']} has the smallest mean change"
+    )
+    few = sweep.analyse(_sweep_frame(1, gain=0.0), alpha=0.05, **kw)
+    text = "\n".join(sweep.markdown(few, labels={}, unit="ms"))
+    assert "has the smallest mean change; not testable with n = 2" in text
+
+
 def test_the_tuning_report_names_the_assistance_drawn() -> None:
-    frame = tuning_frame(agree=True).assign(operator="naive")
-    drawn = assistance_drawn(frame)
+    frame = tuning_frame(agree=True).assign(operator="naive", paradigm="assist-as-needed")
+    (drawn,) = assistance_drawn(frame)
     h = frame["assistance_mean_n"]
-    assert drawn["naive"]["runs"] == len(frame)
-    assert drawn["naive"]["mean_n"] == pytest.approx(h.mean())
-    assert drawn["naive"]["sd_n"] == pytest.approx(h.std(ddof=1))
-    text = "\n".join(reports.assistance_markdown(drawn))
+    assert (drawn["operator"], drawn["paradigm"], drawn["runs"]) == (
+        "naive", "assist-as-needed", len(frame)
+    )  # fmt: skip
+    assert drawn["mean_n"] == pytest.approx(h.mean())
+    assert drawn["sd_n"] == pytest.approx(h.std(ddof=1))
+    text = "\n".join(reports.assistance_markdown([drawn]))
     assert "2.5 N (f_MAX high)" in text and "9.2 N (k_MAX low with xi_S high)" in text
-    assert f"| naive | {len(frame)} | {num(h.mean())} |" in text
+    assert f"| naive | assist-as-needed | {len(frame)} | {num(h.mean())} |" in text
+
+
+def test_the_assistance_distribution_is_per_operator_and_guided_paradigm() -> None:
+    """Known values: the quantiles are the runs' (linear interpolation), and a paradigm that
+    renders no guidance force is left out."""
+    h = {"assist-as-needed": [0.0, 1.0, 2.0, 3.0, 4.0], "fixed-assistance": [10.0, 20.0]}
+    frame = pd.DataFrame(
+        [
+            {"operator": op, "paradigm": p, "assistance_mean_n": v + (op == "naive")}
+            for op in ("naive", "expert")
+            for p, vs in [*h.items(), ("msae", [0.0, 0.0])]
+            for v in vs
+        ]
+    )
+    rows = {(d["operator"], d["paradigm"]): d for d in assistance_drawn(frame)}
+    assert sorted(rows) == [
+        ("expert", "assist-as-needed"), ("expert", "fixed-assistance"),
+        ("naive", "assist-as-needed"), ("naive", "fixed-assistance"),
+    ]  # fmt: skip
+    aan = rows["naive", "assist-as-needed"]
+    assert (aan["runs"], aan["mean_n"], aan["min_n"], aan["max_n"]) == (5, 3.0, 1.0, 5.0)
+    assert aan["sd_n"] == pytest.approx(np.std([0, 1, 2, 3, 4], ddof=1))
+    assert [aan[k] for k in ("q05_n", "q25_n", "q50_n", "q75_n", "q95_n")] == pytest.approx(
+        [1.2, 2.0, 3.0, 4.0, 4.8]
+    )
+    assert rows["expert", "fixed-assistance"]["q50_n"] == 15.0
+    text = "\n".join(reports.assistance_markdown(list(rows.values()), tuning=False))
+    assert "only as a chart" in text and "2.5 N (f_MAX high)" in text
+    assert "| naive | assist-as-needed | 5 | 3.00 | 1.58 | 1.00 | 1.20 | 2.00 | 3.00 |" in text
 
 
 def test_numbers_are_shown_at_significant_digits() -> None:
