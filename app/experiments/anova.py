@@ -126,3 +126,64 @@ def cell_means(frame: pd.DataFrame, *, metric: str, a: str, b: str) -> dict[str,
     for (la, lb), grp in frame.groupby([a, b]):
         out[f"{a}={la},{b}={lb}"] = float(pd.to_numeric(grp[metric], errors="coerce").mean())
     return out
+
+
+def power(
+    term: Term,
+    *,
+    fitted_runs: int,
+    runs: int,
+    sign: int = 0,
+    alpha: float = 0.05,
+    effect: float | None = None,
+) -> float:
+    """The chance that ``term``'s test is significant (and, with ``sign`` +1 or -1, that its
+    effect has that sign) in the same balanced design at ``runs`` runs, if the true effect is
+    ``effect`` (default: the one measured) and the residual sd the one measured on the
+    ``fitted_runs`` the term came from. A plug-in estimate for planning repetitions: an effect
+    measured near zero gives a number as uncertain as that effect.
+
+    In a balanced two-level design the coded coefficient is effect / 2 with standard error
+    sigma / sqrt(runs), so the t statistic is noncentral t with that ratio as noncentrality
+    and runs minus the model's parameters as degrees of freedom (F = t^2)."""
+    from scipy import stats
+
+    size = term.effect if effect is None else effect
+    df = runs - (fitted_runs - term.df_resid)
+    if not (term.F > 0 and math.isfinite(size) and df >= 1):
+        return math.nan
+    sigma = math.sqrt(term.sum_sq / term.F)  # the residual mean square's root
+    ncp = size / 2.0 / sigma * math.sqrt(runs)
+    crit = float(stats.t.ppf(1.0 - alpha / 2.0, df))
+    up, down = float(stats.nct.sf(crit, df, ncp)), float(stats.nct.cdf(-crit, df, ncp))
+    return up if sign > 0 else down if sign < 0 else up + down
+
+
+def reps_for(
+    parts: Sequence[tuple[Term, int]],
+    *,
+    fitted_runs: int,
+    cells: int,
+    goal: float = 0.8,
+    most: int = 10**6,
+) -> int | None:
+    """The fewest repetitions per cell at which every part's test holds with its sign (the
+    product of their :func:`power`, as if independent) with probability ``goal``; None when an
+    effect was measured the other way (or is zero), or even ``most`` repetitions fall short."""
+    if any(not sign * t.effect > 0 for t, sign in parts):
+        return None
+
+    def reached(reps: int) -> bool:
+        runs = reps * cells
+        return (
+            math.prod(power(t, fitted_runs=fitted_runs, runs=runs, sign=s) for t, s in parts)
+            >= goal
+        )
+
+    if not reached(most):
+        return None
+    lo, hi = 1, most  # power grows with the repetitions when every effect has its sign
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if not reached(mid) else (lo, mid)
+    return max(hi, 2)

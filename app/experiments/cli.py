@@ -503,7 +503,8 @@ def _execute(args: argparse.Namespace, make: Any) -> int:
             f"median {num(d['q50_n'])}, 95 % {num(d['q95_n'])})"
             for d in result.assistance
         )
-        print(f"  assistance drawn: {drew}; the paper's effects on H: {reports.paper_effects()}")
+        effects = reports.paper_effects()
+        print(f"  assistance drawn: {drew}; the paper's tuning effects on H: {effects}")
     if result.recommendation:
         rec = ", ".join(f"{r['label']} {r['level']}" for r in result.recommendation.values())
         print(f"  recommended: {rec}")

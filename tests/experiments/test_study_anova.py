@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pandas as pd
@@ -63,3 +64,37 @@ def test_effect_is_exactly_the_difference_of_means() -> None:
     assert terms["a:b"].effect == pytest.approx(
         frame[same]["y"].mean() - frame[~same]["y"].mean(), rel=1e-12
     )
+
+
+def test_power_of_a_term_and_the_repetitions_it_needs() -> None:
+    """Plug-in power against the normal approximation it tends to, its limits, and the least
+    repetitions: the very effects the design was built with."""
+    from scipy import stats
+
+    from app.experiments.anova import power, reps_for
+
+    frame = synthetic(reps=4, noise=0.5)
+    runs = len(frame)
+    terms = {t.term: t for t in fit(frame, metric="y", factors=list("abcd"))}
+    a, b, c = terms["a"], terms["b"], terms["c"]
+    sigma = math.sqrt(a.sum_sq / a.F)
+    # a large study: the t test's power is the normal one, Phi(ncp - z)
+    big = 100_000
+    ncp = a.effect / 2 / sigma * math.sqrt(big)
+    assert power(a, fitted_runs=runs, runs=big, sign=+1) == pytest.approx(1.0)
+    small = 4 * sigma / math.sqrt(big)  # an effect whose noncentrality is 2: about half hold
+    want = float(stats.norm.sf(stats.norm.ppf(0.975) - 2.0))
+    got = power(a, fitted_runs=runs, runs=big, sign=+1, effect=small)
+    assert got == pytest.approx(want, abs=1e-3) and 0.2 < got < 0.8 and ncp > 100
+    # no effect: the test's size, split between the two signs
+    for n in (32, 640):
+        assert power(a, fitted_runs=runs, runs=n, effect=0.0) == pytest.approx(0.05)
+        assert power(a, fitted_runs=runs, runs=n, sign=-1, effect=0.0) == pytest.approx(0.025)
+    # the repetitions: none for an effect the other way, more for a smaller effect
+    assert reps_for([(b, +1)], fitted_runs=runs, cells=16) is None
+    assert reps_for([(a, +1)], fitted_runs=runs, cells=16) == 2
+    least = reps_for([(c, int(np.sign(c.effect)))], fitted_runs=runs, cells=16)
+    assert least is not None and least > 2
+    at = power(c, fitted_runs=runs, runs=16 * least, sign=int(np.sign(c.effect)))
+    below = power(c, fitted_runs=runs, runs=16 * (least - 1), sign=int(np.sign(c.effect)))
+    assert below < 0.8 <= at
