@@ -7,8 +7,8 @@ runtime's latest, or the replay's at the seek time.
 viser runs its own web server and has no authentication, so it listens on loopback only
 (``VISER_HOST``) and browsers reach it through the console's port, behind the token check
 (``app/api/view.py``). Its share tunnel (a public URL through viser's relay) is switched off.
-World frame: z up with the robot base 0.76 m above the floor, i.e. the base frame (z down)
-rotated by pi about x: ``world = (x, -y, 0.76 - z)``.
+What is drawn where comes from app/viz/geometry.py (the world frame: z up, the base 0.76 m
+above the floor), which the MCAP export's scene shares.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import io
 import logging
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,32 +29,14 @@ import viser
 
 from app.core.scene import Scene
 from app.core.vectors import Vec3
-from app.episode.samples import Sample
 from app.live.runtime import Runtime
+from app.viz.geometry import BASE_HEIGHT, BLUE, frame_geometry, to_world
+from app.viz.geometry import rgb as _rgb
 from app.viz.replay import Replay
 
 log = logging.getLogger("sgm.viz")
 
-BASE_HEIGHT = 0.76  # m above the floor
-FORCE_SCALE = 0.03  # m of arrow per newton
-BLUE = (30, 110, 255)
 VISER_HOST = "127.0.0.1"  # never another interface: the console's /view/ proxy is the door
-
-
-def to_world(p: Sequence[float | None]) -> Vec3:
-    """Robot base frame (z down) to the view's z-up world frame."""
-    x, y, z = (float("nan") if v is None else float(v) for v in p)
-    return (x, -y, BASE_HEIGHT - z)
-
-
-def force_to_world(f: Sequence[float]) -> Vec3:
-    """A free vector: the same rotation, no offset."""
-    return (float(f[0]), -float(f[1]), -float(f[2]))
-
-
-def _rgb(hex_color: str) -> tuple[int, int, int]:
-    h = hex_color.lstrip("#")
-    return (int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16))
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,25 +53,6 @@ def presets(scene: Scene) -> dict[str, CameraPreset]:
         "Operator": CameraPreset((0.0, -1.25, 0.75), mid),
         "Top": CameraPreset((0.0, -0.001, 1.9), (0.0, 0.0, table)),
         "Side": CameraPreset((1.25, 0.0, 0.55), mid),
-    }
-
-
-def frame_geometry(s: Sample) -> dict[str, Any]:
-    """World-frame positions of everything that moves, from one sample (pure).
-
-    The simulator's true tip where there is one; the measured tip on hardware (NaN truth).
-    """
-    tip = to_world(s.tip_true if math.isfinite(s.tip_true[0]) else s.tip)
-    force = force_to_world(s.force)
-    head = tuple(tip[i] + FORCE_SCALE * force[i] for i in range(3))
-    return {
-        "body": np.array([(0.0, 0.0, BASE_HEIGHT), tip], dtype=np.float32),
-        "tip": tip,
-        "goal": to_world(s.goal),
-        "desired": to_world(s.desired),
-        "items": [to_world(p) for p in s.items],
-        "arrow": np.array([[tip, head]], dtype=np.float32),
-        "force_n": math.sqrt(sum(x * x for x in s.force)),
     }
 
 
