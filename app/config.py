@@ -95,6 +95,10 @@ class Settings(BaseSettings):
         default="var/unsaved",
         description="samples the database kept refusing, set aside until it takes them again",
     )
+    video_dir: str = Field(
+        default="var/video",
+        description="each trial's camera video (a folder per trial, a file per camera)",
+    )
     # the robot backend: the simulator, or the real robot over serial + motion capture
     robot: Literal["sim", "hardware"] = Field(default="sim", description="robot backend")
     serial_url: str | None = Field(default=None, description="hardware: the microcontroller")

@@ -117,6 +117,7 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         "operator_token": OPERATOR_TOKEN,
         "database_url": db,
         "unsaved_dir": str(tmp_path / "unsaved"),
+        "video_dir": str(tmp_path / "video"),
         "server_nice": 0,  # the test process keeps its priority (other workers share the CPUs)
         # trials start without a consent response; the consent tests turn it on
         "require_consent": False,

@@ -8,7 +8,7 @@ import logging
 import os
 import re
 import sys
-from collections.abc import AsyncIterator, MutableMapping
+from collections.abc import AsyncIterator, Callable, MutableMapping
 from contextlib import asynccontextmanager
 from importlib import resources
 from pathlib import Path
@@ -112,6 +112,19 @@ async def _warm_routes(app: FastAPI) -> int:
     return status
 
 
+def _record_cameras(app: FastAPI) -> Callable[[], None] | None:
+    """WIRING (issue 37, for the merge with the cameras' hub): the hub on ``app.state.cameras``
+    hands every camera's frames to the study's per-trial recorder (app.video.recording), a
+    sink whose ``push`` never blocks. Returns what takes it off again; None while no hub is
+    there (no cameras: no video is recorded, the trials run as before)."""
+    cameras = getattr(app.state, "cameras", None)
+    video = app.state.study.video
+    if cameras is None or video is None:
+        return None
+    cameras.add_sink(video)
+    return lambda: cameras.remove_sink(video)
+
+
 def create_app(
     settings: Settings | None = None,
     *,
@@ -157,10 +170,13 @@ def create_app(
         # holds the GIL, and so every thread, for 25-190 ms here; frozen, it is never scanned
         gc.collect()
         gc.freeze()
+        recording = _record_cameras(app)
         rt.start()
         try:
             yield
         finally:
+            if recording is not None:
+                recording()
             if view is not None:
                 await view.stop()
             await rt.stop()
@@ -181,7 +197,7 @@ def create_app(
     app.state.runtime = rt
     app.state.study = study  # study storage, recorder and trial lifecycle
     extra = (settings.questionnaire_dir,) if settings.questionnaire_dir else ()
-    db = Database(settings.database_url, extra)
+    db = Database(settings.database_url, extra, video_dir=settings.video_dir)
     offload.install(  # app.state.offload
         app, db, study, processes=settings.work_processes, nice=settings.work_nice
     )

@@ -33,6 +33,7 @@ class Database:
 
     url: str
     questionnaire_dirs: tuple[str, ...] = ()
+    video_dir: str | None = None  # the trials' video (app.video.files): the exports include it
 
     @property
     def shareable(self) -> bool:
@@ -101,6 +102,7 @@ def _reader(db: Database) -> StudyService:
         session_factory(read_only_engine(db.url)),
         _Detached(),  # type: ignore[arg-type]
         questionnaire_dirs=db.questionnaire_dirs,
+        video_dir=db.video_dir,
         read_only=True,
     )
 

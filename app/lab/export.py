@@ -1,5 +1,6 @@
 """Session and study exports: one CSV per trial, a summary CSV of the metrics, the responses
-and the recorded events, zipped (a study zip holds one folder per session).
+and the recorded events, and each trial's camera video with its frame times, zipped (a study
+zip holds one folder per session).
 
 Pure functions over plain data (the routes load it from the database), so the same files come
 out whatever the storage.
@@ -10,15 +11,18 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 import stat
 import time
 import zipfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import IO
 
 from app.episode.sample_schema import csv_float
 from app.episode.samples import Sample, to_csv
+from app.video.files import SUMMARY, CameraVideo
 
 SUMMARY_COLUMNS = (
     "session_id",
@@ -49,10 +53,17 @@ class TrialExport:
     n_items: int
     metrics: Mapping[str, object] | None
     samples: Sequence[Sample] = field(repr=False)
+    videos: Sequence[CameraVideo] = ()  # one file per camera (app.video.files)
 
     @property
     def filename(self) -> str:
-        return f"trials/trial_{self.index + 1:02d}_{self.paradigm}_{self.trial_id}.csv"
+        return f"{self.stem}.csv"
+
+    @property
+    def stem(self) -> str:
+        """The trial's files' names without their ending: ``<stem>.csv``, and per camera
+        ``<stem>.<camera>.mp4`` and ``<stem>.<camera>.times.csv``."""
+        return f"trials/trial_{self.index + 1:02d}_{self.paradigm}_{self.trial_id}"
 
 
 def summary_rows(
@@ -181,10 +192,33 @@ def _put(z: zipfile.ZipFile, name: str, data: str | bytes) -> None:
     z.writestr(info, data)
 
 
+def _put_file(z: zipfile.ZipFile, name: str, path: Path, *, compress: bool) -> None:
+    """A file on disk into the zip in pieces (a trial's video may be larger than memory
+    should hold), readable by everyone as :func:`_put`'s; video is stored as it is (it
+    compresses no further)."""
+    info = zipfile.ZipInfo(name, date_time=time.localtime()[:6])
+    info.compress_type = z.compression if compress else zipfile.ZIP_STORED
+    info.external_attr = (stat.S_IFREG | 0o644) << 16
+    with path.open("rb") as src, z.open(info, "w", force_zip64=True) as dst:
+        shutil.copyfileobj(src, dst, 1 << 20)
+
+
+def write_videos(z: zipfile.ZipFile, t: TrialExport, *, prefix: str = "") -> None:
+    """The trial's video: per camera the file and its frame times, and the recording's
+    summary (format, frames written and dropped) as ``<stem>.video.json``."""
+    for v in t.videos:
+        _put_file(z, f"{prefix}{t.stem}.{v.camera}{v.path.suffix}", v.path, compress=False)
+        if v.times_path.is_file():
+            _put_file(z, f"{prefix}{t.stem}.{v.camera}.times.csv", v.times_path, compress=True)
+    if t.videos and (summary := t.videos[0].path.with_name(SUMMARY)).is_file():
+        _put_file(z, f"{prefix}{t.stem}.video.json", summary, compress=True)
+
+
 def write_session(z: zipfile.ZipFile, ex: SessionExport, *, prefix: str = "") -> None:
     """The session's files into ``z`` under ``prefix``: session.json, summary.csv,
-    responses.csv/.json, scores.csv, events.csv, trials/*.csv, and NOTES.txt when ``notes``
-    says what had to be escaped or skipped to export it."""
+    responses.csv/.json, scores.csv, events.csv, trials/*.csv, each trial's video
+    (:func:`write_videos`), and NOTES.txt when ``notes`` says what had to be escaped or
+    skipped to export it."""
     _put(z, prefix + "session.json", json.dumps(ex.session, indent=2, default=str))
     rows = summary_rows(ex.session, ex.trials)
     header = list(SUMMARY_COLUMNS) + [
@@ -200,6 +234,7 @@ def write_session(z: zipfile.ZipFile, ex: SessionExport, *, prefix: str = "") ->
     for t in ex.trials:
         if t.samples:
             _put(z, prefix + t.filename, to_csv(t.samples, t.n_items))
+        write_videos(z, t, prefix=prefix)
 
 
 def session_zip(

@@ -66,6 +66,8 @@ from app.lab.schemas import (
     TrialRecording,
     WithdrawalOut,
 )
+from app.video.files import remove_trial, trial_videos
+from app.video.recording import TrialVideo
 
 log = logging.getLogger("sgm.study")
 
@@ -203,19 +205,27 @@ class StudyService:
         runtime: RuntimeHooks,
         *,
         recorder: Recorder | None = None,
+        video: TrialVideo | None = None,
+        video_dir: str | Path | None = None,
         questionnaire_dirs: Sequence[str | Path] = (),
         data_lock: DataLock | None = None,
         require_consent: bool = True,
         read_only: bool = False,
     ) -> None:
         """``read_only``: a reader for another process (an export worker, app.lab.builds)
-        beside the server that owns the database: no recovery, no recorder, no runtime."""
+        beside the server that owns the database: no recovery, no recorder, no runtime.
+
+        ``video``: the cameras' per-trial recorder (app.video.recording), started and ended
+        with each trial as the samples' recorder is; ``video_dir`` (its folder, when there is
+        no recorder: a reader) is where the exports find the trials' video."""
         self.factory = factory
         self.read_only = read_only
         self.require_consent = require_consent  # no trial before the participant's consent
         self.data_lock = data_lock  # held until close: recovery is this server's alone
         self.runtime = runtime
         self.recorder = recorder or Recorder(factory)
+        self.video = video
+        self.video_dir = video.root if video is not None else video_dir
         self.instruments: dict[str, Instrument] = load_all(questionnaire_dirs)
         self._lock = threading.RLock()
         # trial-changing work (a scan, a reset, a new scene or network) against trial starts:
@@ -236,6 +246,8 @@ class StudyService:
                 "trials %s were running when the server stopped: now interrupted", self.recovered
             )
         runtime.sample_sinks.append(self.recorder.sample)
+        if video is not None:
+            runtime.sample_sinks.append(video.sample)  # where the sample clock stands
         runtime.event_sinks.append(self._on_event)
         self.recorder.start()
 
@@ -308,6 +320,8 @@ class StudyService:
             trial = self.recorder.trial_id
             if trial is not None:
                 self.recorder.pause()  # the done tick is the last sample, as in sgm simulate
+                if self.video is not None:
+                    self.video.pause()  # and the last frame is the one before it
                 threading.Thread(
                     target=self._finish,
                     args=(trial, "completed"),
@@ -386,6 +400,8 @@ class StudyService:
                 s.add(w)
                 s.flush()
                 out = WithdrawalOut(participant_id=participant_id, withdrawn_at=w.withdrawn_at)
+        for trial_id in theirs:  # once their rows are gone
+            remove_trial(self.video_dir, trial_id)
         with self.factory() as s:  # the deleted rows leave the WAL file too
             if not checkpoint(s):
                 log.warning("participant %d: the WAL checkpoint waits for a reader", participant_id)
@@ -548,6 +564,8 @@ class StudyService:
                 self.switch_allowed = bool(t.session.allow_paradigm_switch)
             # arm first, then reset: recording starts with the first tick after the reset (t = 0)
             self.recorder.begin(trial_id, session_id=session_id, from_reset=True)
+            if self.video is not None:
+                self.video.begin(trial_id)  # from the same first tick
             if skipped is not None:
                 self.recorder.event("out_of_order", skipped)
             try:
@@ -566,6 +584,8 @@ class StudyService:
         """A start whose reset failed: nothing of it counts to the trial (no sample is recorded
         before the reset's first tick; what else happened meanwhile goes to the session)."""
         self.recorder.end()
+        self._end_video(trial_id)
+        remove_trial(self.video_dir, trial_id)  # (frames: none, as it waited for t = 0 too)
         with transaction(self.factory) as s:
             detach_events(s, trial_id)
             delete_recording(s, trial_id)  # (samples: none, as the recorder waited for t = 0)
@@ -579,6 +599,7 @@ class StudyService:
         with self._lock:
             if self.recorder.trial_id == trial_id or self.recorder.paused_trial == trial_id:
                 self.recorder.end()
+            self._end_video(trial_id)  # the files stay whatever the status, as the samples do
             with transaction(self.factory) as s:
                 t = s.get(Trial, trial_id)
                 if t is None or t.status != "running":
@@ -591,6 +612,12 @@ class StudyService:
                 )
                 if self.recorder.session_id == t.session_id and s.scalars(left).first() is None:
                     self.recorder.leave_session()
+
+    def _end_video(self, trial_id: int) -> None:
+        """Close the trial's video files (waits for the encoder to write what is queued)."""
+        if self.video is not None and self.video.trial_id == trial_id:
+            summary = self.video.end()
+            log.info("trial %d: video %s", trial_id, summary)
 
     def end_trial(self, trial_id: int, status: str) -> TrialOut:
         """``stop`` or ``abort`` the running trial."""
@@ -615,6 +642,7 @@ class StudyService:
             t.status = "pending"
             t.started_at = t.ended_at = None
             t.metrics = None
+        remove_trial(self.video_dir, trial_id)  # once its samples are gone
         return self.get_trial(trial_id)
 
     def _metrics(self, s: Session, t: Trial) -> dict[str, Any]:
@@ -829,6 +857,7 @@ class StudyService:
                 TrialExport(
                     t.id, t.index, t.paradigm, t.repetition, t.status,
                     rec.n_items, trial.metrics, rec.samples,
+                    videos=tuple(trial_videos(self.video_dir, t.id)),
                 )
             )  # fmt: skip
         notes: list[str] = []
@@ -853,6 +882,7 @@ def open_study(
             factory,
             runtime,
             recorder=Recorder(factory, unsaved_dir=settings.unsaved_dir),
+            video=TrialVideo(settings.video_dir),
             questionnaire_dirs=[extra] if extra else [],
             data_lock=data_lock,
             require_consent=settings.require_consent,

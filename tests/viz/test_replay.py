@@ -8,8 +8,8 @@ import httpx
 import pytest
 from viser_client import viser_watcher
 
+from app.viz.geometry import frame_geometry, to_world
 from app.viz.replay import Replay
-from app.viz.scene import frame_geometry, to_world
 
 
 def _recorded_trial(c: httpx.Client) -> int:

@@ -11,8 +11,9 @@ import pytest
 from app.config import Settings
 from app.episode.samples import Sample
 from app.live.runtime import Runtime
+from app.viz.geometry import BASE_HEIGHT, force_to_world, frame_geometry, to_world
 from app.viz.replay import Replay
-from app.viz.scene import BASE_HEIGHT, SceneView, force_to_world, frame_geometry, to_world
+from app.viz.scene import SceneView
 
 
 def test_world_frame_is_base_frame_rotated_about_x() -> None:
