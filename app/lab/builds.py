@@ -19,12 +19,14 @@ from dataclasses import dataclass
 from sqlalchemy import Engine, create_engine, event, select
 from sqlalchemy.orm import Session
 
+from app.core.scene import Scene
 from app.episode.packed import PackedSamples
 from app.episode.samples import SCHEMA
 from app.lab.db import SAMPLES, Trial, iter_csv_rows, iter_samples, session_factory, sqlite_file
 from app.lab.export import SessionExport, write_session
 from app.lab.mcap_export import write_mcap_to
 from app.lab.service import StudyService
+from app.video.files import trial_videos
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,13 +130,23 @@ def trial_csv(db: Database, trial_id: int, path: str) -> int:
 
 
 def trial_mcap(db: Database, trial_id: int, path: str) -> int:
-    """The trial's samples as MCAP into ``path`` (see app.lab.mcap_export); its size."""
+    """The trial's samples, scene and video as MCAP into ``path`` (see app.lab.mcap_export);
+    its size."""
     with reader(db).factory() as s:
         t = _trial(s, trial_id)
         start_ns = int(t.started_at.timestamp() * 1e9) if t.started_at else 0
         meta = {"trial_id": str(trial_id), "paradigm": t.paradigm, "status": t.status}
+        scene = Scene.model_validate_json(t.scene) if t.scene else Scene()
+        videos = trial_videos(db.video_dir, trial_id)
         with open(path, "wb") as f:
-            write_mcap_to(f, iter_samples(s, trial_id), start_ns=start_ns, metadata=meta)
+            write_mcap_to(
+                f,
+                iter_samples(s, trial_id),
+                start_ns=start_ns,
+                metadata=meta,
+                scene=scene,
+                videos=videos,
+            )
     return os.path.getsize(path)
 
 

@@ -150,3 +150,14 @@ class TrialRecording:
     started_at: datetime | None
     n_items: int
     samples: list[Sample] = field(repr=False)
+
+
+class CameraVideoOut(BaseModel):
+    """One camera's recording of a trial, for the replay page (app/video/files.py)."""
+
+    camera: str
+    mime: str = Field(examples=["video/mp4"])
+    format: str = Field(description="foxglove.CompressedVideo's: h264 or vp9")
+    # the trial time of each frame in the file, in order: the pts, so frame k plays at times[k]
+    times: list[float]
+    dropped: int = Field(description="frames not written: the encoder could not keep up")

@@ -57,6 +57,7 @@ from app.lab.questionnaires import AnswerError, Instrument, load_all, validate_a
 from app.lab.recorder import Recorder
 from app.lab.schedule import Order, schedule
 from app.lab.schemas import (
+    CameraVideoOut,
     EventOut,
     ParticipantOut,
     ResponseOut,
@@ -66,7 +67,7 @@ from app.lab.schemas import (
     TrialRecording,
     WithdrawalOut,
 )
-from app.video.files import remove_trial, trial_videos
+from app.video.files import CameraVideo, read_summary, read_times, remove_trial, trial_videos
 from app.video.recording import TrialVideo
 
 log = logging.getLogger("sgm.study")
@@ -686,6 +687,38 @@ class StudyService:
                 n_items=t.n_items,
                 samples=load_samples(s, trial_id),
             )
+
+    def trial_video(self, trial_id: int) -> list[CameraVideoOut]:
+        """The cameras recorded with the trial and each frame's trial time (none: no camera
+        ran, or the trial has not run)."""
+        with self.factory() as s:
+            if s.get(Trial, trial_id) is None:
+                raise NotFound.for_id("trial", trial_id)
+        videos = trial_videos(self.video_dir, trial_id)
+        cameras: dict[str, Any] = {}
+        if videos and self.video_dir is not None:
+            found = read_summary(self.video_dir, trial_id).get("cameras")
+            cameras = found if isinstance(found, dict) else {}
+        return [
+            CameraVideoOut(
+                camera=v.camera,
+                mime=v.mime,
+                format=v.foxglove_format,
+                times=[x.t for x in read_times(v)],
+                dropped=int((cameras.get(v.camera) or {}).get("dropped", 0)),
+            )
+            for v in videos
+        ]
+
+    def camera_video(self, trial_id: int, camera: str) -> CameraVideo:
+        """One camera's file of the trial; :class:`NotFound` if there is none, and
+        :class:`Conflict` while it is being written (it is served whole, with its length)."""
+        if self.video is not None and self.video.trial_id == trial_id:
+            raise Conflict(f"trial {trial_id} is being recorded: its video plays once it ended")
+        for v in trial_videos(self.video_dir, trial_id):
+            if v.camera == camera:
+                return v
+        raise NotFound(f"trial {trial_id} has no video of camera {camera!r}")
 
     def trial_events(self, trial_id: int) -> list[EventOut]:
         """The trial's recorded events in the order they happened (written so far, if running)."""

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Body
+from fastapi import APIRouter, Body, Path
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
@@ -17,7 +17,7 @@ from app.api.deps import ExperimenterDep, IdPath, OperatorDep, StudyDep
 from app.api.offload import OffloadDep, stream
 from app.api.responses import errors
 from app.lab import builds
-from app.lab.schemas import EventOut, TrialOut
+from app.lab.schemas import CameraVideoOut, EventOut, TrialOut
 from app.lab.service import StudyService
 
 router = APIRouter(prefix="/api/trials", tags=["study"])
@@ -104,3 +104,30 @@ async def recording_mcap(
     await flushed(study, trial_id)
     f = await work.to_file(builds.trial_mcap, trial_id, suffix=".mcap")
     return stream(f, media_type="application/octet-stream", filename=f"trial_{trial_id}.mcap")
+
+
+CameraPath = Annotated[
+    str, Path(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-][A-Za-z0-9_.-]*$")
+]
+
+
+@router.get("/{trial_id}/video", responses=errors(404))
+def video(trial_id: IdPath, study: StudyDep, _: ExperimenterDep) -> list[CameraVideoOut]:
+    """The cameras recorded with the trial, each frame's trial time (for the replay page)."""
+    return study.trial_video(trial_id)
+
+
+@router.get(
+    "/{trial_id}/video/{camera}",
+    responses={
+        200: {"content": {"video/mp4": {}, "video/webm": {}}, "description": "as recorded"},
+        **errors(404, 409),
+    },
+)
+async def camera_video(
+    trial_id: IdPath, camera: CameraPath, study: StudyDep, _: ExperimenterDep
+) -> StreamingResponse:
+    """One camera's file of the trial (H.264 in MP4, or VP9 in WebM), its pts the trial times."""
+    v = study.camera_video(trial_id, camera)
+    f = await run_in_threadpool(v.path.open, "rb")
+    return stream(f, media_type=v.mime, filename=f"trial_{trial_id}_{v.path.name}")
