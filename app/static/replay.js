@@ -1,5 +1,6 @@
 // Replay of a recorded trial from samples.csv: tip path, desired point and cubes over time,
-// drawn from above and from the side (base frame, z down; the side view shows height).
+// drawn from above and from the side (base frame, z down; the side view shows height), and
+// each camera's video at the slider's time (the frame on show is the last one at or before it).
 import { api, el, fmt, query, token } from "./experimenter.shared.js";
 import { showTokenPage } from "./token.page.js";
 import { capFrames } from "./view.frame.js";
@@ -56,6 +57,7 @@ function draw(k) {
     const [tx, ty] = proj(r, "tip"); g.fillStyle = "#1e3a8a"; g.strokeStyle = "#fff"; g.lineWidth = 1.5;
     g.beginPath(); g.arc(sx(tx), sy(ty), 5, 0, 7); g.fill(); g.stroke();
   }
+  seekVideos(num(rows[k], "t") - num(rows[0], "t"));
   const r = rows[k];
   $("clock").textContent = `${fmt(num(r, "t"), 2)} s`;
   $("readout").replaceChildren(...[["phase", str(r, "phase")], ["item", str(r, "item")],
@@ -63,6 +65,50 @@ function draw(k) {
     ["holding", str(r, "holding") || "—"],
     ["force N", fmt(Math.hypot(num(r, "force_x"), num(r, "force_y"), num(r, "force_z")), 2)]]
     .flatMap(([k2, v]) => [el("dt", {}, k2), el("dd", {}, v)]));
+}
+
+// The cameras' video: each file's pts are the trial's times, listed per frame by the server,
+// so the frame at trial time t is the last frame whose time is at or before it. A seek waits
+// for the one before it ("seeked"), so a slider dragged or played fast never queues seeks.
+const cams = [];
+function frameAt(times, t) {
+  let lo = 0, hi = times.length - 1;
+  if (hi < 0 || t < times[0]) return 0;
+  while (lo < hi) { const mid = (lo + hi + 1) >> 1; if (times[mid] <= t) lo = mid; else hi = mid - 1; }
+  return lo;
+}
+function seekVideos(t) {
+  for (const c of cams) {
+    c.want = frameAt(c.times, t);
+    if (!c.video.seeking) applySeek(c);
+  }
+}
+function applySeek(c) {
+  if (c.want === c.shown || !c.video.src) return;
+  c.shown = c.want;
+  c.video.dataset.frame = String(c.want);
+  // a hair past the frame's own time: the browser shows the frame whose interval holds it
+  c.video.currentTime = c.times[c.want] + 1e-3;
+}
+async function loadVideos() {
+  const list = await api(`/api/trials/${trialId}/video`);
+  if (!list.length) return;
+  $("video-card").hidden = false;
+  const dropped = list.reduce((n, c) => n + c.dropped, 0);
+  $("video-note").textContent = dropped ? `(${dropped} frames dropped while recording)` : "";
+  for (const info of list) {
+    const video = el("video", { muted: true, playsinline: true, preload: "auto", "data-camera": info.camera,
+      "aria-label": `camera ${info.camera} at the slider's time` });
+    $("videos").append(el("figure", {}, video, el("figcaption", {}, info.camera)));
+    const c = { video, times: info.times, want: 0, shown: -1 };
+    cams.push(c);
+    video.addEventListener("seeked", () => { video.dataset.shown = video.dataset.frame; applySeek(c); });
+    // fetched with the token (a <video src> cannot send it), played from memory
+    const blob = await (await api(`/api/trials/${trialId}/video/${encodeURIComponent(info.camera)}`, { raw: true })).blob();
+    video.addEventListener("loadeddata", () => applySeek(c), { once: true });
+    video.src = URL.createObjectURL(blob);
+  }
+  seekVideos(num(rows[Number($("time").value)], "t") - num(rows[0], "t"));
 }
 
 // The 3D view follows the slider while a replay is on (at most ~10 requests per second).
@@ -116,6 +162,7 @@ async function main() {
     }, 20);
   });
   draw(0);
+  await loadVideos();
 }
 
 main().catch((e) => {
