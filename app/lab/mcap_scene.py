@@ -92,11 +92,11 @@ def scene_update(s: Sample, scene: Scene, *, ns: int) -> SceneUpdate:
     table = BASE_HEIGHT - scene.table_z
     targets = entity("targets")
     for t in scene.targets:
-        d = 2 * scene.target_radius
+        width = 2 * scene.target_radius
         targets.cylinders.append(
             CylinderPrimitive(
                 pose=_at(to_world((t.xy[0], t.xy[1], scene.table_z - 0.001))),
-                size=Vector3(x=d, y=d, z=0.002),
+                size=Vector3(x=width, y=width, z=0.002),
                 bottom_scale=1.0,
                 top_scale=1.0,
                 color=_color(rgb(t.color)),

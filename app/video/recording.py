@@ -163,9 +163,6 @@ class Timed(Protocol):
     def t(self) -> float: ...
 
 
-_END = object()  # the queue's last item: close the files
-
-
 class _TrialWriter:
     """One trial's queue, thread and files."""
 
@@ -176,7 +173,8 @@ class _TrialWriter:
         self.folder = folder
         self.fmt = fmt
         self.fps = fps
-        self.queue: queue.Queue[object] = queue.Queue(maxsize=queue_frames)
+        # a frame and its trial time; None, the last item: close the files
+        self.queue: queue.Queue[tuple[Frame, float] | None] = queue.Queue(maxsize=queue_frames)
         self.files: dict[str, _CameraFile] = {}
         self.dropped: dict[str, int] = {}  # at the queue, per camera (push's thread only)
         self.error: str | None = None
@@ -192,11 +190,11 @@ class _TrialWriter:
     def _run(self) -> None:
         while True:
             item = self.queue.get()
-            if item is _END:
+            if item is None:
                 break
             if self.error is not None:
                 continue  # a file that failed: the trial's samples go on, its video stops
-            frame, t = item  # type: ignore[misc]
+            frame, t = item
             try:
                 self._file(frame.camera).write(frame, t)
             except Exception as exc:
@@ -213,7 +211,7 @@ class _TrialWriter:
     def close(self) -> dict[str, object]:
         """Write what is queued, close the files and the summary (blocks: call it off the
         loop). Returns the summary."""
-        self.queue.put(_END)  # blocks only while the thread still empties a full queue
+        self.queue.put(None)  # blocks only while the thread still empties a full queue
         self.thread.join()
         for f in self.files.values():
             try:
