@@ -60,7 +60,7 @@ H264_MP4 = VideoFormat(
     "mp4",
     ".mp4",
     # zerolatency: no B-frames and no look-ahead, so each frame leaves the encoder at once
-    options={"preset": "veryfast", "tune": "zerolatency", "crf": "26"},
+    options={"preset": "ultrafast", "tune": "zerolatency", "crf": "26"},
     # fragmented (readable after a crash); delay_moov keeps the first frame's time in the edit
     # list, so the pts stay the trial's times (empty_moov would shift them to start at 0)
     muxer_options={"movflags": "frag_keyframe+delay_moov+default_base_moof"},
