@@ -176,7 +176,8 @@ class _TrialWriter:
         # a frame and its trial time; None, the last item: close the files
         self.queue: queue.Queue[tuple[Frame, float] | None] = queue.Queue(maxsize=queue_frames)
         self.files: dict[str, _CameraFile] = {}
-        self.dropped: dict[str, int] = {}  # at the queue, per camera (push's thread only)
+        self.dropped: dict[str, int] = {}  # at the queue, per camera
+        self._drops = threading.Lock()  # (the hub may push from more than one thread)
         self.error: str | None = None
         self.thread = threading.Thread(target=self._run, name="sgm-video-rec", daemon=True)
         self.thread.start()
@@ -185,7 +186,8 @@ class _TrialWriter:
         try:
             self.queue.put_nowait((frame, t))
         except queue.Full:
-            self.dropped[frame.camera] = self.dropped.get(frame.camera, 0) + 1
+            with self._drops:  # only when dropping: the queue's own lock is the common path
+                self.dropped[frame.camera] = self.dropped.get(frame.camera, 0) + 1
 
     def _run(self) -> None:
         while True:
