@@ -1,13 +1,17 @@
 """The first thing a build worker process does: step behind the server on the CPUs.
 
-Kept apart (it imports nothing of the app) so that a new worker lowers its priority before it
-imports SQLAlchemy, numpy or OpenCV: a spawned process starts at its parent thread's nice
-value, the server's (-10), and those imports are a second of CPU.
+Kept apart (it imports nothing of the app but app/core/priority.py) so that a new worker
+lowers its priority before it imports SQLAlchemy, numpy or OpenCV: a spawned process starts at
+its parent thread's nice value, the server's (-10), and those imports are a second of CPU.
 """
 
 from __future__ import annotations
 
 import os
+
+from app.core.priority import lower_priority_of_thread
+
+__all__ = ["WORKER_NICE", "lower_priority", "lower_priority_of_thread", "start_worker"]
 
 WORKER_NICE = 19  # the lowest priority: builds wait for the control loop and the event loop
 
@@ -39,14 +43,3 @@ def lower_priority(nice: int = WORKER_NICE) -> None:
         current = os.getpriority(os.PRIO_PROCESS, 0)
         if current < nice:
             os.setpriority(os.PRIO_PROCESS, 0, nice)
-
-
-def lower_priority_of_thread(nice: int = WORKER_NICE) -> None:
-    """The calling thread alone at ``nice`` (Linux keeps nice per thread): a process it
-    starts is born at it."""
-    if hasattr(os, "setpriority") and hasattr(os, "getpriority"):
-        import threading
-
-        tid = threading.get_native_id()
-        if os.getpriority(os.PRIO_PROCESS, tid) < nice:
-            os.setpriority(os.PRIO_PROCESS, tid, nice)

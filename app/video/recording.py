@@ -34,6 +34,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import IO, Any, Protocol
 
+from app.core.priority import lower_priority_of_thread
 from app.video.files import SUMMARY, TIMES_HEADER, safe_name, trial_dir
 from app.video.frames import Frame
 
@@ -42,6 +43,7 @@ log = logging.getLogger("sgm.video")
 TIME_BASE = Fraction(1, 90000)  # the pts unit: MPEG's 90 kHz
 QUEUE_FRAMES = 60  # 2 s of one 30 fps camera waiting to be encoded; beyond: dropped, counted
 KEY_EVERY_S = 1.0  # a key frame (and an MP4 fragment) at least this often
+ENCODER_NICE = 10  # the encoder gives way to the control loop and the server (docs/console.md)
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,6 +192,10 @@ class _TrialWriter:
                 self.dropped[frame.camera] = self.dropped.get(frame.camera, 0) + 1
 
     def _run(self) -> None:
+        try:
+            lower_priority_of_thread(ENCODER_NICE)  # PyAV lets go of the GIL; the CPU is shared
+        except OSError:
+            log.warning("video: the encoder's thread keeps its priority", exc_info=True)
         while True:
             item = self.queue.get()
             if item is None:
