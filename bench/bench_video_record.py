@@ -47,8 +47,8 @@ def _pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(q * len(s)))] * 1e3 if s else float("nan")
 
 
-def _record(frames: list[np.ndarray], *, paced: bool) -> tuple[float, dict[str, object]]:
-    """CPU seconds of the whole process to record ``frames`` (at 30 fps if ``paced``)."""
+def _record(frames: list[np.ndarray]) -> tuple[float, dict[str, object]]:
+    """CPU seconds of the whole process to record ``frames`` pushed at 30 fps; the summary."""
     with tempfile.TemporaryDirectory() as d:
         rec = TrialVideo(d, clock=lambda: 0.0)
         rec.begin(1)
@@ -56,8 +56,7 @@ def _record(frames: list[np.ndarray], *, paced: bool) -> tuple[float, dict[str, 
         c0 = time.process_time()
         for k, img in enumerate(frames):
             rec.push(Frame("bench", img, k / 30, k))
-            if paced:
-                time.sleep(1 / 30)
+            time.sleep(1 / 30)
         summary = rec.end()
         assert summary is not None
         return time.process_time() - c0, summary
@@ -68,21 +67,11 @@ def run(quick: bool = False) -> list[tuple[str, str]]:
     img = render_view(Scene(), default_rig()[0], seed=0).image[..., ::-1].copy()
     frames = [np.roll(img, 7 * k, axis=1) for k in range(n)]
     rows: list[tuple[str, str]] = []
-    cpu, summary = _record(frames, paced=False)
-    cams = summary["cameras"]
-    assert isinstance(cams, dict)
-    rows.append(
-        (
-            f"recorder, {img.shape[1]}x{img.shape[0]}, {n} frames: CPU per frame",
-            f"{cpu / n * 1e3:.2f} ms ({cams['bench']['dropped']} dropped)",
-        )
-    )
     # another thread's wake-ups, idle (the reference) and while recording at 30 fps
     stop, during, idle, busy = threading.Event(), threading.Event(), [], []
-    for out, work in (
-        (idle, lambda: time.sleep(n / 30)),
-        (busy, lambda: _record(frames, paced=True)),
-    ):
+    recorded: list[tuple[float, dict[str, object]]] = []
+    works = ((idle, lambda: time.sleep(n / 30)), (busy, lambda: recorded.append(_record(frames))))
+    for out, work in works:
         probe = threading.Thread(target=_gaps, args=(during, stop, out))
         probe.start()
         during.set()
@@ -91,9 +80,18 @@ def run(quick: bool = False) -> list[tuple[str, str]]:
         stop.set()
         probe.join()
         stop.clear()
+    ((cpu, summary),) = recorded
+    cams = summary["cameras"]
+    assert isinstance(cams, dict)
     rows.append(
         (
-            "a 1 ms sleeper's gaps p50 / p99 / max, while recording 30 fps",
+            f"recorder, {img.shape[1]}x{img.shape[0]} at 30 fps, {n} frames: CPU per frame",
+            f"{cpu / n * 1e3:.2f} ms ({cams['bench']['dropped']} dropped)",
+        )
+    )
+    rows.append(
+        (
+            "a 1 ms sleeper's gaps p50 / p99 / max, while recording",
             f"{_pct(busy, 0.5):.2f} / {_pct(busy, 0.99):.2f} / {max(busy) * 1e3:.2f} ms",
         )
     )
