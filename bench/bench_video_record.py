@@ -30,6 +30,7 @@ from app.vision.synthetic import default_rig, render_view
 @dataclass(frozen=True)
 class _T0:
     t: float = 0.0
+    lateness_ms: float = 0.0
 
 
 def _gaps(during: threading.Event, stop: threading.Event, out: list[float]) -> None:

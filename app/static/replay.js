@@ -84,11 +84,22 @@ function seekVideos(t) {
   }
 }
 function applySeek(c) {
-  if (c.want === c.shown || !c.video.src) return;
+  if (!c.ready || c.want === c.shown) return;
   c.shown = c.want;
   c.video.dataset.frame = String(c.want);
   // a hair past the frame's own time: the browser shows the frame whose interval holds it
-  c.video.currentTime = c.times[c.want] + 1e-3;
+  c.asked = c.times[c.want] + 1e-3;
+  c.video.currentTime = c.asked;
+}
+// Chromium now and then puts a seek elsewhere than asked (clamped to a duration it has not
+// finished working out): the seek is asked again, a few times at most, and only a seek that
+// landed where asked marks its frame as shown
+function seeked(c) {
+  if (Math.abs(c.video.currentTime - c.asked) < 5e-4) {
+    c.retries = 0;
+    c.video.dataset.shown = c.video.dataset.frame;
+  } else if (c.retries++ < 5) c.shown = -1;
+  applySeek(c);
 }
 async function loadVideos() {
   const list = await api(`/api/trials/${trialId}/video`);
@@ -100,12 +111,12 @@ async function loadVideos() {
     const video = el("video", { muted: true, playsinline: true, preload: "auto", "data-camera": info.camera,
       "aria-label": `camera ${info.camera} at the slider's time` });
     $("videos").append(el("figure", {}, video, el("figcaption", {}, info.camera)));
-    const c = { video, times: info.times, want: 0, shown: -1 };
+    const c = { video, times: info.times, want: 0, shown: -1, asked: 0, retries: 0, ready: false };
     cams.push(c);
-    video.addEventListener("seeked", () => { video.dataset.shown = video.dataset.frame; applySeek(c); });
+    video.addEventListener("seeked", () => seeked(c));
     // fetched with the token (a <video src> cannot send it), played from memory
     const blob = await (await api(`/api/trials/${trialId}/video/${encodeURIComponent(info.camera)}`, { raw: true })).blob();
-    video.addEventListener("loadeddata", () => applySeek(c), { once: true });
+    video.addEventListener("loadeddata", () => { c.ready = true; applySeek(c); }, { once: true });
     video.src = URL.createObjectURL(blob);
   }
   seekVideos(num(rows[Number($("time").value)], "t") - num(rows[0], "t"));

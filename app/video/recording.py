@@ -7,9 +7,10 @@ its own encodes (PyAV) and writes the files, so recording never delays a sample'
 sample recorder's thread) or the capture (the hub's threads), nor the control loop.
 
 Time: each sample the runtime hands over marks where the trial's sample clock stood on
-``time.monotonic`` (the clock frames are captured on) as it was taken. A frame is put at
-``t = sample.t + (capture_s - taken_s)`` of the latest sample, the same offset as the samples
-themselves; a loop that skipped a deadline shifts the video with it. That ``t`` is the frame's
+``time.monotonic`` (the clock frames are captured on): at its tick's deadline (the moment it is
+handed over less the tick's lateness). A frame is put at ``t = sample.t + (capture_s -
+deadline_s)`` of the latest sample, the same offset as the samples themselves; a loop that
+skipped a deadline shifts the video with it. That ``t`` is the frame's
 pts in the file and its row in the sidecar (app/video/files.py), so frame k shows at trial time
 t_k. Frames captured before the trial's first sample, or after its last (a paused trial), are
 not recorded.
@@ -55,6 +56,9 @@ class VideoFormat:
     suffix: str
     options: dict[str, str] = field(default_factory=dict)  # the encoder's
     muxer_options: dict[str, str] = field(default_factory=dict)
+    # the file copied once more when the trial ends, with these muxer options (None: kept as
+    # written): the packets as they are, only their container laid out anew
+    finished_options: dict[str, str] | None = None
 
 
 H264_MP4 = VideoFormat(
@@ -66,6 +70,9 @@ H264_MP4 = VideoFormat(
     # fragmented (readable after a crash); delay_moov keeps the first frame's time in the edit
     # list, so the pts stay the trial's times (empty_moov would shift them to start at 0)
     muxer_options={"movflags": "frag_keyframe+delay_moov+default_base_moof"},
+    # ended, one index at the front: a fragmented file's duration leaves out the first frame's
+    # time, and Chromium then clamped a seek to it (a seek beyond it showed an earlier frame)
+    finished_options={"movflags": "faststart"},
 )
 VP9_WEBM = VideoFormat(
     "libvpx-vp9",
@@ -152,17 +159,46 @@ class _CameraFile:
             assert self._times is not None
             self._times.close()
             self._container = None
+        if self.fmt.finished_options is not None:
+            _remux(self.path, self.fmt.container, self.fmt.finished_options)
 
     def summary(self) -> dict[str, object]:
         return {"file": self.path.name, "frames": self.frames, "dropped": self.dropped}
 
 
+def _remux(path: Path, container: str, options: dict[str, str]) -> None:
+    """Copy ``path``'s packets into a new file with ``options`` and put it in its place; the
+    written file stays if the copy fails (it plays, only less well in a browser)."""
+    import av
+
+    tmp = path.with_name(path.name + ".part")
+    try:
+        with (
+            av.open(str(path)) as src,
+            av.open(str(tmp), "w", format=container, options=options) as dst,
+        ):
+            stream = src.streams.video[0]
+            out = dst.add_stream_from_template(stream)
+            for packet in src.demux(stream):
+                if packet.dts is None:
+                    continue  # the demuxer's flush packet
+                packet.stream = out
+                dst.mux(packet)
+        tmp.replace(path)
+    except Exception:
+        log.exception("video: %s stays as it was written (its copy failed)", path)
+        tmp.unlink(missing_ok=True)
+
+
 class Timed(Protocol):
-    """A sample as this module sees it: its time on the trial's clock (the episode's
-    ``Sample``, which sits in a layer above)."""
+    """A sample as this module sees it (the episode's ``Sample``, which sits in a layer
+    above): its time on the trial's clock, and how late its tick began."""
 
     @property
     def t(self) -> float: ...
+
+    @property
+    def lateness_ms(self) -> float: ...
 
 
 class _TrialWriter:
@@ -319,7 +355,8 @@ class TrialVideo:
             self._armed = False
         elif self._anchor is None:
             return  # paused
-        self._anchor = (self.clock(), s.t)
+        # the tick's deadline, not the moment it ran: a late tick does not move the video
+        self._anchor = (self.clock() - s.lateness_ms / 1e3, s.t)
 
     def push(self, frame: Frame) -> None:
         """A camera's frame (the hub's thread): queued for the file, or dropped and counted if

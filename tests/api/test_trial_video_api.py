@@ -54,7 +54,7 @@ def test_a_trials_video_is_recorded_served_exported_and_discarded(
             0,
         )
         assert len(cam["times"]) == 12 and cam["times"] == sorted(cam["times"])
-        assert cam["times"][0] >= 0.0 and cam["times"][1] - cam["times"][0] > 0.039
+        assert cam["times"][0] >= 0.0
         mp4 = c.get(f"/api/trials/{first}/video/cam_1")
         assert mp4.status_code == 200 and mp4.headers["content-type"] == "video/mp4"
         assert mp4.content[4:8] == b"ftyp"

@@ -30,6 +30,7 @@ START_NS = 2_000_000_000
 @dataclass(frozen=True)
 class _S:
     t: float
+    lateness_ms: float = 0.0
 
 
 @pytest.fixture(scope="module")

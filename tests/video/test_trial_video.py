@@ -19,6 +19,7 @@ from app.video.recording import H264_MP4, TrialVideo, recording_format
 @dataclass(frozen=True)
 class _S:
     t: float
+    lateness_ms: float = 0.0
 
 
 class _Clock:
@@ -45,7 +46,8 @@ def test_frames_land_at_their_trial_time(tmp_path: Path) -> None:
     rec.sample(_S(0.0))  # the trial starts at monotonic 100.0
     for k in range(1, 13):
         clock.now = 100.0 + 0.01 * k * 5
-        rec.sample(_S(0.01 * k * 5 - 0.002))  # the sample clock 2 ms behind (a skipped tick)
+        # the sample clock 2 ms behind (a skipped tick), its tick begun 3 ms late
+        rec.sample(_S(0.01 * k * 5 - 0.002, lateness_ms=3.0))
         rec.push(frame(k, clock.now - 0.02))  # captured 20 ms before it is pushed
     rec.pause()
     rec.push(frame(99, clock.now))  # after the trial's last tick: not recorded
@@ -58,7 +60,7 @@ def test_frames_land_at_their_trial_time(tmp_path: Path) -> None:
     times = read_times(video)
     assert [x.index for x in times] == list(range(1, 13))
     for x in times:
-        assert x.t == pytest.approx(0.05 * x.index - 0.002 - 0.02, abs=1e-9)
+        assert x.t == pytest.approx(0.05 * x.index - 0.002 - 0.02 + 0.003, abs=1e-9)
     # the stream's pts carry the same times, and frame k decodes to the picture pushed as k
     got = list(packets(video))
     assert [p.t for p in got] == pytest.approx([x.t for x in times], abs=1e-4)
