@@ -13,7 +13,7 @@ from video_stamps import frame, stamp_of
 
 from app.video.files import packets, read_summary, read_times, remove_trial, trial_videos
 from app.video.frames import Frame
-from app.video.recording import H264_MP4, TrialVideo, recording_format
+from app.video.recording import H264_MP4, VP9_WEBM, TrialVideo, recording_format
 
 
 @dataclass(frozen=True)
@@ -128,3 +128,24 @@ def test_a_frame_of_another_size_is_dropped(tmp_path: Path) -> None:
     summary = rec.end()
     assert summary is not None
     assert summary["cameras"]["cam_1"] == {"file": "cam_1.mp4", "frames": 2, "dropped": 1}  # type: ignore[index]
+
+
+def test_the_fallback_vp9_in_webm_keeps_the_times_too(tmp_path: Path) -> None:
+    """Where a PyAV has no H.264 encoder: VP9 (Foxglove takes it, VP8 it does not) in WebM."""
+    rec = TrialVideo(tmp_path, fmt=VP9_WEBM, clock=lambda: 0.0)
+    rec.begin(2)
+    rec.sample(_S(0.0))
+    for k in range(5):
+        rec.push(frame(k, 0.25 + 0.05 * k))
+    rec.end()
+    (video,) = trial_videos(tmp_path, 2)
+    assert (video.path.name, video.mime, video.foxglove_format) == (
+        "cam_1.webm",
+        "video/webm",
+        "vp9",
+    )
+    got = list(packets(video))
+    assert [p.t for p in got] == pytest.approx([0.25 + 0.05 * k for k in range(5)], abs=1e-3)
+    codec = av.CodecContext.create("vp9", "r")
+    pictures = [f for p in got for f in codec.decode(av.Packet(p.data))] + codec.decode(None)
+    assert [stamp_of(f.to_ndarray(format="rgb24")) for f in pictures] == list(range(5))
