@@ -97,15 +97,15 @@ def recording_format() -> VideoFormat:
 class _CameraFile:
     """One camera's file and sidecar of the trial, opened at its first frame (its size)."""
 
-    def __init__(self, folder: Path, camera: str, fmt: VideoFormat, fps: float) -> None:
+    def __init__(self, folder: Path, camera: str, fmt: VideoFormat) -> None:
         self.camera = camera
         self.name = safe_name(camera)
         self.path = folder / (self.name + fmt.suffix)
         self.fmt = fmt
-        self.fps = fps
         self.frames = 0
         self.dropped = 0  # not written: the queue was full, or the time did not advance
         self._last_pts = -1
+        self._last_key = -math.inf  # trial time of the last key frame asked for
         self._container: Any = None
         self._stream: Any = None
         self._times: IO[str] | None = None
@@ -117,7 +117,9 @@ class _CameraFile:
         self._container = av.open(
             str(self.path), "w", format=self.fmt.container, options=self.fmt.muxer_options
         )
-        options = {**self.fmt.options, "g": str(max(1, round(self.fps * KEY_EVERY_S)))}
+        # key frames by time (below), whatever the camera's rate; the encoder's own only as a
+        # last resort
+        options = {**self.fmt.options, "g": "9999"}
         stream = self._container.add_stream(self.fmt.codec, options=options)
         stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
         stream.codec_context.time_base = TIME_BASE
@@ -142,6 +144,9 @@ class _CameraFile:
         self._last_pts = pts
         vf = av.VideoFrame.from_ndarray(img[:h, :w], format="rgb24")
         vf.pts, vf.time_base = pts, TIME_BASE
+        if t - self._last_key >= KEY_EVERY_S:
+            vf.pict_type = av.video.frame.PictureType.I  # an IDR: a new fragment from here
+            self._last_key = t
         for packet in self._stream.encode(vf):
             self._container.mux(packet)
         assert self._times is not None
@@ -204,13 +209,10 @@ class Timed(Protocol):
 class _TrialWriter:
     """One trial's queue, thread and files."""
 
-    def __init__(
-        self, folder: Path, trial_id: int, fmt: VideoFormat, *, queue_frames: int, fps: float
-    ) -> None:
+    def __init__(self, folder: Path, trial_id: int, fmt: VideoFormat, *, queue_frames: int) -> None:
         self.trial_id = trial_id
         self.folder = folder
         self.fmt = fmt
-        self.fps = fps
         # a frame and its trial time; None, the last item: close the files
         self.queue: queue.Queue[tuple[Frame, float] | None] = queue.Queue(maxsize=queue_frames)
         self.files: dict[str, _CameraFile] = {}
@@ -249,7 +251,7 @@ class _TrialWriter:
         f = self.files.get(camera)
         if f is None:
             self.folder.mkdir(parents=True, exist_ok=True)
-            f = self.files[camera] = _CameraFile(self.folder, camera, self.fmt, self.fps)
+            f = self.files[camera] = _CameraFile(self.folder, camera, self.fmt)
         return f
 
     def close(self) -> dict[str, object]:
@@ -295,16 +297,13 @@ class TrialVideo:
         *,
         fmt: VideoFormat | None = None,
         queue_frames: int = QUEUE_FRAMES,
-        fps: float = 30.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        """``fps``: the cameras' nominal rate, which only sets how often a key frame comes."""
         if queue_frames < 1:
             raise ValueError("queue_frames: at least 1")
         self.root = Path(root)
         self.fmt = fmt or recording_format()
         self.queue_frames = queue_frames
-        self.fps = fps
         self.clock = clock
         self._writer: _TrialWriter | None = None
         self._armed = False  # waiting for the trial's first sample (t == 0)
@@ -325,9 +324,7 @@ class TrialVideo:
         shutil.rmtree(folder, ignore_errors=True)
         self._anchor = None
         self._armed = True
-        self._writer = _TrialWriter(
-            folder, trial_id, self.fmt, queue_frames=self.queue_frames, fps=self.fps
-        )
+        self._writer = _TrialWriter(folder, trial_id, self.fmt, queue_frames=self.queue_frames)
 
     def pause(self) -> None:
         """Take no more frames (O(1): the control loop calls it at the trial's done tick)."""

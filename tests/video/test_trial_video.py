@@ -149,3 +149,22 @@ def test_the_fallback_vp9_in_webm_keeps_the_times_too(tmp_path: Path) -> None:
     codec = av.CodecContext.create("vp9", "r")
     pictures = [f for p in got for f in codec.decode(av.Packet(p.data))] + codec.decode(None)
     assert [stamp_of(f.to_ndarray(format="rgb24")) for f in pictures] == list(range(5))
+
+
+def test_a_key_frame_each_second_whatever_the_rate(tmp_path: Path) -> None:
+    """Each key frame starts an MP4 fragment (what a crash leaves readable) and carries the
+    SPS Foxglove needs to start decoding: one a second at 20 frames a second."""
+    rec = TrialVideo(tmp_path, clock=lambda: 0.0)
+    rec.begin(5)
+    rec.sample(_S(0.0))
+    for k in range(50):
+        rec.push(frame(k, 0.05 * k))
+    rec.end()
+    (video,) = trial_videos(tmp_path, 5)
+    keys = [round(p.t, 3) for p in packets(video) if p.key]
+    assert keys == [0.0, 1.0, 2.0]
+    assert all(
+        b"\x00\x00\x00\x01\x67" in p.data or b"\x00\x00\x01\x67" in p.data
+        for p in packets(video)
+        if p.key
+    )  # an SPS NAL unit (type 7) in each
