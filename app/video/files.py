@@ -91,15 +91,21 @@ class FrameTime:
 
 
 def read_times(video: CameraVideo) -> list[FrameTime]:
-    """The frame times of one camera's file, in file order (empty if there is no sidecar)."""
+    """The frame times of one camera's file, in file order (empty if there is no sidecar).
+    A row not yet whole (the trial still records) ends the list."""
     if not video.times_path.is_file():
         return []
+    out: list[FrameTime] = []
     with video.times_path.open(newline="") as f:
-        rows = csv.DictReader(f)
-        return [
-            FrameTime(int(r["frame"]), int(r["index"]), float(r["capture_s"]), float(r["t"]))
-            for r in rows
-        ]
+        for r in csv.DictReader(f):
+            try:
+                x = FrameTime(
+                    int(r["frame"]), int(r["index"]), float(r["capture_s"]), float(r["t"])
+                )
+            except (TypeError, ValueError):
+                break
+            out.append(x)
+    return out
 
 
 def read_summary(root: str | Path, trial_id: int) -> dict[str, object]:

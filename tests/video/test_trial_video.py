@@ -11,7 +11,14 @@ import av
 import pytest
 from video_stamps import frame, stamp_of
 
-from app.video.files import packets, read_summary, read_times, remove_trial, trial_videos
+from app.video.files import (
+    CameraVideo,
+    packets,
+    read_summary,
+    read_times,
+    remove_trial,
+    trial_videos,
+)
 from app.video.frames import Frame
 from app.video.recording import H264_MP4, VP9_WEBM, TrialVideo, recording_format
 
@@ -168,3 +175,11 @@ def test_a_key_frame_each_second_whatever_the_rate(tmp_path: Path) -> None:
         for p in packets(video)
         if p.key
     )  # an SPS NAL unit (type 7) in each
+
+
+def test_times_being_written_read_up_to_the_last_whole_row(tmp_path: Path) -> None:
+    path = tmp_path / "cam_1.mp4"
+    path.write_bytes(b"x")
+    video = CameraVideo("cam_1", path)
+    video.times_path.write_text("frame,index,capture_s,t\n0,3,10.5,0.25\n1,4,10.55")
+    assert [(x.frame, x.index, x.t) for x in read_times(video)] == [(0, 3, 0.25)]
