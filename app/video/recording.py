@@ -69,7 +69,7 @@ H264_MP4 = VideoFormat(
     options={"preset": "ultrafast", "tune": "zerolatency", "crf": "26"},
     # fragmented (readable after a crash); delay_moov keeps the first frame's time in the edit
     # list, so the pts stay the trial's times (empty_moov would shift them to start at 0)
-    muxer_options={"movflags": "frag_keyframe+delay_moov+default_base_moof"},
+    muxer_options={"movflags": "frag_keyframe+delay_moov+default_base_moof", "flush_packets": "1"},
     # ended, one index at the front: a fragmented file's duration leaves out the first frame's
     # time, and Chromium then clamped a seek to it (a seek beyond it showed an earlier frame)
     finished_options={"movflags": "faststart"},

@@ -183,3 +183,19 @@ def test_times_being_written_read_up_to_the_last_whole_row(tmp_path: Path) -> No
     video = CameraVideo("cam_1", path)
     video.times_path.write_text("frame,index,capture_s,t\n0,3,10.5,0.25\n1,4,10.55")
     assert [(x.frame, x.index, x.t) for x in read_times(video)] == [(0, 3, 0.25)]
+
+
+def test_a_file_cut_off_mid_trial_plays_up_to_its_last_key_frame(tmp_path: Path) -> None:
+    """A server that dies mid-trial closes nothing: what is on disk then is every fragment
+    written, one per second of trial time, each flushed as it ends."""
+    import shutil
+
+    from app.video.recording import _CameraFile
+
+    f = _CameraFile(tmp_path, "cam_1", H264_MP4)
+    for k in range(50):  # 2.5 s; key frames at 0, 1 and 2 s
+        f.write(frame(k, 0.0), 0.05 * k)
+    shutil.copy(f.path, tmp_path / "cut.mp4")  # as the process left it, never closed
+    got = list(packets(CameraVideo("cut", tmp_path / "cut.mp4")))
+    assert [round(p.t, 3) for p in got] == [round(0.05 * k, 3) for k in range(40)]
+    f.close()
