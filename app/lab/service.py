@@ -284,6 +284,27 @@ class StudyService:
             with self._gate:
                 self._works.remove(what)
 
+    def switch_paradigm(self, switch: Callable[[], None]) -> int | None:
+        """Run ``switch`` (a live paradigm switch) with trial starts held off, so it lands
+        before a start (whose reset then sets the trial's own paradigm) or in the trial it was
+        checked against, never in between. :class:`Conflict` while a trial starts, or runs
+        under its own paradigm; the trial the switch went into (None: none runs)."""
+        with self._gate:
+            if self._starting is not None:
+                raise Conflict(
+                    f"trial {self._starting} is starting under its own paradigm; switch once "
+                    "it runs (its session must ask for live switches) or after it"
+                )
+            running = self.recorder.trial_id or self.recorder.paused_trial
+            if running is not None and not self.switch_allowed:
+                raise Conflict(
+                    f"trial {running} is running under its own paradigm; stop or abort it "
+                    "before switching, or run a session that asks for live switches "
+                    "(allow_paradigm_switch)"
+                )
+            switch()
+        return running
+
     @contextmanager
     def _claim_start(self, trial_id: int) -> Iterator[None]:
         """Hold the start of ``trial_id`` against trial-changing work (see trial_changing)."""

@@ -153,3 +153,28 @@ def test_the_work_during_a_start_is_refused_and_changes_nothing(
         assert c.get("/api/network").json()["active"] == network["active"] is False
         t = recorded_t(c, trial)
     assert t[0] == 0.0 and all(a < b for a, b in itertools.pairwise(t))
+
+
+def test_a_paradigm_switch_during_a_start_is_refused_and_the_trial_keeps_its_own(
+    live_server: LiveServer, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A switch is checked and applied with starts held off (``StudyService.switch_paradigm``),
+    so none lands on a trial a start has just set up: during the start's reset it is a 409 at
+    once, and the trial runs under its own paradigm."""
+    server, gate = live_server, Gate()
+    rt = server.runtime
+    with client(server) as c, ThreadPoolExecutor(1) as pool:
+        trial = pending_trial(c, "L3")  # an msae trial, in a session without live switches
+        assert c.put("/api/paradigm", json={"paradigm": "asme"}).status_code == 200  # no trial
+        monkeypatch.setattr(rt.world, "reset", gate.wrap(rt.world.reset))
+        start: Future[httpx.Response] = pool.submit(c.post, f"/api/trials/{trial}/start")
+        assert gate.entered.wait(WAIT_S), "the start never reached its reset"
+        r = c.put("/api/paradigm", json={"paradigm": "full-teleoperation"})
+        assert r.status_code == 409, r.text
+        assert r.json()["detail"].startswith(f"trial {trial} is starting under its own paradigm")
+        gate.release.set()
+        assert start.result(WAIT_S).json()["status"] == "running"
+        assert c.get("/api/paradigm").json()["name"] == "msae"
+        r = c.put("/api/paradigm", json={"paradigm": "full-teleoperation"})  # it runs now
+        assert r.status_code == 409 and "running under its own paradigm" in r.json()["detail"]
+        c.post(f"/api/trials/{trial}/stop").raise_for_status()

@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep, refuse_switch_during_trial
+from app.api.deps import ExperimenterDep, RuntimeDep, StudyDep
 from app.api.responses import errors
 from app.control.paradigms import PRESETS, ParadigmError, blended, guidance_modes, preset
 from app.core.fields import FRACTION_ITEMS, StrictVec3
@@ -75,8 +75,8 @@ def put_paradigm(
     body: ParadigmRequest, runtime: RuntimeDep, study: StudyDep, _: ExperimenterDep
 ) -> dict[str, object]:
     """Switch live, bumpless. While a trial runs only if its session asks for it (409
-    otherwise); the switch is then one of the trial's recorded ``paradigm`` events."""
-    refuse_switch_during_trial(study)
+    otherwise, and while a trial starts); the switch is then one of the trial's recorded
+    ``paradigm`` events."""
     try:
         if body.paradigm is not None and body.alpha is not None:
             raise ParadigmError("give either paradigm or alpha, not both")
@@ -90,5 +90,6 @@ def put_paradigm(
             raise ParadigmError("give paradigm (a slug) or alpha")
     except ParadigmError as exc:
         raise HTTPException(status_code=400, detail=str(exc)) from None
-    runtime.set_paradigm(par, by=f"experimenter ({body.via or 'PUT /api/paradigm'})")
+    by = f"experimenter ({body.via or 'PUT /api/paradigm'})"
+    study.switch_paradigm(lambda: runtime.set_paradigm(par, by=by))
     return _current(runtime, study)
