@@ -131,6 +131,31 @@ class Settings(BaseSettings):
         description="no trial of a session before its participant's consent is recorded",
     )
 
+    # camera video (docs/console.md, "Camera video"; docs/hardware.md)
+    cameras: dict[str, str] | None = Field(
+        default=None,
+        description="camera name -> source: sim:cam_1..sim:cam_4 (the simulator's, rendered "
+        "from the scene), a V4L2 device (/dev/video0 or 0), or an rtsp:// or http:// (MJPEG) "
+        "URL; unset: one simulated camera 'scene' in simulation, none on hardware; {}: none",
+    )
+    cameras_file: str | None = Field(
+        default=None, description='JSON {"cameras": {name: source}}, added to cameras'
+    )
+    video_width: int = Field(default=640, ge=64, le=3840, description="the streams' width cap")
+    video_height: int = Field(default=360, ge=48, le=2160, description="the streams' height cap")
+    video_fps: float = Field(default=15.0, gt=0.0, le=60.0, description="the streams' rate cap")
+    video_kbps: int = Field(
+        default=1000, ge=100, le=20000, description="the streams' bit rate cap, kbit/s"
+    )
+    video_stale_ms: float = Field(
+        default=500.0, gt=0.0, description="video older than this is stale (the console says so)"
+    )
+    video_hold: bool | None = Field(
+        default=None,
+        description="hold the robot, as the watchdog does, while any camera's video is stale; "
+        "unset: on for hardware, off in simulation",
+    )
+
     @model_validator(mode="after")
     def _check_robot(self) -> Settings:
         if self.robot == "hardware":
@@ -139,6 +164,11 @@ class Settings(BaseSettings):
             if self.use_grasp_sensor:
                 raise ValueError("use_grasp_sensor: the real robot has no grasp sensor")
         return self
+
+    @property
+    def holds_for_video(self) -> bool:
+        """Whether stale video holds the robot (``video_hold``, by default on for hardware)."""
+        return self.robot == "hardware" if self.video_hold is None else self.video_hold
 
 
 # SGM_* variables read by other parts than the server's settings (the compiled core; benches

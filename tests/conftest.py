@@ -128,6 +128,8 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         # checks): polling the clock for the last millisecond of each period was over a quarter
         # of an idle test server's CPU; the polling itself is tested in tests/live/test_timing.py
         "spin_ms": 0.0,
+        # no camera unless a test asks (a simulated one renders 15 pictures a second)
+        "cameras": {},
         **overrides,
     }
     settings = Settings(**values)

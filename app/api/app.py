@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import os
 import re
 import sys
@@ -37,6 +38,9 @@ from app.lab.errors import StudyError
 from app.lab.service import open_study
 from app.live.runtime import Runtime
 from app.live.timing import use_nice
+from app.video.hub import CameraHub
+from app.video.sources import Caps, SceneNow, default_cameras, load_cameras_file, make_sources
+from app.video.webrtc import VideoPeers
 
 log = logging.getLogger("sgm.app")
 
@@ -112,6 +116,36 @@ async def _warm_routes(app: FastAPI) -> int:
     return status
 
 
+def video_caps(settings: Settings) -> Caps:
+    return Caps(
+        width=settings.video_width,
+        height=settings.video_height,
+        fps=settings.video_fps,
+        kbps=settings.video_kbps,
+    )
+
+
+def cameras_of(settings: Settings, rt: Runtime) -> CameraHub:
+    """The cameras the settings name (``cameras``, then ``cameras_file``), not yet reading;
+    ValueError for a name or source no camera can be made of, or a name given twice."""
+    named = default_cameras(settings.robot) if settings.cameras is None else dict(settings.cameras)
+    if settings.cameras_file:
+        more = load_cameras_file(settings.cameras_file)
+        twice = sorted(set(named) & set(more))
+        if twice:
+            raise ValueError(f"camera(s) {', '.join(twice)} named in the settings and the file")
+        named |= more
+
+    def scene_now() -> SceneNow:
+        # the latest tick as it happened (never delayed by network injection: it is a camera)
+        s = rt.publisher.last.sample
+        tip = s.tip_true if math.isfinite(s.tip_true[0]) else s.tip
+        return SceneNow(scene=rt.scene, tip=tip, items=s.items, gripper=s.gripper)
+
+    sources = make_sources(named, video_caps(settings), scene_now, table_z=rt.scene.table_z)
+    return CameraHub(sources)
+
+
 def create_app(
     settings: Settings | None = None,
     *,
@@ -128,6 +162,7 @@ def create_app(
     lock = data_lock or lock_data(settings.database_url)
     try:
         rt = runtime or Runtime(settings=settings)
+        cameras = cameras_of(settings, rt)
         study = open_study(rt, settings, data_lock=lock)  # releases the lock if it fails
     except BaseException:
         if lock is not None:
@@ -157,10 +192,15 @@ def create_app(
         # holds the GIL, and so every thread, for 25-190 ms here; frozen, it is never scanned
         gc.collect()
         gc.freeze()
+        cameras.start()  # a camera that cannot open says so (one line, the console's card)
+        video.start()
+        rt.watch_video(cameras)
         rt.start()
         try:
             yield
         finally:
+            await anyio.to_thread.run_sync(video.stop)
+            await anyio.to_thread.run_sync(cameras.stop)
             if view is not None:
                 await view.stop()
             await rt.stop()
@@ -180,6 +220,9 @@ def create_app(
     app.state.settings = settings
     app.state.runtime = rt
     app.state.study = study  # study storage, recorder and trial lifecycle
+    app.state.cameras = cameras  # the recorder and the WebRTC tracks register as sinks
+    video = VideoPeers(cameras, video_caps(settings))
+    app.state.video = video
     extra = (settings.questionnaire_dir,) if settings.questionnaire_dir else ()
     db = Database(settings.database_url, extra)
     offload.install(  # app.state.offload

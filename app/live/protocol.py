@@ -326,13 +326,14 @@ class LiveStatus:
     missed: int
     operator_link: dict[str, float] | None = None  # the bridge's latest report, while fresh
     network: dict[str, float | bool] | None = None  # the injected channel, while it is on
+    video: dict[str, object] | None = None  # the cameras' age and stale hold, with cameras
 
 
 def state_frame(sample: Sample, shown: TickShown, live: LiveStatus) -> dict[str, object]:
     """The ``state`` frame of a tick (docs/protocol.md): its recorded sample, what else the
     tick computed, and the live status. A dict, not text: the hub serialises it once per tick
     for every client; its key order is the wire order. ``network`` is present only while
-    injection is on."""
+    injection is on, ``video`` only with cameras."""
     frame: dict[str, object] = {
         "type": "state",
         "protocol": PROTOCOL_VERSION,
@@ -377,6 +378,8 @@ def state_frame(sample: Sample, shown: TickShown, live: LiveStatus) -> dict[str,
     }
     if live.network is not None:
         frame["network"] = live.network
+    if live.video is not None:
+        frame["video"] = live.video
     return frame
 
 

@@ -52,8 +52,10 @@ from app.live.publish import Published, Publisher
 from app.live.sinks import Sinks
 from app.live.slot import OperatorSlot
 from app.live.timing import Deadlines, TimingStats
+from app.live.video import VideoWatch
 from app.sim.network import NetworkSpec
 from app.sim.world import SimParams
+from app.video.hub import CameraHub
 
 
 class Runtime:
@@ -93,6 +95,12 @@ class Runtime:
         self.wake_latency = self.loop.wake_latency
         self.slot = OperatorSlot(watchdog_s=settings.watchdog_ms / 1000.0, emit=self.sinks.emit)
         self.watchdog_s = self.slot.watchdog_s
+        self.video = VideoWatch(  # no cameras until watch_video
+            None,
+            stale_s=settings.video_stale_ms / 1000.0,
+            hold=settings.holds_for_video,
+            emit=self.sinks.emit,
+        )
         self.injection = Injection(seed=settings.seed)  # docs/console.md, "Network injection"
         self.emergency = EmergencyStop(  # read by each tick, outside the command latch
             tell_backend=self.world.emergency_stop,
@@ -171,6 +179,11 @@ class Runtime:
         return self.injection.status()
 
     # -- hooks ----------------------------------------------------------------------------
+    def watch_video(self, hub: CameraHub) -> None:
+        """Time the video of ``hub``'s cameras at every tick (and hold while it is stale, if
+        the settings say so)."""
+        self.video.hub = hub
+
     def set_network(self, spec: NetworkSpec) -> None:
         """Inject (or, with an inactive spec, stop injecting) delay, jitter and loss between
         the clients and the loop; the e-stop never goes through it."""
@@ -282,7 +295,8 @@ class Runtime:
         with self._lock:
             for arrival, msg in self.injection.arrived(now):  # come up by now, in order
                 self.slot.heard(msg, arrival, t=self.state.t)
-            turn = self.slot.turn(now, estop=self.emergency.state.on, t=self.state.t)
+            video = self.video.turn(now, t=self.state.t)
+            turn = self.slot.turn(now, estop=self.emergency.state.on, video=video, t=self.state.t)
             ticked = self.controller.step(turn, lateness_ms=lateness_s * 1e3)
             self.sinks.sample(ticked.sample)
             if ticked.finished:
@@ -311,6 +325,7 @@ class Runtime:
             missed=dl.missed,
             operator_link=self.slot.link(now),
             network=self.injection.frame_field(),
+            video=self.video.status(),
         )
         frame = state_frame(ticked.sample, TickShown.of(state, out, law), live)
         return Published(state.tick, ticked.sample, frame)

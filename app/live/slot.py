@@ -27,7 +27,8 @@ class Turn:
 
     command: OperatorCommand  # the latest (its buttons are what it asked for, not in force)
     watchdog: bool  # silent: no command younger than the window, or no operator
-    hold: bool  # the tick holds: silent, the e-stop raised, or a command from before its clear
+    hold: bool  # the tick holds: silent, the e-stop raised, stale video, or a command from
+    # before the stop's clear
     gripper: bool  # the button levels in force
     grasped: bool
 
@@ -76,8 +77,9 @@ class OperatorSlot:
                 self._link_recorded = now
                 self._emit("device_link", {**link, "t": t})
 
-    def turn(self, now: float, *, estop: bool, t: float) -> Turn:
+    def turn(self, now: float, *, estop: bool, t: float, video: bool = False) -> Turn:
         """The tick at ``now`` (trial time ``t``): the command, whether to hold, the levels.
+        ``video``: the video is stale and the server holds for it (:mod:`app.live.video`).
 
         A held tick still acknowledges what it heard (``seq_ack``), so a client sees the link
         work while the e-stop holds; the button levels change only on a tick that applies."""
@@ -86,7 +88,7 @@ class OperatorSlot:
         if silent != self.watchdog:
             self.watchdog = silent
             self._emit("watchdog", {"on": silent, "t": t})
-        hold = silent or estop or at <= self._released_at
+        hold = silent or estop or video or at <= self._released_at
         if not silent:
             self.seq_ack = seq
         if not hold:

@@ -39,3 +39,14 @@ class VideoSource(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+class FrameSink(Protocol):
+    """Anything that takes frames: the WebRTC tracks, the per-trial recorder, a test.
+
+    The hub calls ``push`` from a thread of the sink's own, one frame at a time and only the
+    latest of each camera: a sink that takes long loses frames (counted), it never delays the
+    capture or another sink.
+    """
+
+    def push(self, frame: Frame) -> None: ...

@@ -543,3 +543,128 @@ def write_sim_dataset(
         paths.append((cam_path, img_path, depth_path))
     (out / "scene.json").write_text(dumps_compact(scene.model_dump(mode="json")) + "\n")
     return paths
+
+
+# --------------------------------------------------------------------------------------
+# Live pictures (the simulator's camera video, app/video)
+# --------------------------------------------------------------------------------------
+
+BODY_RADIUS_M = 0.011  # the everted body, as the 3D view draws it
+TIP_RADIUS_M = 0.018  # the gripper at its tip
+_BODY_BGR = np.array([225.0, 235.0, 235.0])
+_TIP_BGR = {False: np.array([100.0, 90.0, 90.0]), True: np.array([120.0, 200.0, 40.0])}
+
+
+def scaled(camera: SimCamera, width: int, height: int) -> SimCamera:
+    """The same camera at another resolution (intrinsics scaled to it)."""
+    sx, sy = width / camera.width, height / camera.height
+    k = camera.intrinsics
+    return SimCamera(
+        name=camera.name,
+        base_T_cam=camera.base_T_cam,
+        intrinsics=Intrinsics(fx=k.fx * sx, fy=k.fy * sy, cx=k.cx * sx, cy=k.cy * sy, dist=k.dist),
+        width=width,
+        height=height,
+    )
+
+
+def _body_crop(camera: SimCamera, a: F64, b: F64, r: float) -> tuple[slice, slice]:
+    """Pixels a capsule from ``a`` to ``b`` can cover; the whole picture when part of it is
+    behind the camera (a projection would fold it over)."""
+    offs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * r
+    pts = np.concatenate([a + offs, b + offs])
+    cam_T_base = invert_rigid(camera.base_T_cam)
+    z = pts @ cam_T_base[:3, :3].T[:, 2] + cam_T_base[2, 3]
+    if np.all(z > 1e-3):
+        crop = _crop(camera, pts)
+        if crop is None:
+            return slice(0, 0), slice(0, 0)
+        return crop
+    return slice(0, camera.height), slice(0, camera.width)
+
+
+def _draw_capsule(cv: _Canvas, a: F64, b: F64, r: float, bgr: F64) -> None:
+    """Ray-cast a cylinder from ``a`` to ``b`` (radius ``r``), depth-tested against what is
+    drawn; lit as the cubes are."""
+    rows, cols = _body_crop(cv.camera, a, b, r)
+    if rows.stop - rows.start < 1 or cols.stop - cols.start < 1:
+        return
+    axis = b - a
+    length = float(np.linalg.norm(axis))
+    if length < 1e-6:
+        return
+    u = (axis / length).astype(np.float32)
+    d = [cv.d[i][rows, cols] for i in range(3)]
+    w = (cv.eye - a).astype(np.float32)
+    du = d[0] * u[0] + d[1] * u[1] + d[2] * u[2]
+    wu = float(w @ u)
+    dd = [d[i] - du * u[i] for i in range(3)]
+    ww = w - wu * u
+    qa = dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]
+    qb = 2.0 * (dd[0] * ww[0] + dd[1] * ww[1] + dd[2] * ww[2])
+    qc = np.float32(ww @ ww - r * r)
+    disc = qb * qb - 4.0 * qa * qc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (-qb - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * qa)
+    s = wu + t * du
+    depth = cv.depth[rows, cols]
+    hit = (disc > 0) & (t > 0) & (s >= 0) & (s <= length) & (t < depth)
+    if not hit.any():
+        return
+    normal = [(w[i] + t * d[i] - s * u[i]) / np.float32(r) for i in range(3)]
+    lit = normal[0] * _LIGHT_DIR[0] + normal[1] * _LIGHT_DIR[1] + normal[2] * _LIGHT_DIR[2]
+    shade = (0.5 + 0.5 * np.maximum(lit, 0.0)).astype(np.float32)
+    region = cv.color[rows, cols]
+    region[hit] = shade[hit][:, None] * bgr.astype(np.float32)
+    depth[hit] = t[hit]
+
+
+class LiveRenderer:
+    """One camera's picture of the scene as it moves, cheap enough for live video.
+
+    What does not move (the table, the chessboard, the targets) is drawn once per scene; each
+    picture copies it and ray-casts only the cubes and the robot's body (a straight tube from
+    the base to the tip, as the 3D view draws it) into their own small crops. No blur or
+    noise: the picture goes through a video encoder, which would spend its bits on noise.
+    Pictures are RGB (the video's order), not the BGR of :func:`render_view`.
+    """
+
+    def __init__(self, scene: Scene, camera: SimCamera, *, board: SimBoard | None = None) -> None:
+        self.scene = scene
+        self.camera = camera
+        self._cv = _Canvas(camera)
+        _draw_table(self._cv, scene)
+        _draw_board(self._cv, scene, board or SimBoard())
+        for tgt in scene.targets:
+            _draw_disc(self._cv, scene, tgt.xy, scene.target_radius, tgt.color)
+        self._color = self._cv.color.copy()
+        self._depth = self._cv.depth.copy()
+        self._out = np.empty((camera.height, camera.width, 3), dtype=np.uint8)
+
+    def render(
+        self, *, tip: Sequence[float], items: Sequence[Sequence[float]], gripper: bool
+    ) -> NDArray[np.uint8]:
+        """The picture with the cubes at ``items`` (centres) and the tip at ``tip`` (a new
+        array each call: a sink may keep it)."""
+        cv = self._cv
+        np.copyto(cv.color, self._color)
+        np.copyto(cv.depth, self._depth)
+        eye = self.camera.base_T_cam[:3, 3]
+        cubes = [
+            (np.asarray(p, dtype=np.float64), o.color)
+            for p, o in zip(items, self.scene.items, strict=False)
+            if all(np.isfinite(v) for v in p)
+        ]
+        cubes.sort(key=lambda pc: -float(np.linalg.norm(pc[0] - eye)))
+        for centre, color in cubes:
+            _draw_box(cv, centre, 0.5 * self.scene.cube_size, 0.0, color, supersample=2)
+        tip_v = np.asarray(tip, dtype=np.float64)
+        if np.all(np.isfinite(tip_v)):
+            _draw_capsule(cv, np.zeros(3), tip_v, BODY_RADIUS_M, _BODY_BGR)
+            # the gripper: a short fat capsule at the tip, which reads as a ball
+            _draw_capsule(
+                cv, tip_v - (0.0, 0.0, 0.004), tip_v, TIP_RADIUS_M, _TIP_BGR[bool(gripper)]
+            )
+        # every shade is at most 1 and every colour at most 255: no clipping needed
+        np.copyto(self._out, cv.color[..., ::-1], casting="unsafe")
+        return self._out.copy()

@@ -18,6 +18,7 @@ from app.api.routes import (
     sessions,
     studies,
     trials,
+    video,
     workspace,
 )
 
@@ -38,6 +39,7 @@ ROUTERS: list[APIRouter] = [
         studies.router,
         workspace.router,
         replay.router,
+        video.router,
     ]
 ]
 ROUTERS.append(method_fallbacks(ROUTERS))  # last: the 405s of the paths above
