@@ -3,6 +3,7 @@
 // busy page never delays a command: this page only posts input changes and draws what comes back.
 import { showTokenPage } from "./token.page.js";
 import { SOFT_FPS, capFrames, softwareGL } from "./view.frame.js";
+import { watch } from "./video.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -21,6 +22,8 @@ const ui = {
   grasped: false, held: new Set(), shift: false, device: "keyboard", pad: null, padButtons: [],
   lastError: "", rumble: localStorage.getItem("sgm-rumble") !== "off", rumbling: false,
   viewOn: localStorage.getItem("sgm-view") !== "off", viewPath: null,
+  videoOn: localStorage.getItem("sgm-video") !== "off", swapped: localStorage.getItem("sgm-swap") === "on",
+  cameras: null, feed: null, videoStaleMs: 500, camera: localStorage.getItem("sgm-camera"),
   get softwareGL() { return softwareGL(); }, // the software renderer's name, or ""
 };
 window.sgm = ui; // for the browser tests and for curious experimenters
@@ -70,6 +73,7 @@ function onFrame(msg) {
       $("role").textContent = `${msg.access} · ${msg.rate_hz} Hz`;
       setupParadigms(msg);
       setupView(msg);
+      setupVideo();
       message("");
       sendInput(true);
       break;
@@ -130,7 +134,8 @@ function onState(s, link) {
   if (dev) { $("dev-hz").textContent = fmt(dev.device_hz, 0); $("dev-age").textContent = fmt(dev.state_age_ms, 1); }
   const wd = $("wd");
   wd.dataset.state = s.estop ? "bad" : s.watchdog ? "warn" : "ok";
-  wd.textContent = s.estop ? "stopped" : s.watchdog ? "holding still" : "live";
+  wd.textContent = s.estop ? "stopped" : s.watchdog ? "holding still" : s.video?.hold ? "holding: video stale" : "live";
+  if (s.video?.hold && !s.estop && !s.watchdog) wd.dataset.state = "warn";
   wd.title = s.estop ? "emergency stop: the robot holds until the experimenter clears it"
     : "watchdog: the robot holds still without commands";
   showConn();
@@ -181,6 +186,7 @@ function showView() {
   // drawn in software, the view renders a quarter of the pixels (half the size each way, scaled
   // up by the compositor): the rasterizer's cost goes with the pixel count
   view.classList.toggle("lowres", Boolean(soft));
+  $("pane-3d").hidden = !ui.viewOn && videoShown();  // the video takes the whole view
   if (!ui.viewPath || !ui.viewOn) {
     if (view.getAttribute("src") !== "about:blank") view.src = "about:blank";
     view.hidden = true; note.hidden = false;
@@ -393,6 +399,116 @@ $("rumble").addEventListener("click", () => {
   showRumble();
 });
 showRumble();
+
+// -- camera video (video.js): beside the 3D view, swapped or hidden; its age in the Link card -----
+const videoShown = () => Boolean(ui.cameras?.some((c) => c.state !== "failed")) && ui.videoOn;
+
+// the server's clock (ms) in this page, from the link worker's offset (the worker's clock has
+// its own zero: performance.timeOrigin differs between a page and its worker)
+function serverNow() {
+  const l = ui.link;
+  if (!l || l.clock_offset_ms == null || l.time_origin == null) return null;
+  return performance.timeOrigin + performance.now() - l.time_origin + l.clock_offset_ms;
+}
+
+async function setupVideo() {
+  let info;
+  try {
+    const res = await fetch("/api/video", { headers: { Authorization: `Bearer ${token}` } });
+    if (!res.ok) return;
+    info = await res.json();
+  } catch { return; }
+  ui.cameras = info.cameras; ui.videoStaleMs = info.stale_ms;
+  $("video-stale-ms").textContent = String(info.stale_ms);
+  showCameras();
+  showVideo();
+}
+
+function showCameras() {
+  const cams = ui.cameras || [];
+  $("camera-card").hidden = !cams.length;
+  $("cameras").replaceChildren(...cams.map((c) => {
+    const li = document.createElement("li");
+    li.textContent = c.state === "failed" ? `${c.name}: cannot be opened — ${c.error}`
+      : `${c.name}: ${c.state}${c.size ? ` · ${c.size[0]}×${c.size[1]}` : ""}`;
+    if (c.state === "failed") li.className = "bad";
+    return li;
+  }));
+}
+
+function showVideo() {
+  const cams = ui.cameras || [];
+  const any = cams.length > 0, shown = videoShown();
+  $("video-toggle").hidden = !any;
+  $("video-toggle").textContent = ui.videoOn ? "Hide video" : "Show video";
+  $("video-toggle").setAttribute("aria-pressed", String(ui.videoOn));
+  $("view-swap").hidden = !shown || !ui.viewPath;
+  $("views").classList.toggle("swapped", ui.swapped);
+  $("pane-video").hidden = !shown;
+  $("video-pill").hidden = !shown;
+  for (const el of document.querySelectorAll(".videolink")) el.hidden = !shown;
+  const live = cams.filter((c) => c.state !== "failed");
+  const cam = live.find((c) => c.name === ui.camera) || live[0];
+  $("camera-choice").hidden = live.length < 2;
+  if (live.length > 1 && $("camera-select").options.length !== live.length) {
+    $("camera-select").replaceChildren(...live.map((c) => new Option(c.name, c.name)));
+  }
+  if (cam) $("camera-select").value = cam.name;
+  if (ui.feed && cam && ui.feed.camera !== cam.name) { ui.feed.close(); ui.feed = null; }
+  $("camera-shown").textContent = shown && cam ? cam.name : "";
+  if (shown && cam && !ui.feed) {
+    ui.feed = watch({ video: $("video"), camera: cam.name, token, serverNow });
+    ui.videoSince = performance.now();
+  } else if (!shown && ui.feed) {
+    ui.feed.close(); ui.feed = null;
+  }
+  showView();
+}
+$("camera-select").addEventListener("change", (e) => {
+  ui.camera = e.target.value;
+  localStorage.setItem("sgm-camera", ui.camera);
+  showVideo();
+});
+$("video-toggle").addEventListener("click", () => {
+  ui.videoOn = !ui.videoOn;
+  localStorage.setItem("sgm-video", ui.videoOn ? "on" : "off");
+  showVideo();
+});
+$("view-swap").addEventListener("click", () => {
+  ui.swapped = !ui.swapped;
+  localStorage.setItem("sgm-swap", ui.swapped ? "on" : "off");
+  showVideo();
+});
+
+// the video's age and rate, its stale state (no new picture for stale_ms), and, from the
+// operator's console, the second's figures to the server (recorded as video_link)
+let videoReported = 0;
+setInterval(() => {
+  const feed = ui.feed;
+  if (!feed) return;
+  const st = feed.stats();
+  ui.videoStats = st;
+  const since = st.since_ms ?? performance.now() - ui.videoSince;
+  const stale = since > ui.videoStaleMs;
+  ui.videoStale = stale;
+  $("video-age").textContent = st.age_p50_ms === null ? "—" : `${fmt(st.age_p50_ms, 0)} / ${fmt(st.age_max_ms, 0)}`;
+  $("video-fps").textContent = String(st.fps);
+  $("video-stale").hidden = !stale;
+  $("novideo").hidden = st.since_ms !== null;
+  $("novideo").textContent = feed.error ? `Camera: ${feed.error}` : "Camera: connecting…";
+  const pill = $("video-pill");
+  pill.dataset.state = stale ? "bad" : "ok";
+  pill.textContent = stale ? "video stale" : "video";
+  const now = performance.now();
+  if (ui.role === "operator" && now - videoReported >= 1000 && st.since_ms !== null) {
+    videoReported = now;
+    fetch("/api/video/seen", {
+      method: "POST",
+      headers: { "Content-Type": "application/json", Authorization: `Bearer ${token}` },
+      body: JSON.stringify({ glass_p50_ms: st.age_p50_ms, glass_max_ms: st.age_max_ms, shown_fps: st.fps }),
+    }).catch(() => {});
+  }
+}, 100);
 
 // -- help and theme --------------------------------------------------------------------------
 function toggleHelp(show) { const h = $("help"); h.hidden = show === undefined ? !h.hidden : !show; }

@@ -125,6 +125,7 @@ function linkStats() {
     downlink_ms: median(link.downs), // a tick until its state frame is here
     clock_offset_ms: clockOffset(),
     clock_error_ms: link.clock.length ? bestPong()[0] / 2 : null, // the offset's bound
+    time_origin: performance.timeOrigin, // this worker's clock's zero (the page's differs)
     recv_hz: span > 0.2 ? (a.at(-1)[1] - a[0][1]) / span : link.role === "operator" ? 0 : null,
     sent_hz: link.sends.length, // in the last second
     send_gap_ms: link.sends.length > 1 ? Math.max(...link.sends.slice(1).map((t, i) => t - link.sends[i])) : null,

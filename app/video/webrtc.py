@@ -179,6 +179,9 @@ class VideoPeers:
             await self._close(pc)
             raise ValueError(f"the offer was refused: {exc}") from exc
         await loop.run_in_executor(None, self.hub.add_sink, track)
+        latest = self.hub.latest(camera)  # a new viewer sees the last picture at once
+        if latest is not None:
+            track.push(latest)
         desc = pc.localDescription
         return {"sdp": desc.sdp, "type": desc.type}
 
