@@ -50,7 +50,7 @@ export function watch({ video, camera, token, serverNow }) {
   const ctx = canvas.getContext("2d", { willReadFrequently: true });
   const feed = {
     camera, state: "connecting", error: null, stamps: [], shown: [], lastNew: null,
-    ages: [], pc: null, closed: false,
+    ages: [], log: [], pc: null, closed: false,
   };
   async function start() {
     const pc = new RTCPeerConnection();
@@ -96,7 +96,12 @@ export function watch({ video, camera, token, serverNow }) {
         feed.stamps.push(stamp); feed.lastNew = here; feed.shown.push(here);
         if (feed.stamps.length > 300) feed.stamps.shift();
         const now = serverNow();
-        if (now !== null) feed.ages.push([here, ageMs(stamp, now)]);
+        if (now !== null) {
+          const age = ageMs(stamp, now);
+          feed.ages.push([here, age]);
+          feed.log.push([here, stamp, age]);  // for the bench (bench/bench_video.py)
+          if (feed.log.length > 5000) feed.log.shift();
+        }
       }
       while (feed.shown.length && here - feed.shown[0] > 1000) feed.shown.shift();
       while (feed.ages.length && here - feed.ages[0][0] > 1000) feed.ages.shift();

@@ -50,8 +50,7 @@ def fit(image: NDArray[np.uint8], caps: Caps) -> NDArray[np.uint8]:
     nw, nh = max(2, int(w * scale) // 2 * 2), max(2, int(h * scale) // 2 * 2)
     if (nw, nh) == (w, h):
         return image.copy()
-    out: NDArray[np.uint8] = cv2.resize(image, (nw, nh), interpolation=cv2.INTER_AREA)
-    return out
+    return np.asarray(cv2.resize(image, (nw, nh), interpolation=cv2.INTER_AREA), dtype=np.uint8)
 
 
 def cap_bitrate(kbps: int) -> None:
@@ -59,9 +58,9 @@ def cap_bitrate(kbps: int) -> None:
     receiver's estimate (REMB) is clamped to; aiortc has no per-sender setting)."""
     bps = kbps * 1000
     for codec in (vpx, h264):
-        codec.MAX_BITRATE = bps
-        codec.DEFAULT_BITRATE = min(codec.DEFAULT_BITRATE, bps)
-        codec.MIN_BITRATE = min(codec.MIN_BITRATE, bps)
+        codec.MAX_BITRATE = bps  # type: ignore[attr-defined]
+        for name in ("DEFAULT_BITRATE", "MIN_BITRATE"):
+            setattr(codec, name, min(int(getattr(codec, name)), bps))
 
 
 class CameraTrack(MediaStreamTrack):
@@ -77,7 +76,7 @@ class CameraTrack(MediaStreamTrack):
         super().__init__()
         self.camera = camera
         self.caps = caps
-        self._loop = loop
+        self._video_loop = loop
         self._latest: Frame | None = None
         self._ready = asyncio.Event()
         self._sent: int | None = None  # the index of the frame sent last
@@ -89,7 +88,7 @@ class CameraTrack(MediaStreamTrack):
         if frame.camera != self.camera:
             return
         self._latest = frame
-        self._loop.call_soon_threadsafe(self._ready.set)
+        self._video_loop.call_soon_threadsafe(self._ready.set)
 
     async def recv(self) -> VideoFrame:
         wait = self._next - time.monotonic()
