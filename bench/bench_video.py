@@ -32,6 +32,8 @@ import httpx
 from bench import machine
 from bench.bench_browser import ARGS, CHROMIUM, OPERATOR, _hold, _percentile, _Server
 
+WARM_S = 2.0  # a stream's first seconds (connection, first key frame) are not measured
+
 
 def _cpu_s(pid: int) -> float:
     """User + system CPU seconds of process ``pid`` (all its threads)."""
@@ -64,11 +66,12 @@ async def _receive(url: str, streams: int, seconds: float, ages: list[float]) ->
             r.raise_for_status()
             await pc.setRemoteDescription(RTCSessionDescription(**r.json()))
             t = await asyncio.wait_for(track, 30)
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
+            start = time.monotonic() + WARM_S  # the first key frame's round trips left out
+            end = start + seconds
+            while (now := time.monotonic()) < end:
                 frame = await asyncio.wait_for(t.recv(), 10)
                 ms = stamp.read(frame.to_ndarray(format="rgb24"))
-                if ms is not None:
+                if ms is not None and now >= start:
                     ages.append(stamp.age_ms(ms, time.monotonic()))
                     counts[k] += 1
 
@@ -110,6 +113,16 @@ def _browser(server: _Server, seconds: float) -> dict[str, Any]:
             page.wait_for_function("window.sgm && window.sgm.role === 'operator'")
             page.frame_locator("#viser").locator("canvas").first.wait_for(timeout=60_000)
             page.wait_for_function("window.sgm.feed && window.sgm.feed.log.length > 5")
+            page.click("#view-toggle")  # the 3D view hidden: the video alone in the page
+            page.wait_for_timeout(WARM_S * 1000)
+            n0 = page.evaluate("window.sgm.feed.log.length")
+            t0 = time.monotonic()
+            page.wait_for_timeout(seconds * 1000)
+            alone = page.evaluate("window.sgm.feed.log")[n0:]
+            alone_span = time.monotonic() - t0
+            page.click("#view-toggle")  # and shown again, drawn in software WebGL
+            page.frame_locator("#viser").locator("canvas").first.wait_for(timeout=60_000)
+            page.wait_for_timeout(WARM_S * 1000)
             n0 = page.evaluate("window.sgm.feed.log.length")
             t0 = time.monotonic()
             shown = _hold(page, server, seconds)
@@ -121,7 +134,11 @@ def _browser(server: _Server, seconds: float) -> dict[str, Any]:
             hidden = _hold(page, server, seconds)
         finally:
             browser.close()
+    alone_ages = [a for _, _, a in alone]
     return {
+        "alone_p50": _percentile(alone_ages, 50),
+        "alone_p99": _percentile(alone_ages, 99),
+        "alone_fps": len(alone) / alone_span,
         "p50": _percentile(ages, 50),
         "p99": _percentile(ages, 99),
         "fps": len(log) / span,
@@ -160,7 +177,15 @@ def run(seconds: float | None = None, *, quick: bool = False) -> list[tuple[str,
         b = _browser(server, secs)
     rows.append(
         (
-            "video: Chromium, glass to glass (capture until presented) p50 / p99; fps shown",
+            "video: Chromium, 3D view hidden, glass to glass (capture until presented) p50 / p99;"
+            " fps shown",
+            f"{b['alone_p50']:.0f} / {b['alone_p99']:.0f} ms; {b['alone_fps']:.1f} /s",
+        )
+    )
+    rows.append(
+        (
+            "video: Chromium, 3D view shown (software WebGL), key held, glass to glass p50 / p99;"
+            " fps shown",
             f"{b['p50']:.0f} / {b['p99']:.0f} ms; {b['fps']:.1f} /s",
         )
     )

@@ -40,6 +40,15 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--base-T-mocap", default=None, help="hardware: 4x4 mocap-to-base JSON")
     p.add_argument("--mocap-scale", type=float, default=None, help="0.001 if mocap sends mm")
     p.add_argument(
+        "--camera",
+        action="append",
+        metavar="NAME=SOURCE",
+        help="a camera (repeat for more): SOURCE is sim:cam_1..sim:cam_4, a V4L2 device "
+        "(/dev/video0 or 0) or an rtsp:// or http:// MJPEG URL; default: one simulated "
+        "camera in simulation, none on hardware (docs/console.md, 'Camera video')",
+    )
+    p.add_argument("--cameras-file", default=None, help='JSON {"cameras": {name: source}}')
+    p.add_argument(
         "--ssl-certfile", default=None, help="TLS certificate (PEM): serve https and wss"
     )
     p.add_argument("--ssl-keyfile", default=None, help="TLS private key (PEM), with --ssl-certfile")
@@ -146,6 +155,16 @@ def _serve(args: argparse.Namespace) -> int:
             overrides[key] = getattr(args, arg)
     if args.param:
         overrides["params"] = dict(args.param)
+    if args.camera:
+        named = [c.partition("=") for c in args.camera]
+        bad = [
+            c for c, (name, _, src) in zip(args.camera, named, strict=True) if not (name and src)
+        ]
+        if bad:
+            raise CliError(f"--camera {bad[0]!r}: write NAME=SOURCE, e.g. front=/dev/video0")
+        overrides["cameras"] = {name: src for name, _, src in named}
+    if args.cameras_file is not None:
+        overrides["cameras_file"] = args.cameras_file
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     for warning in unknown_env(os.environ):
         log.warning("%s", warning)
