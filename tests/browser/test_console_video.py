@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
 import pytest
+from accessibility import assert_accessible
 from playwright.sync_api import Browser, Page, expect
 from video_sources import Feeder, GivenSource
 
@@ -103,6 +104,7 @@ def test_a_camera_that_cannot_be_opened_has_a_card_and_the_rest_runs(
     expect(card).to_contain_text("broken: cannot be opened")
     expect(card).to_contain_text("/dev/video-missing")
     expect(page.locator("#conn")).to_have_attribute("data-state", "ok")  # driving
+    assert_accessible(page, "the console with its video and a failed camera")
 
 
 def test_stale_video_is_shown_and_clears_when_frames_come(
