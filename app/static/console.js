@@ -418,7 +418,10 @@ async function setupVideo() {
     if (!res.ok) return;
     info = await res.json();
   } catch { return; }
+  const live = (cs) => (cs || []).filter((c) => c.state !== "failed").map((c) => c.name).join();
+  const same = ui.cameras !== null && live(ui.cameras) === live(info.cameras);
   ui.cameras = info.cameras; ui.videoStaleMs = info.stale_ms;
+  if (same) { showCameras(); return; }  // a refresh: the stream goes on
   $("video-stale-ms").textContent = String(info.stale_ms);
   showCameras();
   showVideo();
@@ -479,6 +482,8 @@ $("view-swap").addEventListener("click", () => {
   localStorage.setItem("sgm-swap", ui.swapped ? "on" : "off");
   showVideo();
 });
+
+setInterval(() => { if (ui.cameras !== null && ui.connected) setupVideo(); }, 5000);  // the card
 
 // the video's age and rate, its stale state (no new picture for stale_ms), and, from the
 // operator's console, the second's figures to the server (recorded as video_link)

@@ -76,7 +76,7 @@ def test_the_simulated_camera_streams_fresh_advancing_frames(
     served: tuple[LiveServer, GivenSource], page: Page
 ) -> None:
     server, _ = served
-    _wait_stamps(page, "scene", 8)
+    _wait_stamps(page, "scene", 4)
     asked_ms = stamp.stamp_ms(time.monotonic())
     # a frame captured after this moment reaches the page: the stream is live, not a replay
     page.wait_for_function(

@@ -32,7 +32,7 @@ def test_drawn_and_read_back_in_the_pixels() -> None:
 
 
 @pytest.mark.parametrize(
-    ("codec", "width", "height"), [("libvpx", 640, 360), ("libx264", 320, 180)]
+    ("codec", "width", "height"), [("libvpx", 320, 180), ("libx264", 640, 360)]
 )
 def test_survives_a_real_encode_and_decode(codec: str, width: int, height: int) -> None:
     enc = av.CodecContext.create(codec, "w")
