@@ -55,7 +55,9 @@ export function watch({ video, camera, token, serverNow }) {
   async function start() {
     const pc = new RTCPeerConnection();
     feed.pc = pc;
-    pc.addTransceiver("video", { direction: "recvonly" });
+    const tr = pc.addTransceiver("video", { direction: "recvonly" });
+    // no waiting for smoothness: a late picture is shown late or not at all, never held back
+    if ("jitterBufferTarget" in tr.receiver) tr.receiver.jitterBufferTarget = 0;
     pc.ontrack = (ev) => { video.srcObject = ev.streams[0] || new MediaStream([ev.track]); };
     pc.onconnectionstatechange = () => {
       feed.state = pc.connectionState;
