@@ -2,9 +2,9 @@
 WebRTC stream, its stamps read off the page's canvas, the stale indicator with a camera the test
 controls, and the card of a camera that cannot be opened. One server and one page for all.
 
-Chromium hides host ICE candidates behind mDNS names by default; aiortc (aioice) resolves
-them by multicast DNS, which a container may not carry, so the page runs with that hiding off
-(``--disable-features=WebRtcHideLocalIpsWithMdns``), as docs/console.md says.
+Chromium hides host ICE candidates behind mDNS names by default; the page runs with Chromium's
+defaults, and the connection forms from the browser's connectivity checks whether or not aioice
+resolves those names (docs/console.md, "Camera video").
 No timed assertions: stamps compared to each other and to the server's clock.
 """
 
@@ -19,6 +19,7 @@ import pytest
 from accessibility import assert_accessible
 from playwright.sync_api import Browser, Page, expect
 from video_sources import Feeder, GivenSource
+from waiting import wait_until
 
 from app.video import stamp
 
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
 
 pytestmark = pytest.mark.browser
 
-MDNS_OFF = "--disable-features=WebRtcHideLocalIpsWithMdns"
+EVENTS: list[tuple[str, dict[str, object]]] = []  # the module's server's, as they come
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +38,7 @@ def served(module_server_factory: Callable[..., LiveServer]) -> tuple[LiveServer
     )
     given = GivenSource("given")
     server.app.state.cameras.add_source(given)
+    server.runtime.event_sinks.append(lambda kind, data: EVENTS.append((kind, data)))
     return server, given
 
 
@@ -95,6 +97,11 @@ def test_the_simulated_camera_streams_fresh_advancing_frames(
     expect(page.locator("#video-age")).not_to_have_text("—")
     expect(page.locator("#video-pill")).to_have_text("video")
     assert server.app.state.video.count >= 1
+    # the operator's console reports its glass-to-glass figures: recorded in video_link
+    wait_until(
+        lambda: any(k == "video_link" and d.get("glass_p50_ms") is not None for k, d in EVENTS),
+        "a video_link event with the console's glass-to-glass age",
+    )
 
 
 def test_a_camera_that_cannot_be_opened_has_a_card_and_the_rest_runs(
