@@ -172,23 +172,6 @@ def live_server_factory(tmp_path: Path) -> Iterator[Callable[..., LiveServer]]:
         s.stop()
 
 
-@pytest.fixture(scope="module")
-def module_server_factory(
-    tmp_path_factory: pytest.TempPathFactory,
-) -> Iterator[Callable[..., LiveServer]]:
-    """``live_server_factory`` for a module's tests to share one server (stopped at its end)."""
-    started: list[LiveServer] = []
-
-    def make(**overrides: Any) -> LiveServer:
-        s = start_live_server(tmp_path_factory.mktemp("server"), **overrides)
-        started.append(s)
-        return s
-
-    yield make
-    for s in started:
-        s.stop()
-
-
 @pytest.fixture
 def live_server(live_server_factory: Callable[..., LiveServer]) -> LiveServer:
     return live_server_factory()

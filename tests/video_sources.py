@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import queue
 import threading
-import time
 
 import numpy as np
 
@@ -46,29 +45,6 @@ class GivenSource:
         self.closed.set()
 
 
-class Feeder:
-    """Gives a :class:`GivenSource` a frame every ``period_s`` while on: a camera's own pace,
-    switched on and off by the test (what it then waits for are events, not this pace)."""
-
-    def __init__(self, source: GivenSource, period_s: float = 0.05) -> None:
-        self.source = source
-        self.period_s = period_s
-        self.on = threading.Event()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="test-feeder", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            if self.on.wait(0.1) and not self._stop.is_set():
-                self.source.give(time.monotonic())
-                self._stop.wait(self.period_s)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(5)
-
-
 class MissingSource:
     """A camera that cannot be opened (a device that is not there)."""
 
@@ -101,3 +77,58 @@ class Collect:
         with self.cond:
             if not self.cond.wait_for(lambda: pred(self.frames), timeout):  # type: ignore[operator]
                 raise AssertionError("the sink did not get the frames it waited for")
+
+
+class MjpegCamera:
+    """An IP camera the test controls: MJPEG over HTTP (``multipart/x-mixed-replace``) at
+    ``url``, a picture every ``period_s`` while ``on`` is set, none while it is clear."""
+
+    def __init__(self, *, period_s: float = 0.05, width: int = 320, height: int = 180) -> None:
+        import http.server
+        import socketserver
+
+        import cv2
+
+        camera = self
+        self.on = threading.Event()
+        self._stop = threading.Event()
+        self.served = 0
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self) -> None:
+                self.send_response(200)
+                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
+                self.end_headers()
+                k = 0
+                while not camera._stop.is_set():
+                    if not camera.on.wait(0.1):
+                        continue
+                    image = np.full((height, width, 3), 60 + (k * 5) % 120, dtype=np.uint8)
+                    jpg = cv2.imencode(".jpg", image)[1].tobytes()
+                    head = (
+                        f"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpg)}\r\n\r\n"
+                    )
+                    try:
+                        self.wfile.write(head.encode() + jpg + b"\r\n")
+                        self.wfile.flush()
+                    except OSError:
+                        return
+                    camera.served += 1
+                    k += 1
+                    camera._stop.wait(period_s)
+
+            def log_message(self, *_: object) -> None:
+                pass
+
+        class Server(socketserver.ThreadingMixIn, http.server.HTTPServer):
+            daemon_threads = True
+
+        self._server = Server(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self._server.server_address[1]}/video.mjpg"
+        threading.Thread(target=self._server.serve_forever, daemon=True).start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.on.set()
+        self._server.shutdown()
+        self._server.server_close()

@@ -9,6 +9,7 @@ from video_sources import Collect, GivenSource
 from app.config import Settings
 from app.live.protocol import Command
 from app.live.runtime import Runtime
+from app.live.video import Seen
 from app.sim.world import SimWorld
 from app.video.hub import CameraHub
 
@@ -71,6 +72,7 @@ def test_stale_video_holds_until_frames_return_and_is_recorded() -> None:
         assert all(s["desired"] == f["desired"] for s in stopped)  # held where it was
         assert all(s["watchdog"] is False for s in stopped)  # the link itself is fine
         frame_now()
+        rt.video.seen(Seen(glass_p50_ms=80.0, glass_max_ms=120.0, shown_fps=14.0), clock.now)
         back = [tick() for _ in range(40)]  # (past the first second: a video_link)
         assert back[-1]["desired"] != back[0]["desired"] and back[-1]["video"]["stale"] is False  # type: ignore[index]
     finally:
@@ -79,3 +81,5 @@ def test_stale_video_holds_until_frames_return_and_is_recorded() -> None:
     assert stale == [True, False, True, False]  # none yet, fresh, stale, fresh again
     links = [d for k, d in events if k == "video_link"]
     assert links and {"age_p50_ms", "age_max_ms", "fps", "stale", "t"} <= set(links[0])
+    # the operator console's report goes into the next one
+    assert links[-1]["glass_p50_ms"] == 80.0 and links[-1]["shown_fps"] == 14.0
