@@ -39,7 +39,14 @@ from app.lab.service import open_study
 from app.live.runtime import Runtime
 from app.live.timing import use_nice
 from app.video.hub import CameraHub
-from app.video.sources import Caps, SceneNow, default_cameras, load_cameras_file, make_sources
+from app.video.sources import (
+    Caps,
+    SceneNow,
+    check_source,
+    default_cameras,
+    load_cameras_file,
+    make_sources,
+)
 from app.video.webrtc import VideoPeers
 
 log = logging.getLogger("sgm.app")
@@ -125,9 +132,10 @@ def video_caps(settings: Settings) -> Caps:
     )
 
 
-def cameras_of(settings: Settings, rt: Runtime) -> CameraHub:
-    """The cameras the settings name (``cameras``, then ``cameras_file``), not yet reading;
-    ValueError for a name or source no camera can be made of, or a name given twice."""
+def camera_names(settings: Settings) -> dict[str, str]:
+    """The cameras the settings name (``cameras``, then ``cameras_file``), checked before the
+    robot is opened: ValueError for a name or source no camera can be made of, or a name given
+    twice."""
     named = default_cameras(settings.robot) if settings.cameras is None else dict(settings.cameras)
     if settings.cameras_file:
         more = load_cameras_file(settings.cameras_file)
@@ -135,6 +143,13 @@ def cameras_of(settings: Settings, rt: Runtime) -> CameraHub:
         if twice:
             raise ValueError(f"camera(s) {', '.join(twice)} named in the settings and the file")
         named |= more
+    for name, target in named.items():
+        check_source(name, target)
+    return named
+
+
+def cameras_of(named: dict[str, str], settings: Settings, rt: Runtime) -> CameraHub:
+    """The hub of the ``named`` cameras, not yet reading; the simulated ones see ``rt``'s."""
 
     def scene_now() -> SceneNow:
         # the latest tick as it happened (never delayed by network injection: it is a camera)
@@ -161,8 +176,9 @@ def create_app(
     settings = with_tokens(settings or Settings())
     lock = data_lock or lock_data(settings.database_url)
     try:
+        named = camera_names(settings)  # before the robot: a typo opens nothing
         rt = runtime or Runtime(settings=settings)
-        cameras = cameras_of(settings, rt)
+        cameras = cameras_of(named, settings, rt)
         study = open_study(rt, settings, data_lock=lock)  # releases the lock if it fails
     except BaseException:
         if lock is not None:
