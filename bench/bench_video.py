@@ -5,8 +5,10 @@ The server is ``sgm serve`` in its own process with its simulated camera (the de
 simulation: 640x360, 15 frames a second, 1000 kbit/s). Three measurements:
 
 1. Receivers in this process (aiortc, decoding every frame): the server's CPU (its process'
-   user + system time from /proc) with the camera rendering and no viewer, then with 1 and 2
-   streams; per stream is the difference divided by the streams. The age of each decoded
+   user + system time from /proc) and its control loop's missed deadlines and lateness p99
+   (``/api/health``), first for a server without a camera (the reference), then with the
+   camera rendering and no viewer, then with 1 and 2 streams; per stream is the difference
+   divided by the streams. The age of each decoded
    frame is its stamp against ``time.monotonic`` (one machine, one clock): capture until
    decoded.
 2. Debian's Chromium showing the console: the age of each shown frame as the page read it
@@ -81,18 +83,51 @@ async def _receive(url: str, streams: int, seconds: float, ages: list[float]) ->
     return counts
 
 
-def _streams(server: _Server, seconds: float) -> dict[str, Any]:
+def _loop(server: _Server) -> tuple[int, float]:
+    """The control loop's missed deadlines so far and its lateness p99 (ms), from /api/health."""
+    loop = httpx.get(f"{server.url}/api/health", timeout=10).json()["loop"]
+    return int(loop["missed"]), float(loop["lateness_p99_ms"] or math.nan)
+
+
+def _idle(server: _Server, seconds: float) -> dict[str, float]:
+    """CPU and the loop's timing over ``seconds`` with no viewer."""
     pid = server.proc.pid
-    out: dict[str, Any] = {}
+    m0, _ = _loop(server)
     c0, t0 = _cpu_s(pid), time.monotonic()
     time.sleep(seconds)
-    out["idle_cpu"] = (_cpu_s(pid) - c0) / (time.monotonic() - t0)
+    cpu = (_cpu_s(pid) - c0) / (time.monotonic() - t0)
+    m1, p99 = _loop(server)
+    return {"cpu": cpu, "missed": m1 - m0, "late_p99": p99}
+
+
+def _no_camera(seconds: float) -> dict[str, float]:
+    """The reference: the same server without any camera (``SGM_CAMERAS={}``)."""
+    before = os.environ.get("SGM_CAMERAS")
+    os.environ["SGM_CAMERAS"] = "{}"
+    try:
+        with _Server() as server:
+            time.sleep(WARM_S)
+            return _idle(server, seconds)
+    finally:
+        if before is None:
+            os.environ.pop("SGM_CAMERAS")
+        else:
+            os.environ["SGM_CAMERAS"] = before
+
+
+def _streams(server: _Server, seconds: float) -> dict[str, Any]:
+    pid = server.proc.pid
+    out: dict[str, Any] = {"idle": _idle(server, seconds)}
     for n in (1, 2):
         ages: list[float] = []
+        m0, _ = _loop(server)
         c0, t0 = _cpu_s(pid), time.monotonic()
         counts = asyncio.run(_receive(server.url, n, seconds, ages))
         span = time.monotonic() - t0
+        m1, p99 = _loop(server)
         out[n] = {
+            "missed": m1 - m0,
+            "late_p99": p99,
             "cpu": (_cpu_s(pid) - c0) / span,
             "fps": sum(counts) / n / seconds,
             "p50": _percentile(ages, 50),
@@ -153,10 +188,23 @@ def run(seconds: float | None = None, *, quick: bool = False) -> list[tuple[str,
     secs = seconds if seconds is not None else default
     ref = machine.reference_s()
     rows: list[tuple[str, str]] = [("video: machine reference, this run", f"{ref:.3f} s")]
+    ref_loop = _no_camera(secs)
+    rows.append(
+        (
+            "video: reference, no camera: server CPU; loop missed deadlines, lateness p99",
+            f"{ref_loop['cpu']:.0%} of a core; {ref_loop['missed']:.0f}, "
+            f"{ref_loop['late_p99']:.2f} ms",
+        )
+    )
     with _Server() as server:
         m = _streams(server, secs)
-        idle = m["idle_cpu"]
-        rows.append(("video: server CPU, camera rendering, no viewer", f"{idle:.0%} of a core"))
+        idle = m["idle"]["cpu"]
+        rows.append(
+            (
+                "video: camera rendering, no viewer: server CPU; loop missed, lateness p99",
+                f"{idle:.0%} of a core; {m['idle']['missed']:.0f}, {m['idle']['late_p99']:.2f} ms",
+            )
+        )
         for n in (1, 2):
             r = m[n]
             rows.append(
@@ -167,8 +215,10 @@ def run(seconds: float | None = None, *, quick: bool = False) -> list[tuple[str,
             )
             rows.append(
                 (
-                    f"video: {n} stream(s), server CPU (per stream above no viewer)",
-                    f"{r['cpu']:.0%} ({(r['cpu'] - idle) / n:.0%} per stream)",
+                    f"video: {n} stream(s), server CPU (per stream above no viewer); loop "
+                    "missed, lateness p99",
+                    f"{r['cpu']:.0%} ({(r['cpu'] - idle) / n:.0%} per stream); "
+                    f"{r['missed']:.0f}, {r['late_p99']:.2f} ms",
                 )
             )
         if not os.path.exists(CHROMIUM):

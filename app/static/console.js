@@ -137,7 +137,8 @@ function onState(s, link) {
   wd.textContent = s.estop ? "stopped" : s.watchdog ? "holding still" : s.video?.hold ? "holding: video stale" : "live";
   if (s.video?.hold && !s.estop && !s.watchdog) wd.dataset.state = "warn";
   wd.title = s.estop ? "emergency stop: the robot holds until the experimenter clears it"
-    : "watchdog: the robot holds still without commands";
+    : s.video?.hold && !s.watchdog ? "the video is stale: the server holds the robot until pictures come again"
+      : "watchdog: the robot holds still without commands";
   showConn();
   const net = s.network; // present only while the server injects delay (docs/console.md)
   $("net").hidden = !net;
@@ -401,7 +402,7 @@ $("rumble").addEventListener("click", () => {
 showRumble();
 
 // -- camera video (video.js): beside the 3D view, swapped or hidden; its age in the Link card -----
-const videoShown = () => Boolean(ui.cameras?.some((c) => c.state !== "failed")) && ui.videoOn;
+function videoShown() { return Boolean(ui.cameras?.some((c) => c.state !== "failed")) && ui.videoOn; }
 
 // the server's clock (ms) in this page, from the link worker's offset (the worker's clock has
 // its own zero: performance.timeOrigin differs between a page and its worker)
