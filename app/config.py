@@ -150,6 +150,13 @@ class Settings(BaseSettings):
     video_stale_ms: float = Field(
         default=500.0, gt=0.0, description="video older than this is stale (the console says so)"
     )
+    video_nice: int = Field(
+        default=10,
+        ge=0,
+        le=19,
+        description="CPU priority (nice) of the video's threads (cameras, encoders, sinks): "
+        "after the control loop's and the browser's, so short CPUs drop frames, not ticks",
+    )
     video_hold: bool | None = Field(
         default=None,
         description="hold the robot, as the watchdog does, while any camera's video is stale; "

@@ -158,7 +158,7 @@ def cameras_of(named: dict[str, str], settings: Settings, rt: Runtime) -> Camera
         return SceneNow(scene=rt.scene, tip=tip, items=s.items, gripper=s.gripper)
 
     sources = make_sources(named, video_caps(settings), scene_now, table_z=rt.scene.table_z)
-    return CameraHub(sources)
+    return CameraHub(sources, nice=settings.video_nice)
 
 
 def create_app(

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -23,7 +24,23 @@ from app.video.frames import Frame, FrameSink, VideoSource
 log = logging.getLogger("sgm.video")
 
 IDLE_S = 0.005  # a source with no frame ready is asked again this much later
+VIDEO_NICE = 10  # the video's threads' CPU priority: after the control loop's and the browser's
 RETRY_S = 5.0  # a source that failed after opening is opened again this much later
+
+
+def below_the_loop(nice: int | None) -> None:
+    """Run the calling thread (and the threads it starts) at CPU priority ``nice``, never
+    higher than it runs now: when the CPUs are short the video's frame rate drops, the
+    control loop and the operator's link do not wait behind a render or an encode. Raising
+    nice needs no privilege; Linux keeps it per thread."""
+    if nice is None or not hasattr(os, "setpriority"):
+        return
+    tid = threading.get_native_id()
+    try:
+        if os.getpriority(os.PRIO_PROCESS, tid) < nice:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+    except OSError:  # pragma: no cover - a platform without per-thread priorities
+        pass
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,8 +69,11 @@ class CameraStatus:
 class _Camera:
     """One source, its reader thread and what it last read."""
 
-    def __init__(self, source: VideoSource, offer: Callable[[Frame], None]) -> None:
+    def __init__(
+        self, source: VideoSource, offer: Callable[[Frame], None], nice: int | None
+    ) -> None:
         self.source = source
+        self._nice = nice
         self.name = source.name
         self._offer = offer
         self.state = "opening"
@@ -93,6 +113,7 @@ class _Camera:
         return True
 
     def _run(self) -> None:
+        below_the_loop(self._nice)
         while not self._stop.is_set():
             if not self._open():
                 self._stop.wait(RETRY_S)
@@ -123,8 +144,9 @@ class _Camera:
 class _Pump:
     """One sink's slot per camera (newest wins) and the thread that pushes from it."""
 
-    def __init__(self, sink: FrameSink) -> None:
+    def __init__(self, sink: FrameSink, nice: int | None) -> None:
         self.sink = sink
+        self._nice = nice
         self.lost = 0  # frames replaced in the slot before the sink took them
         self.errors = 0
         self._slots: dict[str, Frame] = {}
@@ -150,6 +172,7 @@ class _Pump:
             self._thread.join(timeout)
 
     def _run(self) -> None:
+        below_the_loop(self._nice)
         while True:
             with self._cond:
                 while self._running and not self._slots:
@@ -171,9 +194,14 @@ class CameraHub:
     """The server's cameras (``app.state.cameras``): sources in, sinks out, never blocking."""
 
     def __init__(
-        self, sources: Iterable[VideoSource] = (), *, clock: Callable[[], float] = time.monotonic
+        self,
+        sources: Iterable[VideoSource] = (),
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        nice: int | None = VIDEO_NICE,
     ) -> None:
         self.clock = clock
+        self.nice = nice  # the readers' and the sinks' threads (None: as started)
         self._cameras: dict[str, _Camera] = {}
         self._pumps: tuple[_Pump, ...] = ()  # replaced whole: readers iterate without a lock
         self._lock = threading.Lock()
@@ -187,7 +215,7 @@ class CameraHub:
         with self._lock:
             if source.name in self._cameras:
                 raise ValueError(f"camera {source.name!r} is named twice")
-            cam = _Camera(source, self._offer)
+            cam = _Camera(source, self._offer, self.nice)
             self._cameras[source.name] = cam
             started = self._started
         if started:
@@ -226,7 +254,7 @@ class CameraHub:
         with self._lock:
             if any(p.sink is sink for p in self._pumps):
                 return
-            self._pumps = (*self._pumps, _Pump(sink))
+            self._pumps = (*self._pumps, _Pump(sink, self.nice))
 
     def remove_sink(self, sink: FrameSink) -> None:
         with self._lock:

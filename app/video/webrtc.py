@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from app.video import stamp
 from app.video.frames import Frame
-from app.video.hub import CameraHub
+from app.video.hub import CameraHub, below_the_loop
 from app.video.sources import Caps
 
 log = logging.getLogger("sgm.video")
@@ -136,10 +136,13 @@ class VideoPeers:
             if self._loop is not None:
                 return
             self._loop = asyncio.new_event_loop()
-            self._thread = threading.Thread(
-                target=self._loop.run_forever, name="sgm-video", daemon=True
-            )
+            self._thread = threading.Thread(target=self._serve, name="sgm-video", daemon=True)
             self._thread.start()
+
+    def _serve(self) -> None:
+        below_the_loop(self.hub.nice)  # and the encoders' threads, which this one starts
+        assert self._loop is not None
+        self._loop.run_forever()
 
     def _run(self, coro: Awaitable[T]) -> concurrent.futures.Future[T]:
         if self._loop is None:
