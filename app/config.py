@@ -154,8 +154,9 @@ class Settings(BaseSettings):
         default=10,
         ge=0,
         le=19,
-        description="CPU priority (nice) of the video's threads (cameras, encoders, sinks): "
-        "after the control loop's and the browser's, so short CPUs drop frames, not ticks",
+        description="CPU priority (nice) of the cameras' threads and the simulated camera's "
+        "renderer process: after the control loop's and the browser's, so short CPUs drop "
+        "frames, not ticks",
     )
     video_hold: bool | None = Field(
         default=None,

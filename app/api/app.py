@@ -157,7 +157,9 @@ def cameras_of(named: dict[str, str], settings: Settings, rt: Runtime) -> Camera
         tip = s.tip_true if math.isfinite(s.tip_true[0]) else s.tip
         return SceneNow(scene=rt.scene, tip=tip, items=s.items, gripper=s.gripper)
 
-    sources = make_sources(named, video_caps(settings), scene_now, table_z=rt.scene.table_z)
+    sources = make_sources(
+        named, video_caps(settings), scene_now, table_z=rt.scene.table_z, nice=settings.video_nice
+    )
     return CameraHub(sources, nice=settings.video_nice)
 
 

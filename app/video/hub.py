@@ -24,15 +24,17 @@ from app.video.frames import Frame, FrameSink, VideoSource
 log = logging.getLogger("sgm.video")
 
 IDLE_S = 0.005  # a source with no frame ready is asked again this much later
-VIDEO_NICE = 10  # the video's threads' CPU priority: after the control loop's and the browser's
+VIDEO_NICE = 10  # the cameras' CPU priority: after the control loop's and the browser's
 RETRY_S = 5.0  # a source that failed after opening is opened again this much later
 
 
 def below_the_loop(nice: int | None) -> None:
     """Run the calling thread (and the threads it starts) at CPU priority ``nice``, never
-    higher than it runs now: when the CPUs are short the video's frame rate drops, the
-    control loop and the operator's link do not wait behind a render or an encode. Raising
-    nice needs no privilege; Linux keeps it per thread."""
+    higher than it runs now: when the CPUs are short a camera's frames come later, the
+    control loop does not wait. Only for threads that spend their time in C calls without the
+    GIL (a capture's read, a wait on the renderer's pipe): one preempted while it holds the
+    GIL would hold up the loop instead. Raising nice needs no privilege; Linux keeps it per
+    thread."""
     if nice is None or not hasattr(os, "setpriority"):
         return
     tid = threading.get_native_id()
@@ -144,9 +146,8 @@ class _Camera:
 class _Pump:
     """One sink's slot per camera (newest wins) and the thread that pushes from it."""
 
-    def __init__(self, sink: FrameSink, nice: int | None) -> None:
+    def __init__(self, sink: FrameSink) -> None:
         self.sink = sink
-        self._nice = nice
         self.lost = 0  # frames replaced in the slot before the sink took them
         self.errors = 0
         self._slots: dict[str, Frame] = {}
@@ -172,7 +173,6 @@ class _Pump:
             self._thread.join(timeout)
 
     def _run(self) -> None:
-        below_the_loop(self._nice)
         while True:
             with self._cond:
                 while self._running and not self._slots:
@@ -201,7 +201,7 @@ class CameraHub:
         nice: int | None = VIDEO_NICE,
     ) -> None:
         self.clock = clock
-        self.nice = nice  # the readers' and the sinks' threads (None: as started)
+        self.nice = nice  # the readers' threads (None: as started); a sink's runs as started
         self._cameras: dict[str, _Camera] = {}
         self._pumps: tuple[_Pump, ...] = ()  # replaced whole: readers iterate without a lock
         self._lock = threading.Lock()
@@ -254,7 +254,7 @@ class CameraHub:
         with self._lock:
             if any(p.sink is sink for p in self._pumps):
                 return
-            self._pumps = (*self._pumps, _Pump(sink, self.nice))
+            self._pumps = (*self._pumps, _Pump(sink))
 
     def remove_sink(self, sink: FrameSink) -> None:
         with self._lock:

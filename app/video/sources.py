@@ -22,7 +22,8 @@ import numpy as np
 
 from app.core.scene import Scene
 from app.video.frames import Frame, VideoSource
-from app.vision.synthetic import LiveRenderer, SimCamera, default_rig, scaled
+from app.video.render_process import RenderProcess
+from app.vision.synthetic import SimCamera, default_rig, scaled
 
 SIM_PREFIX = "sim:"
 URL_SCHEMES = ("rtsp://", "rtsps://", "http://", "https://")
@@ -88,8 +89,8 @@ class SimCameraSource:
     """A simulated camera: the scene rendered at the rig's pose, ``fps`` times a second.
 
     ``world`` gives what moves now (the server reads its latest tick); the picture's capture
-    time is when that was read. Rendering runs in the hub's reader thread, in numpy calls
-    that each let go of the GIL for most of their work.
+    time is when that was read. The picture is rendered in a process of its own
+    (:mod:`app.video.render_process`), at CPU priority ``nice``.
     """
 
     def __init__(
@@ -100,19 +101,21 @@ class SimCameraSource:
         *,
         fps: float,
         clock: Callable[[], float] = time.monotonic,
+        nice: int | None = None,
     ) -> None:
         self.name = name
         self.camera = camera
         self._world = world
         self._period = 1.0 / fps
         self._clock = clock
-        self._renderer: LiveRenderer | None = None
+        self._renderer = RenderProcess(camera, nice=nice)
         self._next = -np.inf
         self._index = 0
         self._closed = threading.Event()
 
     def open(self) -> None:
         self._closed.clear()
+        self._renderer.start()
 
     def read(self) -> Frame | None:
         now = self._clock()
@@ -121,15 +124,16 @@ class SimCameraSource:
             return None
         self._next = max(self._next + self._period, now)  # no burst after a late frame
         seen = self._world()
-        if self._renderer is None or self._renderer.scene is not seen.scene:
-            self._renderer = LiveRenderer(seen.scene, self.camera)
-        image = self._renderer.render(tip=seen.tip, items=seen.items, gripper=seen.gripper)
+        image = self._renderer.render(
+            seen.scene, tip=seen.tip, items=seen.items, gripper=seen.gripper
+        )
         frame = Frame(camera=self.name, image=image, capture_s=now, index=self._index)
         self._index += 1
         return frame
 
     def close(self) -> None:
         self._closed.set()
+        self._renderer.close()
 
 
 class CaptureSource:
@@ -189,7 +193,12 @@ class CaptureSource:
 
 
 def make_sources(
-    named: dict[str, str], caps: Caps, world: Callable[[], SceneNow], *, table_z: float
+    named: dict[str, str],
+    caps: Caps,
+    world: Callable[[], SceneNow],
+    *,
+    table_z: float,
+    nice: int | None = None,
 ) -> list[VideoSource]:
     """One source per named camera (names and strings checked by :func:`check_source`); the
     simulated ones at the rig's poses around a table ``table_z`` below the base."""
@@ -199,7 +208,7 @@ def make_sources(
         check_source(name, target)
         if target.startswith(SIM_PREFIX):
             cam = scaled(rig[target.removeprefix(SIM_PREFIX)], caps.width, caps.height)
-            out.append(SimCameraSource(name, cam, world, fps=caps.fps))
+            out.append(SimCameraSource(name, cam, world, fps=caps.fps, nice=nice))
         else:
             out.append(CaptureSource(name, target, caps))
     return out

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from app.video import stamp
 from app.video.frames import Frame
-from app.video.hub import CameraHub, below_the_loop
+from app.video.hub import CameraHub
 from app.video.sources import Caps
 
 log = logging.getLogger("sgm.video")
@@ -140,7 +140,8 @@ class VideoPeers:
             self._thread.start()
 
     def _serve(self) -> None:
-        below_the_loop(self.hub.nice)  # and the encoders' threads, which this one starts
+        # at the server's priority: this thread and the encoders' run Python between their C
+        # calls, and a thread preempted while it holds the GIL would hold up the control loop
         assert self._loop is not None
         self._loop.run_forever()
 
