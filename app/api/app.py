@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import os
 import re
 import sys
@@ -37,6 +38,16 @@ from app.lab.errors import StudyError
 from app.lab.service import open_study
 from app.live.runtime import Runtime
 from app.live.timing import use_nice
+from app.video.hub import CameraHub
+from app.video.sources import (
+    Caps,
+    SceneNow,
+    check_source,
+    default_cameras,
+    load_cameras_file,
+    make_sources,
+)
+from app.video.webrtc import VideoPeers
 
 log = logging.getLogger("sgm.app")
 
@@ -112,14 +123,53 @@ async def _warm_routes(app: FastAPI) -> int:
     return status
 
 
+def video_caps(settings: Settings) -> Caps:
+    return Caps(
+        width=settings.video_width,
+        height=settings.video_height,
+        fps=settings.video_fps,
+        kbps=settings.video_kbps,
+    )
+
+
+def camera_names(settings: Settings) -> dict[str, str]:
+    """The cameras the settings name (``cameras``, then ``cameras_file``), checked before the
+    robot is opened: ValueError for a name or source no camera can be made of, or a name given
+    twice."""
+    named = default_cameras(settings.robot) if settings.cameras is None else dict(settings.cameras)
+    if settings.cameras_file:
+        more = load_cameras_file(settings.cameras_file)
+        twice = sorted(set(named) & set(more))
+        if twice:
+            raise ValueError(f"camera(s) {', '.join(twice)} named in the settings and the file")
+        named |= more
+    for name, target in named.items():
+        check_source(name, target)
+    return named
+
+
+def cameras_of(named: dict[str, str], settings: Settings, rt: Runtime) -> CameraHub:
+    """The hub of the ``named`` cameras, not yet reading; the simulated ones see ``rt``'s."""
+
+    def scene_now() -> SceneNow:
+        # the latest tick as it happened (never delayed by network injection: it is a camera)
+        s = rt.publisher.last.sample
+        tip = s.tip_true if math.isfinite(s.tip_true[0]) else s.tip
+        return SceneNow(scene=rt.scene, tip=tip, items=s.items, gripper=s.gripper)
+
+    sources = make_sources(
+        named, video_caps(settings), scene_now, table_z=rt.scene.table_z, nice=settings.video_nice
+    )
+    return CameraHub(sources, nice=settings.video_nice)
+
+
 def _record_cameras(app: FastAPI) -> Callable[[], None] | None:
-    """WIRING (issue 37, for the merge with the cameras' hub): the hub on ``app.state.cameras``
-    hands every camera's frames to the study's per-trial recorder (app.video.recording), a
-    sink whose ``push`` never blocks. Returns what takes it off again; None while no hub is
-    there (no cameras: no video is recorded, the trials run as before)."""
-    cameras = getattr(app.state, "cameras", None)
+    """The hub on ``app.state.cameras`` hands every camera's frames to the study's per-trial
+    recorder (app.video.recording), a sink whose ``push`` never blocks. Returns what takes it
+    off again; None without a recorder (a read-only study records nothing)."""
+    cameras: CameraHub = app.state.cameras
     video = app.state.study.video
-    if cameras is None or video is None:
+    if video is None:
         return None
     cameras.add_sink(video)
     return lambda: cameras.remove_sink(video)
@@ -140,7 +190,9 @@ def create_app(
     settings = with_tokens(settings or Settings())
     lock = data_lock or lock_data(settings.database_url)
     try:
+        named = camera_names(settings)  # before the robot: a typo opens nothing
         rt = runtime or Runtime(settings=settings)
+        cameras = cameras_of(named, settings, rt)
         study = open_study(rt, settings, data_lock=lock)  # releases the lock if it fails
     except BaseException:
         if lock is not None:
@@ -170,6 +222,9 @@ def create_app(
         # holds the GIL, and so every thread, for 25-190 ms here; frozen, it is never scanned
         gc.collect()
         gc.freeze()
+        cameras.start()  # a camera that cannot open says so (one line, the console's card)
+        video.start()
+        rt.watch_video(cameras)
         recording = _record_cameras(app)
         rt.start()
         try:
@@ -177,6 +232,8 @@ def create_app(
         finally:
             if recording is not None:
                 recording()
+            await anyio.to_thread.run_sync(video.stop)
+            await anyio.to_thread.run_sync(cameras.stop)
             if view is not None:
                 await view.stop()
             await rt.stop()
@@ -196,6 +253,9 @@ def create_app(
     app.state.settings = settings
     app.state.runtime = rt
     app.state.study = study  # study storage, recorder and trial lifecycle
+    app.state.cameras = cameras  # the recorder and the WebRTC tracks register as sinks
+    video = VideoPeers(cameras, video_caps(settings))
+    app.state.video = video
     extra = (settings.questionnaire_dir,) if settings.questionnaire_dir else ()
     db = Database(settings.database_url, extra, video_dir=settings.video_dir)
     offload.install(  # app.state.offload
