@@ -26,6 +26,13 @@ class Settings(BaseSettings):
     host: str = Field(default="127.0.0.1", description="bind address of the console and viser")
     port: int = Field(default=8000, ge=0, le=65535)
     viser_port: int = Field(default=8080, ge=0, le=65535, description="0 turns the 3D view off")
+    link_port: int = Field(
+        default=0,
+        ge=0,
+        le=65535,
+        description="the operator's socket's own port (docs/architecture.md); 0: a free one, "
+        "told to clients by GET /api/link and by a redirect from /ws/operator",
+    )
     rate_hz: float = Field(default=100.0, gt=0.0, le=2000.0, description="control rate")
     experimenter_token: str = Field(default="", description="empty: generated at start-up")
     operator_token: str = Field(default="", description="empty: generated at start-up")

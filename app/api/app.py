@@ -27,6 +27,7 @@ from app.api.auth import with_tokens
 from app.api.errors import backend_error, study_error, validation_error
 from app.api.front import Front
 from app.api.guard import RequestGate
+from app.api.link import LINK_PATH, OperatorLink
 from app.api.limits import Limits
 from app.api.routes import ROUTERS
 from app.config import Settings
@@ -153,16 +154,21 @@ def create_app(
         app.state.offload.start()  # exports, replays, plots, scans: processes made on first use
         app.state.scene_view = view
         await _warm_routes(app)
+        # the operator's socket on its own listener, thread and loop, if served (server_config)
+        link: OperatorLink | None = getattr(app.state, "link", None)
+        link_loop = await anyio.to_thread.run_sync(link.start) if link is not None else None
         # the start-up heap (viser, FastAPI, numpy...) is long-lived: a full collection of it
         # holds the GIL, and so every thread, for 25-190 ms here; frozen, it is never scanned
         gc.collect()
         gc.freeze()
-        rt.start()
+        rt.start(link=link_loop)
         try:
             yield
         finally:
             if view is not None:
                 await view.stop()
+            if link is not None:
+                await link.stop()
             await rt.stop()
             await anyio.to_thread.run_sync(app.state.offload.shutdown)
             rt.world.close()
@@ -252,22 +258,44 @@ def redact_tokens() -> None:
             logger.addFilter(RedactTokens())
 
 
-def server_config(app: FastAPI, settings: Settings, *, log_level: str = "info") -> uvicorn.Config:
+WS_MAX_SIZE = 1 << 20  # the largest WebSocket message uvicorn takes in
+
+
+def server_config(
+    app: FastAPI,
+    settings: Settings,
+    *,
+    log_level: str = "info",
+    ssl_certfile: str | None = None,
+    ssl_keyfile: str | None = None,
+) -> uvicorn.Config:
     """How uvicorn serves the console (``sgm serve`` and the tests' live servers).
 
-    uvicorn serves the app through :class:`~app.api.front.Front`: the operator's and the
-    observers' sockets on the server's own event loop, every other request on a loop of its
-    own (docs/architecture.md). No permessage-deflate: a state frame is about 1.5 kB, so
-    compressing it for every client at 100 Hz costs the event loop more CPU than the bytes it
-    saves, even over a lab network.
+    uvicorn serves the app through :class:`~app.api.front.Front`: the observers' sockets on
+    the server's own event loop, every other request on a loop of its own, and the operator's
+    socket on a listener, thread and loop of its own (:class:`~app.api.link.OperatorLink`,
+    bound here on ``settings.link_port``, with the same TLS; docs/architecture.md). No
+    permessage-deflate: a state frame is about 1.5 kB, so compressing it for every client at
+    100 Hz costs the event loop more CPU than the bytes it saves, even over a lab network.
     """
+    link = OperatorLink(
+        app,
+        host=settings.host,
+        port=settings.link_port,
+        ssl_certfile=ssl_certfile,
+        ssl_keyfile=ssl_keyfile,
+        ws_max_size=WS_MAX_SIZE,
+    )
+    app.state.link = link  # started and stopped by the app's lifespan
     config = uvicorn.Config(
-        Front(app, link_paths=ws.LINK_PATHS),
+        Front(app, link_paths=ws.LINK_PATHS, moved={LINK_PATH: link.url}),
         host=settings.host,
         port=settings.port,
         log_level=log_level,
-        ws_max_size=1 << 20,
+        ws_max_size=WS_MAX_SIZE,
         ws_per_message_deflate=False,
+        ssl_certfile=ssl_certfile,
+        ssl_keyfile=ssl_keyfile,
     )
     redact_tokens()  # uvicorn.Config configured its loggers just now
     return config

@@ -30,6 +30,12 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument(
         "--viser-port", type=int, default=None, help="3D view port (default 8080; 0 off)"
     )
+    p.add_argument(
+        "--link-port",
+        type=int,
+        default=None,
+        help="the operator's socket's own port (default 0: a free one, told to clients)",
+    )
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default 100)")
     p.add_argument("--scene", default=None, help="scene file (JSON); default: the paper's layout")
     add_param_argument(p)
@@ -133,6 +139,7 @@ def _serve(args: argparse.Namespace) -> int:
         ("host", "host"),
         ("port", "port"),
         ("viser_port", "viser_port"),
+        ("link_port", "link_port"),
         ("rate", "rate_hz"),
         ("scene", "scene_file"),
         ("robot", "robot"),
@@ -204,13 +211,22 @@ def _serve(args: argparse.Namespace) -> int:
         print("sgm console running. Open one of these in a browser:", flush=True)
         print(f"    experimenter: {urls['experimenter']}", flush=True)
         print(f"    operator:     {urls['operator']}", flush=True)
+        print(f"    (the operator's link: port {app.state.link.port}, GET /api/link)", flush=True)
         if viser_port_of(app):  # the view is on the console's port, behind the tokens
             view = f"{scheme}://{reachable_host(settings.host)}:{port}"
             print(f"    3D view only: {view}{view_path(settings.operator_token)}", flush=True)
 
-    config = server_config(app, settings)
-    if tls:  # uvicorn.Config reads these in load(), when the server starts
-        config.ssl_certfile, config.ssl_keyfile = args.ssl_certfile, args.ssl_keyfile
+    try:  # binds the operator's link (--link-port) now: a taken port is a one-line error
+        config = server_config(
+            app, settings, ssl_certfile=args.ssl_certfile, ssl_keyfile=args.ssl_keyfile
+        )
+    except OSError as exc:
+        sock.close()
+        app.state.study.close()
+        raise CliError(
+            f"cannot listen for the operator's link on {settings.host}:{settings.link_port}: "
+            f"{exc.strerror or exc}; choose another port with --link-port"
+        ) from None
     _announcing_server(config, announce).run(sockets=[sock])
     return 0
 

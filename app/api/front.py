@@ -18,9 +18,10 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import json
 import logging
 import threading
-from collections.abc import Awaitable, Callable, Collection, MutableMapping
+from collections.abc import Awaitable, Callable, Collection, Mapping, MutableMapping
 from typing import Any, TypeVar
 
 Scope = MutableMapping[str, Any]
@@ -33,7 +34,7 @@ T = TypeVar("T")
 log = logging.getLogger("sgm.front")
 
 
-def _new_loop() -> asyncio.AbstractEventLoop:
+def new_loop() -> asyncio.AbstractEventLoop:
     try:
         import uvloop
     except ImportError:  # pragma: no cover - uvicorn[standard] brings it on Linux and macOS
@@ -52,7 +53,7 @@ class RequestLoop:
     def start(self) -> asyncio.AbstractEventLoop:
         if self.loop is not None:
             return self.loop
-        loop = _new_loop()
+        loop = new_loop()
         self.loop = loop
         self._thread = threading.Thread(target=self._serve, name=self.name, daemon=True)
         self._thread.start()
@@ -102,19 +103,44 @@ async def _on(loop: asyncio.AbstractEventLoop, coro: Awaitable[T]) -> T:
         raise
 
 
+async def _redirect(url: str, receive: Receive, send: Send) -> None:
+    """A WebSocket handshake answered 307 to ``url``, before any token or query is read."""
+    body = json.dumps({"detail": "the operator's socket is served on its own port", "url": url})
+    data = body.encode()
+    headers = [
+        (b"location", url.encode("latin-1")),
+        (b"content-type", b"application/json"),
+        (b"content-length", b"%d" % len(data)),
+    ]
+    await receive()  # websocket.connect
+    await send({"type": "websocket.http.response.start", "status": 307, "headers": headers})
+    await send({"type": "websocket.http.response.body", "body": data})
+
+
 class Front:
     """The ASGI app uvicorn serves: ``link_paths`` sockets and the lifespan on the server's
-    loop, everything else ferried to the requests' loop (see the module)."""
+    loop, everything else ferried to the requests' loop (see the module). A socket whose path
+    is in ``moved`` is redirected (307) to the URL it gives: the operator's, served on a
+    listener of its own (``app.api.link``)."""
 
-    def __init__(self, app: ASGIApp, *, link_paths: Collection[str]) -> None:
+    def __init__(
+        self,
+        app: ASGIApp,
+        *,
+        link_paths: Collection[str],
+        moved: Mapping[str, Callable[[Scope], str]] | None = None,
+    ) -> None:
         self.app = app
         self.link_paths = frozenset(link_paths)
+        self.moved = dict(moved or {})
         self.requests = RequestLoop()
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         kind = scope["type"]
         if kind == "lifespan":
             await self._lifespan(scope, receive, send)
+        elif kind == "websocket" and scope["path"] in self.moved:
+            await _redirect(self.moved[scope["path"]](scope), receive, send)
         elif kind == "websocket" and scope["path"] in self.link_paths:
             await self.app(scope, receive, send)
         else:

@@ -1,18 +1,20 @@
 """Fan-out of the state stream: serialise once per tick, bounded per-client queues.
 
-The control loop only calls :meth:`Hub.notify` (from its own thread); on the server's event
-loop the hub then serialises the latest snapshot once and appends the same text to every
-subscriber's queue. :meth:`Hub.publish` queues it for the operator at once and leaves the
-observers for later (the runtime lets them follow by a couple of milliseconds, so that the
-operator's frame, and the operator's client reading it, have the CPUs to themselves). Each
-queue is bounded and drops its oldest state frame when a client reads too slowly, so one slow
-observer never delays the loop or the others. Control frames (pong, error, reset) have their
-own small queue and go first.
+After each tick the control loop's thread hands the tick to the loops the subscribers live on:
+the operator's (``first``) to its own link loop when it has one (:meth:`Hub.notify_first`),
+the observers' to the server's loop, where :meth:`Hub.publish` queues them a little later (the
+runtime lets them follow by a couple of milliseconds, so that the operator's frame, and the
+operator's client reading it, have the CPUs to themselves). The latest snapshot is serialised
+once and the same text appended to every subscriber's queue. Each queue is bounded and drops
+its oldest state frame when a client reads too slowly, so one slow observer never delays the
+loop or the others. Control frames (pong, error, reset) have their own small queue and go
+first.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -20,6 +22,23 @@ from collections.abc import Callable
 
 def _nothing() -> None:
     pass
+
+
+def _running() -> asyncio.AbstractEventLoop | None:
+    try:
+        return asyncio.get_running_loop()
+    except RuntimeError:
+        return None
+
+
+def call_on(loop: asyncio.AbstractEventLoop | None, fn: Callable[..., None], *args: object) -> None:
+    """``fn(*args)`` on ``loop``: at once when this thread runs it (or there is none to hand it
+    to), else handed over (a closed loop gets nothing: the server is stopping)."""
+    if loop is None or _running() is loop:
+        fn(*args)
+    elif not loop.is_closed():
+        with contextlib.suppress(RuntimeError):  # closed meanwhile
+            loop.call_soon_threadsafe(fn, *args)
 
 
 class Subscriber:
@@ -60,73 +79,94 @@ class Subscriber:
 
 
 class Hub:
-    """Serialises the snapshot once per tick and queues it for every subscriber."""
+    """Serialises the snapshot once per tick and queues it for every subscriber.
+
+    The ``first`` subscribers (the operator's) may live on an event loop of their own (the
+    link's, ``app.api.link``), the others on the server's: each lane is fed on its own loop,
+    so a busy server's loop never stands between a tick and the operator's frame.
+    """
 
     def __init__(self, source: Callable[[], tuple[int, str]]) -> None:
         self._source = source
-        self.subscribers: set[Subscriber] = set()
         self._first: tuple[Subscriber, ...] = ()  # the operator: queued as the tick comes
         self._rest: tuple[Subscriber, ...] = ()  # observers: when the publisher says
-        self._sent_tick: int | None = None
+        self._lock = threading.Lock()  # subscribing happens on both loops
+        self._sent: dict[bool, int] = {}  # per lane (first or not): the tick fanned out last
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._thread: int | None = None
+        self._first_loop: asyncio.AbstractEventLoop | None = None
 
-    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
-        """The event loop the subscribers live on; calls from other threads are handed to it."""
-        self._loop, self._thread = loop, threading.get_ident()
+    @property
+    def subscribers(self) -> tuple[Subscriber, ...]:
+        return self._first + self._rest
 
-    def _on_loop(self, fn: Callable[..., None], *args: object) -> None:
-        loop = self._loop
-        if loop is None or threading.get_ident() == self._thread:
-            fn(*args)
-        elif not loop.is_closed():
-            loop.call_soon_threadsafe(fn, *args)
+    def bind(
+        self, loop: asyncio.AbstractEventLoop, *, first: asyncio.AbstractEventLoop | None = None
+    ) -> None:
+        """The event loop the subscribers live on, and ``first``, the one the ``first``
+        subscribers live on if it is another; calls from other threads are handed to them."""
+        self._loop, self._first_loop = loop, first
+
+    @property
+    def first_apart(self) -> bool:
+        """Whether the ``first`` subscribers live on a loop of their own."""
+        return self._first_loop is not None and self._first_loop is not self._loop
 
     def notify(self) -> None:
         """After each tick, from any thread: every subscriber due gets the tick's frame."""
-        self._on_loop(lambda: self.publish()())
+        if self.first_apart:
+            self.notify_first()
+        call_on(self._loop, lambda: self.publish()())
 
-    def publish(self) -> Callable[[], None]:
-        """On the hub's loop, after a tick: the ``first`` subscribers get its frame now; the
-        call returned gives it to the others (those subscribed then) when it is made."""
-        if not self.subscribers:
-            return _nothing
+    def notify_first(self) -> None:
+        """After each tick, from any thread: the ``first`` subscribers get the tick's frame on
+        their own loop (when it is apart; else :meth:`publish` gives it)."""
+        call_on(self._first_loop, self._fan, True)
+
+    def _fan(self, first: bool) -> None:
+        subs = self._first if first else self._rest
+        if not subs:
+            return
         tick, text = self._source()
-        if tick == self._sent_tick:  # notifications that queued up while the loop was busy
-            return _nothing
-        self._sent_tick = tick
-        for sub in self._first:
+        if self._sent.get(first) == tick:  # notifications that queued up while a loop was busy
+            return
+        self._sent[first] = tick
+        for sub in subs:
             if tick % sub.every == 0:
                 sub.push_state(text)
 
-        def rest() -> None:
-            for sub in self._rest:
-                if tick % sub.every == 0:
-                    sub.push_state(text)
-
-        return rest
+    def publish(self) -> Callable[[], None]:
+        """On the hub's loop, after a tick: the ``first`` subscribers get its frame now (unless
+        they live apart); the call returned gives it to the others (those subscribed then)
+        when it is made."""
+        if not self.first_apart:
+            self._fan(True)
+        if not self._rest:
+            return _nothing
+        return lambda: self._fan(False)
 
     def subscribe(self, *, maxlen: int, every: int = 1, first: bool = False) -> Subscriber:
         """``first``: queued (and so sent) as soon as the tick comes, the others when the
         publisher lets them; the operator's frame carries the acknowledgement whose latency
-        counts, the observers' can wait."""
+        counts, the observers' can wait. Called on the loop the subscriber lives on."""
         sub = Subscriber(maxlen=maxlen, every=every, first=first)
-        self.subscribers.add(sub)
-        self._reorder()
+        with self._lock:
+            if first:
+                self._first = (*self._first, sub)
+            else:
+                self._rest = (*self._rest, sub)
         return sub
 
     def unsubscribe(self, sub: Subscriber) -> None:
-        self.subscribers.discard(sub)
-        self._reorder()
-
-    def _reorder(self) -> None:
-        self._first = tuple(s for s in self.subscribers if s.first)
-        self._rest = tuple(s for s in self.subscribers if not s.first)
+        with self._lock:
+            self._first = tuple(s for s in self._first if s is not sub)
+            self._rest = tuple(s for s in self._rest if s is not sub)
 
     def broadcast_control(self, text: str) -> None:
         """A control frame to everyone; callable from any thread (a REST worker resets)."""
-        self._on_loop(self._push_control, text)
+        first = self._first_loop if self.first_apart else self._loop
+        call_on(first, self._push_control, True, text)
+        call_on(self._loop, self._push_control, False, text)
 
-    def _push_control(self, text: str) -> None:
-        for sub in tuple(self.subscribers):
+    def _push_control(self, first: bool, text: str) -> None:
+        for sub in self._first if first else self._rest:
             sub.push_control(text)

@@ -4,7 +4,8 @@ No work of the web server (a burst of WebSocket handshakes, a large export, the 
 stand between a deadline and its tick: the loop sleeps to absolute deadlines
 (:mod:`app.live.timing`) on an event loop of its own, in its own thread, under real-time
 scheduling where the interpreter may have it. After each tick it hands over to the server's
-event loop (``handoff``, right before it sleeps and lets go of the GIL). Once a second
+event loops (``handoff``, run here right before it sleeps and lets go of the GIL: it hands the
+tick on with ``call_soon_threadsafe`` and returns). Once a second
 :class:`RateWatch` looks at how the deadlines were kept.
 """
 
@@ -87,7 +88,7 @@ class ControlLoop:
     ) -> None:
         self.deadlines = deadlines
         self._tick = tick
-        self._handoff = handoff  # run on the server's loop after each tick
+        self._handoff = handoff  # run on this thread after each tick: it hands the tick on
         self.clock = clock
         self.spin = poll_window(spin_ms, deadlines.period)
         self.realtime_priority = realtime_priority
@@ -99,7 +100,6 @@ class ControlLoop:
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None  # the control loop's own
         self._task: asyncio.Task[None] | None = None
-        self._main: asyncio.AbstractEventLoop | None = None  # the server's
 
     @property
     def running(self) -> bool:
@@ -110,11 +110,10 @@ class ControlLoop:
         """Started and not stopped (it may have ended by itself meanwhile)."""
         return self._thread is not None
 
-    def start(self, main: asyncio.AbstractEventLoop) -> None:
-        """Start the thread (once); each tick hands over to ``main``, the server's loop."""
+    def start(self) -> None:
+        """Start the thread (once); each tick ends with ``handoff``."""
         if self.started:
             return
-        self._main = main
         self._request_wake_latency()
         started = threading.Event()
 
@@ -175,12 +174,12 @@ class ControlLoop:
             check = self.rate.after_tick(now, dl.tick_s)
             if check is not None:
                 self._act_on(check)
-            # last, right before this thread sleeps and lets go of the GIL: the server's
-            # thread, woken now, finds it free
-            main = self._main
-            if main is not None and not main.is_closed():
-                with contextlib.suppress(RuntimeError):  # the server's loop closed meanwhile
-                    main.call_soon_threadsafe(self._handoff)
+            # last, right before this thread sleeps and lets go of the GIL: the threads it
+            # wakes find it free
+            try:
+                self._handoff()
+            except Exception:  # a hand-over must not stop the ticks
+                log.exception("handing a tick over failed")
 
     def _act_on(self, check: RateCheck) -> None:
         dl = self.deadlines

@@ -4,9 +4,11 @@ Two views of the latest tick: :attr:`Publisher.last`, as it is now (REST replies
 check), and :attr:`Publisher.shown`, as the clients see it (later under network injection; the
 3D view is a client too). Each is one immutable :class:`Published` replaced as a whole, so a
 reader on another thread never mixes two ticks. The fan-out to the sockets is
-:class:`app.live.broadcast.Hub`'s: after each tick, on the server's event loop,
-:meth:`Publisher.after_tick` queues the operator's frame at once and lets the observers' (and
-those waiting in :meth:`Publisher.next_tick`) follow ``follow_s`` later.
+:class:`app.live.broadcast.Hub`'s: after each tick, on the control loop's thread,
+:meth:`Publisher.ticked` hands the operator's frame to the operator's link loop (when it has
+one of its own) and :meth:`Publisher.after_tick` to the server's loop, which queues the
+operator's frame at once if it lives there and lets the observers' (and those waiting in
+:meth:`Publisher.next_tick`) follow ``follow_s`` later.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import json
 from dataclasses import dataclass
 
 from app.episode.samples import Sample
-from app.live.broadcast import Hub
+from app.live.broadcast import Hub, call_on
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,10 +48,21 @@ class Publisher:
         self._waiters: list[asyncio.Future[None]] = []
         self._main: asyncio.AbstractEventLoop | None = None  # the server's
 
-    def bind(self, main: asyncio.AbstractEventLoop) -> None:
-        """The server's event loop: the subscribers and the waiters live on it."""
+    def bind(
+        self, main: asyncio.AbstractEventLoop, *, link: asyncio.AbstractEventLoop | None = None
+    ) -> None:
+        """The server's event loop (the observers and the waiters live on it) and the
+        operator's link loop, if it has one of its own."""
         self._main = main
-        self.hub.bind(main)
+        self.hub.bind(main, first=link)
+
+    def ticked(self) -> None:
+        """On the control loop's thread, after each tick: the operator's link loop and the
+        server's loop are each handed their part, neither through the other."""
+        if self.hub.first_apart:
+            self.hub.notify_first()
+        if self._main is not None:
+            call_on(self._main, self.after_tick)
 
     def put(self, last: Published, shown: Published | None) -> None:
         """A tick (or a reset) happened: ``last`` is it; ``shown`` what the clients now see

@@ -84,7 +84,7 @@ class Runtime:
         self.loop = ControlLoop(
             deadlines=self.deadlines,
             tick=lambda now, late: self.step(now=now, lateness_s=late),  # (tests replace step)
-            handoff=lambda: self.publisher.after_tick(),  # on the server's loop
+            handoff=lambda: self.publisher.ticked(),  # to the server's loops
             clock=clock,
             spin_ms=settings.spin_ms,
             realtime_priority=settings.realtime_priority,
@@ -260,14 +260,13 @@ class Runtime:
         self.slot.disconnect()
 
     # -- the loop -------------------------------------------------------------------------
-    def start(self) -> None:
+    def start(self, *, link: asyncio.AbstractEventLoop | None = None) -> None:
         """Start the control loop on its own thread (once); it publishes to the running event
-        loop."""
+        loop, and the operator's frames to ``link`` if the operator's socket lives there."""
         if self.loop.started:
             return
-        main = asyncio.get_running_loop()
-        self.publisher.bind(main)
-        self.loop.start(main)
+        self.publisher.bind(asyncio.get_running_loop(), link=link)
+        self.loop.start()
 
     async def stop(self) -> None:
         await self.loop.stop()

@@ -23,7 +23,7 @@ const link = {
   ws: null, url: "", origin: "", token: "", role: null, takeover: false, connected: false,
   backoff: 500, seq: 0, input: null, pageAt: performance.now(),
   sent: new Map(), acked: -1, rtts: [], arrivals: [], pageReady: true, latest: null, postedAt: 0,
-  estopWanted: null, sends: [],
+  estopWanted: null, sends: [], attempts: 0,
   clock: [], ups: [], downs: [], // [rtt, offset] of recent pongs; [now, ms] of one-way delays
 };
 
@@ -47,15 +47,35 @@ function median(xs) {
 function post(msg) { self.postMessage(msg); }
 function conn(state, text) { post({ type: "conn", state, text }); }
 
-function wsUrl(role) {
-  const q = new URLSearchParams({ token: link.token });
-  if (role === "operator" && link.takeover) q.set("takeover", "1");
-  return `${link.url}/ws/${role}?${q}`;
+// the operator's socket has a port of its own, which the console's port tells (GET /api/link:
+// no other client's bytes are read on it); asked at every connect, as a restarted server may
+// have another. Observers stay on the console's port.
+async function operatorBase() {
+  try {
+    const r = await fetch(`${link.origin}/api/link`, { cache: "no-store" });
+    const port = r.ok ? (await r.json()).operator_port : null;
+    if (port) {
+      const u = new URL(link.url);
+      return `${u.protocol}//${u.hostname}:${port}`;
+    }
+  } catch { /* the server is down: the socket fails too, and the link retries */ }
+  return link.url;
 }
 
-function connect(role = "operator") {
+async function wsUrl(role) {
+  const q = new URLSearchParams({ token: link.token });
+  if (role === "operator" && link.takeover) q.set("takeover", "1");
+  const base = role === "operator" ? await operatorBase() : link.url;
+  return `${base}/ws/${role}?${q}`;
+}
+
+async function connect(role = "operator") {
   conn("warn", "connecting…");
-  const ws = new WebSocket(wsUrl(role));
+  link.ws = null; // nothing is sent while the address is asked
+  const attempt = ++link.attempts;
+  const url = await wsUrl(role);
+  if (attempt !== link.attempts) return; // a later connect (a takeover) came meanwhile
+  const ws = new WebSocket(url);
   link.ws = ws;
   ws.onmessage = (ev) => onFrame(JSON.parse(ev.data));
   ws.onclose = (ev) => {

@@ -83,7 +83,7 @@ def _loop(tick, handoff, **kw: object) -> ControlLoop:
     )
 
 
-async def test_it_ticks_on_its_own_thread_and_hands_over_to_the_server_loop() -> None:
+async def test_it_ticks_on_its_own_thread_and_hands_over_after_each_tick() -> None:
     main = asyncio.get_running_loop()
     threads: set[str] = set()
     handed: list[str] = []
@@ -92,17 +92,17 @@ async def test_it_ticks_on_its_own_thread_and_hands_over_to_the_server_loop() ->
     def tick(now: float, late: float) -> None:
         threads.add(threading.current_thread().name)
 
-    def handoff() -> None:  # on the server's loop
+    def handoff() -> None:  # on the loop's thread, which hands the tick to the server's loops
         handed.append(threading.current_thread().name)
         if len(handed) >= 5:
-            enough.set()
+            main.call_soon_threadsafe(enough.set)
 
     loop = _loop(tick, handoff)
-    loop.start(main)
+    loop.start()
     try:
         await asyncio.wait_for(enough.wait(), timeout=60)  # a hang guard, not a timing
         assert loop.running and threads == {"sgm-control-loop"}
-        assert set(handed) == {threading.current_thread().name}
+        assert set(handed) == {"sgm-control-loop"}
     finally:
         await loop.stop()
     assert not loop.running
@@ -120,13 +120,15 @@ async def test_a_failing_tick_is_counted_and_the_loop_goes_on(
         if calls[0] % 2:
             raise RuntimeError("a broken backend")
 
+    main = asyncio.get_running_loop()
+
     def handoff() -> None:
         if calls[0] >= 10:
-            enough.set()
+            main.call_soon_threadsafe(enough.set)
 
     loop = _loop(tick, handoff)
     with caplog.at_level("ERROR", logger="sgm.loop"):
-        loop.start(asyncio.get_running_loop())
+        loop.start()
         try:
             await asyncio.wait_for(enough.wait(), timeout=60)
             assert loop.running and loop.tick_errors >= 5
@@ -140,9 +142,8 @@ async def test_start_is_once_and_stop_without_start_is_harmless() -> None:
     started = threading.Event()
     loop = _loop(lambda now, late: started.set(), lambda: None)
     await loop.stop()
-    main = asyncio.get_running_loop()
-    loop.start(main)
-    loop.start(main)  # a second start changes nothing
+    loop.start()
+    loop.start()  # a second start changes nothing
     try:
         assert await asyncio.to_thread(started.wait, 60)
         assert sum(t.name == "sgm-control-loop" for t in threading.enumerate()) == 1

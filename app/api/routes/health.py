@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from fastapi import APIRouter, Request
+from pydantic import BaseModel, Field
 
 from app.api.deps import RuntimeDep, StudyDep, viser_port_of
 from app.live.protocol import PROTOCOL_VERSION
@@ -43,3 +44,21 @@ def health(runtime: RuntimeDep, study: StudyDep, request: Request) -> dict[str, 
         "view": None if viser_port_of(request.app) is None else "/view/",
         "robot": runtime.world.status(),
     }
+
+
+class LinkInfo(BaseModel):
+    """Where the sockets are: the operator's on a port of its own (docs/architecture.md)."""
+
+    operator_port: int | None = Field(
+        description="the port of /ws/operator; null: the console's own port"
+    )
+    operator_path: str = Field(default="/ws/operator")
+    observer_path: str = Field(default="/ws/observer", description="on the console's port")
+
+
+@router.get("/link")
+def link(request: Request) -> LinkInfo:
+    """Public (no token): where a client opens the operator's socket. The console's own
+    ``/ws/operator`` redirects there (307), for clients that follow a redirect."""
+    served = getattr(request.app.state, "link", None)
+    return LinkInfo(operator_port=served.port if served is not None else None)
