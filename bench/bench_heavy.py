@@ -3,7 +3,8 @@
 A real server (``sgm serve`` in a subprocess, 3D view on) on a SQLite file that holds a
 recorded 10-minute trial: 60,000 samples at 100 Hz, t from 0 to 600 s (a simulated trial's
 samples, repeated until they span 600 s, stored through app.lab.db as the recorder stores
-them). One operator drives over the WebSocket at 100 Hz from this process; observers watch from
+them). One operator drives over the WebSocket at 100 Hz from this process
+(``bench.operator_probe``, bench_hostile's too); observers watch from
 another. A third process requests the trial's ``samples.csv`` and ``recording.mcap``, the
 session's export, a replay load (``POST /api/trials/{id}/replay``, then back to live) and a
 4-camera scan upload, first one after another, then all at once.
@@ -22,7 +23,6 @@ import asyncio
 import dataclasses
 import itertools
 import json
-import math
 import os
 import subprocess
 import sys
@@ -35,7 +35,6 @@ from typing import Any
 
 import httpx
 
-from app.client import ConsoleClient
 from app.config import Settings
 from app.control.paradigms import PRESETS
 from app.episode.samples import Sample
@@ -51,8 +50,8 @@ from app.lab.db import (
 )
 from app.live.timing import Deadlines, use_nice, use_realtime
 from bench.bench_console import TOKEN, _free_port
+from bench.operator_probe import RATE_HZ, Frame, drive, inside, window
 
-RATE_HZ = 100.0
 TRIAL_S = 600.0
 GAP_TARGET_MS = 50.0
 REQUESTS = ("csv", "mcap", "export", "replay", "upload")
@@ -153,45 +152,10 @@ def _probe(seconds: float, rate_hz: float, cpu: int | None) -> dict[str, Any]:
     return {"cpu": cpu, "scheduling": scheduling, "misses": misses}
 
 
-Frame = tuple[float, int, float]  # arrival here, loop.missed, server_t (both CLOCK_MONOTONIC)
-
-
-async def _drive(url: str, stop: asyncio.Event, frames: list[Frame]) -> None:
-    """The operator: a command every period, every state frame's arrival and loop.missed."""
-    async with ConsoleClient(url, TOKEN) as op:
-
-        async def receive() -> None:
-            while not stop.is_set():
-                msg = await op.recv(timeout=30)
-                if msg.get("type") == "state":
-                    frames.append(
-                        (time.monotonic(), int(msg["loop"]["missed"]), float(msg["server_t"]))
-                    )
-
-        task = asyncio.create_task(receive())
-        t0, k = time.monotonic(), 0
-        while not stop.is_set():
-            k += 1
-            await asyncio.sleep(max(0.0, t0 + k / RATE_HZ - time.monotonic()))
-            await op.command((0.01 if (k // 200) % 2 else -0.01, 0.0, 0.0), device="haptic")
-        task.cancel()
-        await asyncio.gather(task, return_exceptions=True)
-
-
-def _window(frames: list[Frame], a: float, b: float) -> tuple[float, float, int]:
-    """Within [a, b]: the largest gap (ms) between two state frames' arrivals here and between
-    their server stamps, and the server's missed deadlines."""
-    inside = [f for f in frames if a <= f[0] <= b]
-    arrival = [(y[0] - x[0]) * 1e3 for x, y in itertools.pairwise(inside)]
-    stamped = [(y[2] - x[2]) * 1e3 for x, y in itertools.pairwise(inside)]
-    missed = inside[-1][1] - inside[0][1] if inside else 0
-    return max(arrival, default=math.nan), max(stamped, default=math.nan), missed
-
-
 async def _session(url: str, trial: int, session: int, folder: str) -> dict[str, Any]:
     frames: list[Frame] = []
     stop = asyncio.Event()
-    driver = asyncio.create_task(_drive(url, stop, frames))
+    driver = asyncio.create_task(drive(url, TOKEN, stop, frames, rate_hz=RATE_HZ))
     await asyncio.sleep(3.0)  # connected, driving
     phases: dict[str, Any] = {}
     a = time.monotonic()
@@ -211,21 +175,25 @@ async def _session(url: str, trial: int, session: int, folder: str) -> dict[str,
     stop.set()
     await driver
     for p in phases.values():
-        p["gap_ms"], p["stamp_gap_ms"], p["missed"] = _window(frames, *p["window"])
+        w = window(frames, *p["window"])
+        p["gap_ms"], p["stamp_gap_ms"], p["missed"] = w.gap_ms, w.stamp_gap_ms, w.missed
         p["worst"] = _worst(frames, p["window"], p["requests"])
         for r in p["requests"]:  # what happened while each request ran
-            r["gap_ms"], _, r["missed"] = _window(frames, r["start"], r["end"])
+            w = window(frames, r["start"], r["end"])
+            r["gap_ms"], r["missed"] = w.gap_ms, w.missed
     return phases
 
 
 def _worst(
-    frames: list[Frame], window: tuple[float, float], requests: list[dict[str, Any]], n: int = 3
+    frames: list[Frame], span: tuple[float, float], requests: list[dict[str, Any]], n: int = 3
 ) -> list[dict[str, Any]]:
-    """The ``n`` largest gaps between two state frames within ``window``: how long, when (s
+    """The ``n`` largest gaps between two state frames within ``span``: how long, when (s
     after the window opened) and which requests were running when the gap began."""
-    a, b = window
-    inside = [f for f in frames if a <= f[0] <= b]
-    gaps = sorted(((y[0] - x[0], x[0]) for x, y in itertools.pairwise(inside)), reverse=True)[:n]
+    a, b = span
+    got = inside(frames, a, b)
+    gaps = sorted(
+        ((y.arrival - x.arrival, x.arrival) for x, y in itertools.pairwise(got)), reverse=True
+    )[:n]
     return [
         {
             "ms": g * 1e3,

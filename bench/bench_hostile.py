@@ -1,9 +1,10 @@
 """Hostile requests beside a driving operator: can any request delay the operator's link?
 
 A real server (``sgm serve`` in a subprocess, 3D view off) and one operator driving it over the
-WebSocket at 100 Hz from this process (nice -10, as bench_heavy's: it stands in for a console
-on another machine). Attacker processes (nice 0, loopback) run the attacks of issue 34, each
-without a token and with one, one after another, then all of them at once:
+WebSocket at 100 Hz from this process (``bench.operator_probe``, bench_heavy's too: nice -10,
+it stands in for a console on another machine). Attacker processes (nice 0, loopback) run the
+attacks of issue 34, each without a token and with one, one after another, then all of them at
+once:
 
 * ``bodies``: 20 bodies of 1 MiB (``[0,0,...]``), half to ``/no/such/path``, half to
   ``POST /api/estop``;
@@ -25,9 +26,8 @@ the first idle phase's, and no watchdog trip.
 from __future__ import annotations
 
 import asyncio
-import itertools
+import dataclasses
 import json
-import math
 import os
 import struct
 import subprocess
@@ -41,17 +41,14 @@ from typing import Any
 import httpx
 import websockets
 
-from app.client import ConsoleClient
 from app.live.timing import use_nice
 from bench.bench_console import TOKEN, _free_port
+from bench.operator_probe import RATE_HZ, Frame, drive, window
 
-RATE_HZ = 100.0
 IDLE_S = 5.0
 ATTACKS = ("bodies", "double-ctype", "uploads", "observers", "handshakes")
 AUTHS = ("no token", "token")
 SETTLE_S = 5.0  # between phases: the handshake bucket refills (2/s), queues drain
-
-Frame = tuple[float, int, bool]  # arrival here, loop.missed, watchdog
 
 
 # -- the attacks (in the attacker's process) ------------------------------------------------
@@ -175,40 +172,6 @@ def attack(url: str, name: str, token: str | None) -> dict[str, Any]:
 
 
 # -- the run (in the bench's process) ------------------------------------------------------
-async def _drive(url: str, stop: asyncio.Event, frames: list[Frame]) -> None:
-    """The operator: a command every period; every state frame's arrival, missed, watchdog."""
-    async with ConsoleClient(url, TOKEN) as op:
-
-        async def receive() -> None:
-            while not stop.is_set():
-                msg = await op.recv(timeout=30)
-                if msg.get("type") == "state":
-                    frames.append(
-                        (time.monotonic(), int(msg["loop"]["missed"]), bool(msg["watchdog"]))
-                    )
-
-        task = asyncio.create_task(receive())
-        t0, k = time.monotonic(), 0
-        while not stop.is_set():
-            k += 1
-            await asyncio.sleep(max(0.0, t0 + k / RATE_HZ - time.monotonic()))
-            await op.command((0.01 if (k // 200) % 2 else -0.01, 0.0, 0.0), device="haptic")
-        task.cancel()
-        await asyncio.gather(task, return_exceptions=True)
-
-
-def _window(frames: list[Frame], a: float, b: float) -> dict[str, Any]:
-    inside = [f for f in frames if a <= f[0] <= b]
-    gaps = [(y[0] - x[0]) * 1e3 for x, y in itertools.pairwise(inside)]
-    trips = sum(1 for x, y in itertools.pairwise(inside) if y[2] and not x[2])
-    return {
-        "gap_ms": max(gaps, default=math.nan),
-        "missed": inside[-1][1] - inside[0][1] if inside else 0,
-        "trips": trips + (1 if inside and inside[0][2] else 0),
-        "frames": len(inside),
-    }
-
-
 async def _attackers(url: str, jobs: list[tuple[str, str]]) -> list[dict[str, Any]]:
     """Run ``jobs`` (attack, auth) in one attacker process each, all at once."""
     procs = []
@@ -226,7 +189,7 @@ async def _attackers(url: str, jobs: list[tuple[str, str]]) -> list[dict[str, An
 async def _session(url: str) -> dict[str, Any]:
     frames: list[Frame] = []
     stop = asyncio.Event()
-    driver = asyncio.create_task(_drive(url, stop, frames))
+    driver = asyncio.create_task(drive(url, TOKEN, stop, frames, rate_hz=RATE_HZ))
     await asyncio.sleep(3.0)  # connected, driving, the watchdog off
     phases: list[dict[str, Any]] = []
 
@@ -257,7 +220,7 @@ async def _session(url: str) -> dict[str, Any]:
     stop.set()
     await driver
     for p in phases:
-        p.update(_window(frames, *p["window"]))
+        p.update(dataclasses.asdict(window(frames, *p["window"])))
     return {"phases": phases}
 
 

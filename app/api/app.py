@@ -27,8 +27,8 @@ from app.api.auth import with_tokens
 from app.api.errors import backend_error, study_error, validation_error
 from app.api.front import Front
 from app.api.guard import RequestGate
-from app.api.link import LINK_PATH, OperatorLink
 from app.api.limits import Limits
+from app.api.link import LINK_PATH, OperatorLink
 from app.api.routes import ROUTERS
 from app.config import Settings
 from app.core.interfaces import BackendError

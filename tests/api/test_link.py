@@ -72,7 +72,8 @@ async def test_the_operator_is_served_while_the_console_loop_is_held(
         release.wait(60)  # holds the server's loop itself (and lets go of the GIL)
 
     async with ConsoleClient(base, live_server.operator_token) as op:
-        assert urlsplit(op.ws.request.path if op.ws and op.ws.request else "").path == "/ws/operator"
+        assert op.ws is not None and op.ws.request is not None
+        assert urlsplit(op.ws.request.path).path == "/ws/operator"
         console_loop.call_soon_threadsafe(hold)
         await asyncio.to_thread(held.wait, 30)
         try:
