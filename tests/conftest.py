@@ -98,6 +98,11 @@ class LiveServer:
     thread: threading.Thread
 
     @property
+    def operator_ws_url(self) -> str:
+        """ws://127.0.0.1:LINK_PORT/ws/operator: the operator's socket on its own listener."""
+        return f"ws://127.0.0.1:{self.app.state.link.port}/ws/operator"
+
+    @property
     def experimenter_headers(self) -> dict[str, str]:
         return {"Authorization": f"Bearer {self.experimenter_token}"}
 

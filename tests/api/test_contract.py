@@ -50,8 +50,8 @@ def test_every_error_of_every_route_has_the_one_error_body(openapi: dict[str, An
 def test_a_route_behind_a_token_documents_401_and_a_write_413(openapi: dict[str, Any]) -> None:
     public = {
         ("GET", path)
-        for path in ("/api/health", "/api/scene", "/api/paradigm", "/api/questionnaires",
-                     "/api/questionnaires/{questionnaire_id}")
+        for path in ("/api/health", "/api/link", "/api/scene", "/api/paradigm",
+                     "/api/questionnaires", "/api/questionnaires/{questionnaire_id}")
     }  # fmt: skip
     for method, path, op in _operations(openapi):
         codes = set(op["responses"])

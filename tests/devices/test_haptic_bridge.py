@@ -244,8 +244,8 @@ def test_wrong_token_and_busy_slot_are_one_line(live_server: Any) -> None:
     assert "unauthorized" in line and "--token" in line
     from websockets.sync.client import connect
 
-    with connect(
-        f"{live_server.ws_url}/ws/operator?token={live_server.operator_token}", close_timeout=0.1
+    with connect(  # on the link's own port: the sync client follows no redirect
+        f"{live_server.operator_ws_url}?token={live_server.operator_token}", close_timeout=0.1
     ) as ws:
         ws.recv()
         line = _one_line(
