@@ -90,6 +90,15 @@ class Settings(BaseSettings):
     handshake_burst: int = Field(
         default=20, ge=1, description="WebSocket handshakes at once per client address"
     )
+    connections_per_s: float = Field(
+        default=20.0,
+        gt=0.0,
+        description="TCP connections per second per client address; past them (and the burst) "
+        "a connection is reset unread (app/api/limits.py)",
+    )
+    connection_burst: int = Field(
+        default=100, ge=1, description="TCP connections at once per client address"
+    )
     queue_frames: int = Field(default=8, ge=1, description="per-client queue, drop-oldest")
     static_dir: str | None = Field(
         default=None, description="the console's files; default: the package's app/static/"

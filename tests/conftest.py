@@ -133,6 +133,10 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         # checks): polling the clock for the last millisecond of each period was over a quarter
         # of an idle test server's CPU; the polling itself is tested in tests/live/test_timing.py
         "spin_ms": 0.0,
+        # the tests' clients open connections as fast as they like (a fuzzer's, Hypothesis's);
+        # the limit itself is tested in tests/api/test_link.py
+        "connections_per_s": 1000.0,
+        "connection_burst": 1000,
         **overrides,
     }
     settings = Settings(**values)

@@ -27,7 +27,7 @@ from app.api.auth import with_tokens
 from app.api.errors import backend_error, study_error, validation_error
 from app.api.front import Front
 from app.api.guard import RequestGate
-from app.api.limits import Limits
+from app.api.limits import Limits, admitting
 from app.api.link import LINK_PATH, OperatorLink
 from app.api.routes import ROUTERS
 from app.config import Settings
@@ -278,6 +278,7 @@ def server_config(
     permessage-deflate: a state frame is about 1.5 kB, so compressing it for every client at
     100 Hz costs the event loop more CPU than the bytes it saves, even over a lab network.
     """
+    http = admitting(app.state.limits)  # connections per address, counted before reading
     link = OperatorLink(
         app,
         host=settings.host,
@@ -285,12 +286,14 @@ def server_config(
         ssl_certfile=ssl_certfile,
         ssl_keyfile=ssl_keyfile,
         ws_max_size=WS_MAX_SIZE,
+        http=http,
     )
     app.state.link = link  # started and stopped by the app's lifespan
     config = uvicorn.Config(
         Front(app, link_paths=ws.LINK_PATHS, moved={LINK_PATH: link.url}),
         host=settings.host,
         port=settings.port,
+        http=http,
         log_level=log_level,
         ws_max_size=WS_MAX_SIZE,
         ws_per_message_deflate=False,

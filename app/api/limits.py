@@ -1,18 +1,25 @@
-"""Flood limits shared by every connection: messages per token, handshakes per client address.
+"""Flood limits shared by every connection: connections and handshakes per client address,
+messages per token.
 
 A limit per connection is no limit: ten observers (or a client that reconnects) each got a
 fresh bucket, and ten of them sending 5000 frames each held the operator's loop for 46-92 ms
 (issue 34). Here a token's observers share one bucket (the operator's connection has its own,
 shared with whoever takes over with the same token), and every client address one bucket of
 WebSocket handshakes, whatever the endpoint and whether or not its token is right.
+
+Below those, every client address has a bucket of TCP connections, taken as a connection is
+accepted, before a byte of it is read (:func:`admitting`): a connection past it is reset at
+once. A refused handshake still cost the server's loop its parsing, its 429 and its log line
+(a flood of 1000 held it for seconds); a reset connection costs it a few microseconds.
 """
 
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
 from collections.abc import Callable
-from typing import Literal
+from typing import Any, Literal
 
 from app.config import Settings
 from app.live.protocol import TokenBucket
@@ -29,6 +36,7 @@ class Limits:
         self.clock = clock
         self._messages: dict[tuple[Kind, str], TokenBucket] = {}
         self._handshakes: dict[str, TokenBucket] = {}
+        self._connections: dict[str, TokenBucket] = {}
         self._lock = threading.Lock()
 
     def messages(self, kind: Kind, token: str) -> TokenBucket:
@@ -45,23 +53,43 @@ class Limits:
     def handshake(self, address: str) -> bool:
         """Whether a WebSocket handshake from ``address`` may go on (one taken if so)."""
         s = self.settings
+        return self._take(self._handshakes, address, s.handshakes_per_s, s.handshake_burst)
+
+    def connection(self, address: str) -> bool:
+        """Whether a TCP connection from ``address`` may be read (one taken if so)."""
+        s = self.settings
+        return self._take(self._connections, address, s.connections_per_s, s.connection_burst)
+
+    def _take(self, buckets: dict[str, TokenBucket], address: str, rate: float, burst: int) -> bool:
         with self._lock:
-            bucket = self._handshakes.get(address)
+            bucket = buckets.get(address)
             if bucket is None:
-                if len(self._handshakes) >= MAX_ADDRESSES:
-                    self._forget_idle()
-                bucket = TokenBucket(
-                    rate=s.handshakes_per_s, burst=s.handshake_burst, clock=self.clock
-                )
-                self._handshakes[address] = bucket
+                if len(buckets) >= MAX_ADDRESSES:
+                    self._forget_idle(buckets)
+                bucket = TokenBucket(rate=rate, burst=burst, clock=self.clock)
+                buckets[address] = bucket
             return bucket.take()
 
-    def _forget_idle(self) -> None:
+    def _forget_idle(self, buckets: dict[str, TokenBucket]) -> None:
         """Drop the buckets that have filled up again (their address is quiet), or else the
         oldest half: a flood from many addresses cannot grow this without bound."""
         now = self.clock()
-        idle = [
-            a for a, b in self._handshakes.items() if b.tokens + (now - b.last) * b.rate >= b.burst
-        ]
-        for a in idle or list(self._handshakes)[: MAX_ADDRESSES // 2]:
-            del self._handshakes[a]
+        idle = [a for a, b in buckets.items() if b.tokens + (now - b.last) * b.rate >= b.burst]
+        for a in idle or list(buckets)[: MAX_ADDRESSES // 2]:
+            del buckets[a]
+
+
+def admitting(limits: Limits) -> type[asyncio.Protocol]:
+    """uvicorn's HTTP protocol, which resets a connection past its address's bucket as it is
+    accepted, before reading it (``uvicorn.Config(http=...)``)."""
+    from uvicorn.protocols.http.auto import AutoHTTPProtocol
+
+    class Admitting(AutoHTTPProtocol):  # type: ignore[misc,valid-type]
+        def connection_made(self, transport: Any) -> None:
+            super().connection_made(transport)
+            peer = transport.get_extra_info("peername")
+            address = str(peer[0]) if isinstance(peer, tuple) and peer else ""
+            if not limits.connection(address):
+                transport.abort()
+
+    return Admitting

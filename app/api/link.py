@@ -97,12 +97,14 @@ class OperatorLink:
         ssl_certfile: str | None = None,
         ssl_keyfile: str | None = None,
         ws_max_size: int,
+        http: type[asyncio.Protocol] | str = "auto",
     ) -> None:
         self.sock = bind_link(host, port)
         self.port: int = self.sock.getsockname()[1]
         self.tls = ssl_certfile is not None
         config = uvicorn.Config(
             OnlyOperator(app),
+            http=http,
             lifespan="off",  # the console's server runs the app's lifespan
             log_config=None,  # the console's server configured the loggers (and their filters)
             ws_max_size=ws_max_size,

@@ -7,6 +7,7 @@ import asyncio
 import json
 import socket
 import threading
+from typing import Any
 from urllib.parse import urlsplit
 
 import httpx
@@ -29,7 +30,10 @@ def _handshake(port: int, path: str) -> tuple[int, dict[str, str], bytes]:
         )
         data = b""
         while b"\r\n\r\n" not in data:
-            data += s.recv(65536)
+            got = s.recv(65536)
+            if not got:
+                raise ConnectionError("closed before an answer")
+            data += got
         top, _, rest = data.partition(b"\r\n\r\n")
         lines = top.decode("latin-1").split("\r\n")
         headers = {k.lower(): v.strip() for k, v in (h.split(":", 1) for h in lines[1:])}
@@ -87,3 +91,17 @@ async def test_the_operator_is_served_while_the_console_loop_is_held(
     with pytest.raises(websockets.InvalidStatus):  # and the link's port is the link's only
         async with websockets.connect(f"ws://127.0.0.1:{port}/ws/observer"):
             pass
+
+
+def test_connections_past_an_addresses_bucket_are_reset_unread(live_server_factory: Any) -> None:
+    """Two connections from 127.0.0.1; the third, to either port, is reset as it is accepted:
+    the request it sent gets no answer at all (a refused handshake would get a 429)."""
+    server = live_server_factory(connection_burst=2, connections_per_s=0.001)
+    console = urlsplit(server.url).port
+    assert console is not None
+    assert httpx.get(f"{server.url}/api/link").status_code == 200  # one
+    port = server.app.state.link.port
+    assert _handshake(port, "/ws/observer")[0] == 404  # two: read and answered
+    for target in (console, port):
+        with pytest.raises((ConnectionError, ValueError)):  # reset, or closed before a line
+            _handshake(target, "/ws/observer")
