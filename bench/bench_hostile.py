@@ -12,7 +12,9 @@ once:
 * ``uploads``: 8 images of 16 MB (a PNG header, then noise) with their camera files, to
   ``POST /api/workspace/scan``;
 * ``observers``: 10 observer sockets sending 5000 commands each;
-* ``handshakes``: 1000 WebSocket handshakes, 50 at a time.
+* ``handshakes``: 1000 WebSocket handshakes to the console's ``/ws/observer``, 50 at a time;
+* ``link-handshakes``: the same to the operator's own port (``/ws/operator``; with the token,
+  the slot is busy: each is accepted and closed with 4409).
 
 Per phase: the operator's largest gap between two state frames (arrival here), the server's
 missed deadlines (the state frames' ``loop.missed``), the watchdog's trips (state frames whose
@@ -46,7 +48,7 @@ from bench.bench_console import TOKEN, _free_port
 from bench.operator_probe import RATE_HZ, Frame, drive, window
 
 IDLE_S = 5.0
-ATTACKS = ("bodies", "double-ctype", "uploads", "observers", "handshakes")
+ATTACKS = ("bodies", "double-ctype", "uploads", "observers", "handshakes", "link-handshakes")
 AUTHS = ("no token", "token")
 SETTLE_S = 5.0  # between phases: the handshake bucket refills (2/s), queues drain
 
@@ -129,14 +131,18 @@ async def _observers(url: str, token: str | None) -> Counter[str]:
     return out
 
 
-async def _handshakes(url: str, token: str | None) -> Counter[str]:
+async def _handshakes(url: str, token: str | None, *, link: bool = False) -> Counter[str]:
     """1000 upgrade requests, 50 at a time, from raw sockets (a websockets client costs this
-    process more than the server): each reads the status line and hangs up."""
+    process more than the server): each reads the status line and hangs up. ``link``: to the
+    operator's own port (``GET /api/link``), else to the console's ``/ws/observer``."""
     out: Counter[str] = Counter()
     host, port = url.removeprefix("http://").split(":")
+    path = "/ws/observer"
+    if link:
+        port, path = str(httpx.get(f"{url}/api/link").json()["operator_port"]), "/ws/operator"
     gate = asyncio.Semaphore(50)
     request = (
-        f"GET /ws/observer?token={token or 'wrong'} HTTP/1.1\r\nHost: {host}\r\n"
+        f"GET {path}?token={token or 'wrong'} HTTP/1.1\r\nHost: {host}\r\n"
         "Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\n"
         "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n"
     ).encode()
@@ -167,7 +173,7 @@ def attack(url: str, name: str, token: str | None) -> dict[str, Any]:
     elif name == "observers":
         got = asyncio.run(_observers(url, token))
     else:
-        got = asyncio.run(_handshakes(url, token))
+        got = asyncio.run(_handshakes(url, token, link=name == "link-handshakes"))
     return {"start": t0, "end": time.monotonic(), "answers": dict(got)}
 
 
