@@ -133,13 +133,11 @@ async def _observers(url: str, token: str | None) -> Counter[str]:
 
 async def _handshakes(url: str, token: str | None, *, link: bool = False) -> Counter[str]:
     """1000 upgrade requests, 50 at a time, from raw sockets (a websockets client costs this
-    process more than the server): each reads the status line and hangs up. ``link``: to the
-    operator's own port (``GET /api/link``), else to the console's ``/ws/observer``."""
+    process more than the server): each reads the status line and hangs up. ``link``: ``url``
+    is the operator's own port, and they go to its ``/ws/operator``, else to ``/ws/observer``."""
     out: Counter[str] = Counter()
     host, port = url.removeprefix("http://").split(":")
-    path = "/ws/observer"
-    if link:
-        port, path = str(httpx.get(f"{url}/api/link").json()["operator_port"]), "/ws/operator"
+    path = "/ws/operator" if link else "/ws/observer"
     gate = asyncio.Semaphore(50)
     request = (
         f"GET {path}?token={token or 'wrong'} HTTP/1.1\r\nHost: {host}\r\n"
@@ -178,21 +176,24 @@ def attack(url: str, name: str, token: str | None) -> dict[str, Any]:
 
 
 # -- the run (in the bench's process) ------------------------------------------------------
-async def _attackers(url: str, jobs: list[tuple[str, str]]) -> list[dict[str, Any]]:
+async def _attackers(url: str, link: str, jobs: list[tuple[str, str]]) -> list[dict[str, Any]]:
     """Run ``jobs`` (attack, auth) in one attacker process each, all at once."""
     procs = []
     for name, auth in jobs:
-        cmd = [sys.executable, "-m", "bench.bench_hostile", "--attack", url, name,
+        target = link if name == "link-handshakes" else url  # the operator's own port
+        cmd = [sys.executable, "-m", "bench.bench_hostile", "--attack", target, name,
                TOKEN if auth == "token" else "-"]  # fmt: skip
         procs.append(await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE))
+    t0 = time.monotonic()
     outs = await asyncio.gather(*(asyncio.wait_for(p.communicate(), 300) for p in procs))
+    failed = {"start": t0, "end": time.monotonic(), "answers": {"attacker failed": 1}}
     return [
-        {"attack": n, "auth": a, **json.loads(o[0].splitlines()[-1])}
+        {"attack": n, "auth": a, **(json.loads(o[0].splitlines()[-1]) if o[0] else failed)}
         for (n, a), o in zip(jobs, outs, strict=True)
     ]
 
 
-async def _session(url: str) -> dict[str, Any]:
+async def _session(url: str, link: str) -> dict[str, Any]:
     frames: list[Frame] = []
     stop = asyncio.Event()
     driver = asyncio.create_task(drive(url, TOKEN, stop, frames, rate_hz=RATE_HZ))
@@ -207,7 +208,7 @@ async def _session(url: str) -> dict[str, Any]:
     async def run(label: str, jobs: list[tuple[str, str]]) -> None:
         print(f"hostile: {label}", file=sys.stderr, flush=True)
         a = time.monotonic()
-        done = await _attackers(url, jobs)
+        done = await _attackers(url, link, jobs)
         await asyncio.sleep(0.5)  # what the last request left behind
         answers: Counter[str] = Counter()
         for d in done:
@@ -249,7 +250,8 @@ def measure() -> dict[str, Any]:
             except httpx.HTTPError:
                 time.sleep(0.05)
         client = use_nice(-10)  # the operator's client; the attackers go back to 0
-        result = asyncio.run(_session(url))
+        link = f"http://127.0.0.1:{httpx.get(f'{url}/api/link').json()['operator_port']}"
+        result = asyncio.run(_session(url, link))
         health = httpx.get(f"{url}/api/health").json()["loop"]
     finally:
         proc.terminate()
