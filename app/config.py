@@ -99,6 +99,14 @@ class Settings(BaseSettings):
     connection_burst: int = Field(
         default=100, ge=1, description="TCP connections at once per client address"
     )
+    link_connections_per_s: float = Field(
+        default=1.0,
+        gt=0.0,
+        description="TCP connections per second per client address to the operator's own port",
+    )
+    link_connection_burst: int = Field(
+        default=10, ge=1, description="TCP connections at once per address to the operator's port"
+    )
     queue_frames: int = Field(default=8, ge=1, description="per-client queue, drop-oldest")
     static_dir: str | None = Field(
         default=None, description="the console's files; default: the package's app/static/"

@@ -137,6 +137,8 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         # the limit itself is tested in tests/api/test_link.py
         "connections_per_s": 1000.0,
         "connection_burst": 1000,
+        "link_connections_per_s": 1000.0,
+        "link_connection_burst": 1000,
         **overrides,
     }
     settings = Settings(**values)

@@ -286,7 +286,7 @@ def server_config(
         ssl_certfile=ssl_certfile,
         ssl_keyfile=ssl_keyfile,
         ws_max_size=WS_MAX_SIZE,
-        http=http,
+        http=admitting(app.state.limits, link=True),
     )
     app.state.link = link  # started and stopped by the app's lifespan
     config = uvicorn.Config(

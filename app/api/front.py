@@ -1,16 +1,18 @@
-"""What uvicorn serves: the operator's and observers' sockets here, every other request on a
-thread and event loop of its own.
+"""What uvicorn serves on the console's port: the observers' sockets here, every other request
+on a thread and event loop of its own, the operator's socket redirected to its own listener.
 
 uvicorn runs one event loop. Before this front, that loop parsed every request body, checked
 every JSON, parsed every multipart upload and ran every async route, beside the operator's
 socket: a 1 MiB body to an unknown path held it for 235-524 ms, and the watchdog tripped
 (issue 34). Here the server's loop runs only uvicorn's protocols (bytes off the sockets, parsed
-in C by httptools), the two link sockets (``app.api.ws``), the 3D view's redraws and this
-ferry; each HTTP request (and the 3D view's proxied socket) runs in the same FastAPI app on the
-*requests' loop*, in the thread ``sgm-requests``, and its ASGI messages are carried across, one
-at a time, without being looked at. A route that blocks its loop then delays other requests,
-never a state frame or a command. What still crosses is the GIL: CPU work in that thread is
-kept short or moved to processes (``app.api.guard``, ``app.api.offload``; docs/architecture.md).
+in C by httptools), the observers' sockets (``app.api.ws``; the operator's has a listener and
+loop of its own, ``app.api.link``, and this front redirects to it), the 3D view's redraws and
+this ferry; each HTTP request (and the 3D view's proxied socket) runs in the same FastAPI app
+on the *requests' loop*, in the thread ``sgm-requests``, and its ASGI messages are carried
+across, one at a time, without being looked at. A route that blocks its loop then delays other
+requests, never a state frame or a command. What still crosses is the GIL: CPU work in that
+thread is kept short or moved to processes (``app.api.guard``, ``app.api.offload``;
+docs/architecture.md).
 """
 
 from __future__ import annotations

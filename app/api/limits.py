@@ -37,6 +37,7 @@ class Limits:
         self._messages: dict[tuple[Kind, str], TokenBucket] = {}
         self._handshakes: dict[str, TokenBucket] = {}
         self._connections: dict[str, TokenBucket] = {}
+        self._link_connections: dict[str, TokenBucket] = {}
         self._lock = threading.Lock()
 
     def messages(self, kind: Kind, token: str) -> TokenBucket:
@@ -55,9 +56,14 @@ class Limits:
         s = self.settings
         return self._take(self._handshakes, address, s.handshakes_per_s, s.handshake_burst)
 
-    def connection(self, address: str) -> bool:
-        """Whether a TCP connection from ``address`` may be read (one taken if so)."""
+    def connection(self, address: str, *, link: bool = False) -> bool:
+        """Whether a TCP connection from ``address`` may be read (one taken if so); ``link``:
+        to the operator's own port, where one client connects and reconnects now and then,
+        so its bucket is far smaller (every connection read there is read on the link's loop)."""
         s = self.settings
+        if link:
+            rate, burst = s.link_connections_per_s, s.link_connection_burst
+            return self._take(self._link_connections, address, rate, burst)
         return self._take(self._connections, address, s.connections_per_s, s.connection_burst)
 
     def _take(self, buckets: dict[str, TokenBucket], address: str, rate: float, burst: int) -> bool:
@@ -79,9 +85,9 @@ class Limits:
             del buckets[a]
 
 
-def admitting(limits: Limits) -> type[asyncio.Protocol]:
+def admitting(limits: Limits, *, link: bool = False) -> type[asyncio.Protocol]:
     """uvicorn's HTTP protocol, which resets a connection past its address's bucket as it is
-    accepted, before reading it (``uvicorn.Config(http=...)``)."""
+    accepted, before reading it (``uvicorn.Config(http=...)``); ``link``: the link's bucket."""
     from uvicorn.protocols.http.auto import AutoHTTPProtocol
 
     class Admitting(AutoHTTPProtocol):  # type: ignore[misc,valid-type]
@@ -89,7 +95,7 @@ def admitting(limits: Limits) -> type[asyncio.Protocol]:
             super().connection_made(transport)
             peer = transport.get_extra_info("peername")
             address = str(peer[0]) if isinstance(peer, tuple) and peer else ""
-            if not limits.connection(address):
+            if not limits.connection(address, link=link):
                 transport.abort()
 
     return Admitting

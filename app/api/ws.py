@@ -4,8 +4,10 @@ Each connection has a receiver (this handler: validate, apply, answer errors) an
 that drains the connection's bounded queue (:mod:`app.live.broadcast`), so a slow client only
 loses its own oldest state frames. Protocol: docs/protocol.md.
 
-Both run on the server's own event loop, which serves no HTTP request (``app.api.front``:
-``LINK_PATHS``). Floods are limited across connections (``app.api.limits``): handshakes per
+The operator's runs on a listener, thread and event loop of its own (``app.api.link``), the
+observers' on the server's own loop, which serves no HTTP request (``app.api.front``:
+``LINK_PATHS``; without the link, as under a bare ASGI test client, both are served there).
+Floods are limited across connections (``app.api.limits``): connections and handshakes per
 client address, frames per token.
 """
 
@@ -317,5 +319,6 @@ async def observer_ws(ws: WebSocket) -> None:
         runtime.hub.unsubscribe(sub)
 
 
-# the sockets the front (app.api.front) serves on the server's own loop, beside the control loop
+# the sockets the front (app.api.front) serves on the server's own loop (the operator's only
+# when it has no listener of its own: app.api.link)
 LINK_PATHS = frozenset({"/ws/operator", "/ws/observer"})

@@ -94,14 +94,19 @@ async def test_the_operator_is_served_while_the_console_loop_is_held(
 
 
 def test_connections_past_an_addresses_bucket_are_reset_unread(live_server_factory: Any) -> None:
-    """Two connections from 127.0.0.1; the third, to either port, is reset as it is accepted:
-    the request it sent gets no answer at all (a refused handshake would get a 429)."""
-    server = live_server_factory(connection_burst=2, connections_per_s=0.001)
+    """Each port counts an address's connections as they are accepted: past its bucket a
+    connection is reset, and the request it sent gets no answer at all (a refused handshake
+    would get a 429)."""
+    server = live_server_factory(
+        connection_burst=2, connections_per_s=0.001, link_connection_burst=1,
+        link_connections_per_s=0.001,
+    )  # fmt: skip
     console = urlsplit(server.url).port
     assert console is not None
-    assert httpx.get(f"{server.url}/api/link").status_code == 200  # one
+    assert httpx.get(f"{server.url}/api/link").status_code == 200  # the console's first
+    assert _handshake(console, "/ws/observer")[0] == 101  # its second: read (then refused)
     port = server.app.state.link.port
-    assert _handshake(port, "/ws/observer")[0] == 404  # two: read and answered
+    assert _handshake(port, "/ws/observer")[0] == 404  # the link's one: read and answered
     for target in (console, port):
         with pytest.raises((ConnectionError, ValueError)):  # reset, or closed before a line
             _handshake(target, "/ws/observer")
