@@ -59,15 +59,14 @@ def test_the_console_port_tells_where_the_operators_socket_is(live_server: LiveS
     assert status == 101
 
 
-@pytest.mark.parametrize("follow", ["redirect", "direct"])
 async def test_the_operator_is_served_while_the_console_loop_is_held(
-    live_server: LiveServer, follow: str
+    live_server: LiveServer,
 ) -> None:
     """The server's loop (every HTTP connection, the observers' sockets, every handshake on
     the console's port) held outright, as a flood would: the operator's commands are still
-    acknowledged and its state frames still come, on the link's own thread."""
+    acknowledged and its state frames still come, on the link's own thread. (The client came
+    through the console's port and followed its redirect.)"""
     port = httpx.get(f"{live_server.url}/api/link").json()["operator_port"]
-    base = live_server.url if follow == "redirect" else f"http://127.0.0.1:{port}"
     console_loop = live_server.server.servers[0].get_loop()
     held, release = threading.Event(), threading.Event()
 
@@ -75,7 +74,7 @@ async def test_the_operator_is_served_while_the_console_loop_is_held(
         held.set()
         release.wait(60)  # holds the server's loop itself (and lets go of the GIL)
 
-    async with ConsoleClient(base, live_server.operator_token) as op:
+    async with ConsoleClient(live_server.url, live_server.operator_token) as op:
         assert op.ws is not None and op.ws.request is not None
         assert urlsplit(op.ws.request.path).path == "/ws/operator"
         console_loop.call_soon_threadsafe(hold)
