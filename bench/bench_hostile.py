@@ -1,9 +1,10 @@
 """Hostile requests beside a driving operator: can any request delay the operator's link?
 
 A real server (``sgm serve`` in a subprocess, 3D view off) and one operator driving it over the
-WebSocket at 100 Hz from this process (nice -10, as bench_heavy's: it stands in for a console
-on another machine). Attacker processes (nice 0, loopback) run the attacks of issue 34, each
-without a token and with one, one after another, then all of them at once:
+WebSocket at 100 Hz from this process (``bench.operator_probe``, bench_heavy's too: nice -10,
+it stands in for a console on another machine). Attacker processes (nice 0, loopback) run the
+attacks of issue 34, each without a token and with one, one after another, then all of them at
+once:
 
 * ``bodies``: 20 bodies of 1 MiB (``[0,0,...]``), half to ``/no/such/path``, half to
   ``POST /api/estop``;
@@ -11,7 +12,9 @@ without a token and with one, one after another, then all of them at once:
 * ``uploads``: 8 images of 16 MB (a PNG header, then noise) with their camera files, to
   ``POST /api/workspace/scan``;
 * ``observers``: 10 observer sockets sending 5000 commands each;
-* ``handshakes``: 1000 WebSocket handshakes, 50 at a time.
+* ``handshakes``: 1000 WebSocket handshakes to the console's ``/ws/observer``, 50 at a time;
+* ``link-handshakes``: the same to the operator's own port (``/ws/operator``; with the token,
+  the slot is busy: each is accepted and closed with 4409).
 
 Per phase: the operator's largest gap between two state frames (arrival here), the server's
 missed deadlines (the state frames' ``loop.missed``), the watchdog's trips (state frames whose
@@ -25,9 +28,8 @@ the first idle phase's, and no watchdog trip.
 from __future__ import annotations
 
 import asyncio
-import itertools
+import dataclasses
 import json
-import math
 import os
 import struct
 import subprocess
@@ -41,17 +43,14 @@ from typing import Any
 import httpx
 import websockets
 
-from app.client import ConsoleClient
 from app.live.timing import use_nice
 from bench.bench_console import TOKEN, _free_port
+from bench.operator_probe import RATE_HZ, Frame, drive, window
 
-RATE_HZ = 100.0
 IDLE_S = 5.0
-ATTACKS = ("bodies", "double-ctype", "uploads", "observers", "handshakes")
+ATTACKS = ("bodies", "double-ctype", "uploads", "observers", "handshakes", "link-handshakes")
 AUTHS = ("no token", "token")
 SETTLE_S = 5.0  # between phases: the handshake bucket refills (2/s), queues drain
-
-Frame = tuple[float, int, bool]  # arrival here, loop.missed, watchdog
 
 
 # -- the attacks (in the attacker's process) ------------------------------------------------
@@ -132,14 +131,16 @@ async def _observers(url: str, token: str | None) -> Counter[str]:
     return out
 
 
-async def _handshakes(url: str, token: str | None) -> Counter[str]:
+async def _handshakes(url: str, token: str | None, *, link: bool = False) -> Counter[str]:
     """1000 upgrade requests, 50 at a time, from raw sockets (a websockets client costs this
-    process more than the server): each reads the status line and hangs up."""
+    process more than the server): each reads the status line and hangs up. ``link``: ``url``
+    is the operator's own port, and they go to its ``/ws/operator``, else to ``/ws/observer``."""
     out: Counter[str] = Counter()
     host, port = url.removeprefix("http://").split(":")
+    path = "/ws/operator" if link else "/ws/observer"
     gate = asyncio.Semaphore(50)
     request = (
-        f"GET /ws/observer?token={token or 'wrong'} HTTP/1.1\r\nHost: {host}\r\n"
+        f"GET {path}?token={token or 'wrong'} HTTP/1.1\r\nHost: {host}\r\n"
         "Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\n"
         "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n"
     ).encode()
@@ -170,63 +171,32 @@ def attack(url: str, name: str, token: str | None) -> dict[str, Any]:
     elif name == "observers":
         got = asyncio.run(_observers(url, token))
     else:
-        got = asyncio.run(_handshakes(url, token))
+        got = asyncio.run(_handshakes(url, token, link=name == "link-handshakes"))
     return {"start": t0, "end": time.monotonic(), "answers": dict(got)}
 
 
 # -- the run (in the bench's process) ------------------------------------------------------
-async def _drive(url: str, stop: asyncio.Event, frames: list[Frame]) -> None:
-    """The operator: a command every period; every state frame's arrival, missed, watchdog."""
-    async with ConsoleClient(url, TOKEN) as op:
-
-        async def receive() -> None:
-            while not stop.is_set():
-                msg = await op.recv(timeout=30)
-                if msg.get("type") == "state":
-                    frames.append(
-                        (time.monotonic(), int(msg["loop"]["missed"]), bool(msg["watchdog"]))
-                    )
-
-        task = asyncio.create_task(receive())
-        t0, k = time.monotonic(), 0
-        while not stop.is_set():
-            k += 1
-            await asyncio.sleep(max(0.0, t0 + k / RATE_HZ - time.monotonic()))
-            await op.command((0.01 if (k // 200) % 2 else -0.01, 0.0, 0.0), device="haptic")
-        task.cancel()
-        await asyncio.gather(task, return_exceptions=True)
-
-
-def _window(frames: list[Frame], a: float, b: float) -> dict[str, Any]:
-    inside = [f for f in frames if a <= f[0] <= b]
-    gaps = [(y[0] - x[0]) * 1e3 for x, y in itertools.pairwise(inside)]
-    trips = sum(1 for x, y in itertools.pairwise(inside) if y[2] and not x[2])
-    return {
-        "gap_ms": max(gaps, default=math.nan),
-        "missed": inside[-1][1] - inside[0][1] if inside else 0,
-        "trips": trips + (1 if inside and inside[0][2] else 0),
-        "frames": len(inside),
-    }
-
-
-async def _attackers(url: str, jobs: list[tuple[str, str]]) -> list[dict[str, Any]]:
+async def _attackers(url: str, link: str, jobs: list[tuple[str, str]]) -> list[dict[str, Any]]:
     """Run ``jobs`` (attack, auth) in one attacker process each, all at once."""
     procs = []
     for name, auth in jobs:
-        cmd = [sys.executable, "-m", "bench.bench_hostile", "--attack", url, name,
+        target = link if name == "link-handshakes" else url  # the operator's own port
+        cmd = [sys.executable, "-m", "bench.bench_hostile", "--attack", target, name,
                TOKEN if auth == "token" else "-"]  # fmt: skip
         procs.append(await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE))
+    t0 = time.monotonic()
     outs = await asyncio.gather(*(asyncio.wait_for(p.communicate(), 300) for p in procs))
+    failed = {"start": t0, "end": time.monotonic(), "answers": {"attacker failed": 1}}
     return [
-        {"attack": n, "auth": a, **json.loads(o[0].splitlines()[-1])}
+        {"attack": n, "auth": a, **(json.loads(o[0].splitlines()[-1]) if o[0] else failed)}
         for (n, a), o in zip(jobs, outs, strict=True)
     ]
 
 
-async def _session(url: str) -> dict[str, Any]:
+async def _session(url: str, link: str) -> dict[str, Any]:
     frames: list[Frame] = []
     stop = asyncio.Event()
-    driver = asyncio.create_task(_drive(url, stop, frames))
+    driver = asyncio.create_task(drive(url, TOKEN, stop, frames, rate_hz=RATE_HZ))
     await asyncio.sleep(3.0)  # connected, driving, the watchdog off
     phases: list[dict[str, Any]] = []
 
@@ -238,7 +208,7 @@ async def _session(url: str) -> dict[str, Any]:
     async def run(label: str, jobs: list[tuple[str, str]]) -> None:
         print(f"hostile: {label}", file=sys.stderr, flush=True)
         a = time.monotonic()
-        done = await _attackers(url, jobs)
+        done = await _attackers(url, link, jobs)
         await asyncio.sleep(0.5)  # what the last request left behind
         answers: Counter[str] = Counter()
         for d in done:
@@ -257,7 +227,7 @@ async def _session(url: str) -> dict[str, Any]:
     stop.set()
     await driver
     for p in phases:
-        p.update(_window(frames, *p["window"]))
+        p.update(dataclasses.asdict(window(frames, *p["window"])))
     return {"phases": phases}
 
 
@@ -280,7 +250,8 @@ def measure() -> dict[str, Any]:
             except httpx.HTTPError:
                 time.sleep(0.05)
         client = use_nice(-10)  # the operator's client; the attackers go back to 0
-        result = asyncio.run(_session(url))
+        link = f"http://127.0.0.1:{httpx.get(f'{url}/api/link').json()['operator_port']}"
+        result = asyncio.run(_session(url, link))
         health = httpx.get(f"{url}/api/health").json()["loop"]
     finally:
         proc.terminate()

@@ -98,6 +98,11 @@ class LiveServer:
     thread: threading.Thread
 
     @property
+    def operator_ws_url(self) -> str:
+        """ws://127.0.0.1:LINK_PORT/ws/operator: the operator's socket on its own listener."""
+        return f"ws://127.0.0.1:{self.app.state.link.port}/ws/operator"
+
+    @property
     def experimenter_headers(self) -> dict[str, str]:
         return {"Authorization": f"Bearer {self.experimenter_token}"}
 
@@ -131,6 +136,12 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         "spin_ms": 0.0,
         # no camera unless a test asks (a simulated one renders 15 pictures a second)
         "cameras": {},
+        # the tests' clients open connections as fast as they like (a fuzzer's, Hypothesis's);
+        # the limit itself is tested in tests/api/test_link.py
+        "connections_per_s": 1000.0,
+        "connection_burst": 1000,
+        "link_connections_per_s": 1000.0,
+        "link_connection_burst": 1000,
         **overrides,
     }
     settings = Settings(**values)

@@ -1,16 +1,18 @@
-"""What uvicorn serves: the operator's and observers' sockets here, every other request on a
-thread and event loop of its own.
+"""What uvicorn serves on the console's port: the observers' sockets here, every other request
+on a thread and event loop of its own, the operator's socket redirected to its own listener.
 
 uvicorn runs one event loop. Before this front, that loop parsed every request body, checked
 every JSON, parsed every multipart upload and ran every async route, beside the operator's
 socket: a 1 MiB body to an unknown path held it for 235-524 ms, and the watchdog tripped
 (issue 34). Here the server's loop runs only uvicorn's protocols (bytes off the sockets, parsed
-in C by httptools), the two link sockets (``app.api.ws``), the 3D view's redraws and this
-ferry; each HTTP request (and the 3D view's proxied socket) runs in the same FastAPI app on the
-*requests' loop*, in the thread ``sgm-requests``, and its ASGI messages are carried across, one
-at a time, without being looked at. A route that blocks its loop then delays other requests,
-never a state frame or a command. What still crosses is the GIL: CPU work in that thread is
-kept short or moved to processes (``app.api.guard``, ``app.api.offload``; docs/architecture.md).
+in C by httptools), the observers' sockets (``app.api.ws``; the operator's has a listener and
+loop of its own, ``app.api.link``, and this front redirects to it), the 3D view's redraws and
+this ferry; each HTTP request (and the 3D view's proxied socket) runs in the same FastAPI app
+on the *requests' loop*, in the thread ``sgm-requests``, and its ASGI messages are carried
+across, one at a time, without being looked at. A route that blocks its loop then delays other
+requests, never a state frame or a command. What still crosses is the GIL: CPU work in that
+thread is kept short or moved to processes (``app.api.guard``, ``app.api.offload``;
+docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -18,9 +20,10 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import json
 import logging
 import threading
-from collections.abc import Awaitable, Callable, Collection, MutableMapping
+from collections.abc import Awaitable, Callable, Collection, Mapping, MutableMapping
 from typing import Any, TypeVar
 
 Scope = MutableMapping[str, Any]
@@ -33,7 +36,7 @@ T = TypeVar("T")
 log = logging.getLogger("sgm.front")
 
 
-def _new_loop() -> asyncio.AbstractEventLoop:
+def new_loop() -> asyncio.AbstractEventLoop:
     try:
         import uvloop
     except ImportError:  # pragma: no cover - uvicorn[standard] brings it on Linux and macOS
@@ -52,7 +55,7 @@ class RequestLoop:
     def start(self) -> asyncio.AbstractEventLoop:
         if self.loop is not None:
             return self.loop
-        loop = _new_loop()
+        loop = new_loop()
         self.loop = loop
         self._thread = threading.Thread(target=self._serve, name=self.name, daemon=True)
         self._thread.start()
@@ -102,19 +105,44 @@ async def _on(loop: asyncio.AbstractEventLoop, coro: Awaitable[T]) -> T:
         raise
 
 
+async def _redirect(url: str, receive: Receive, send: Send) -> None:
+    """A WebSocket handshake answered 307 to ``url``, before any token or query is read."""
+    body = json.dumps({"detail": "the operator's socket is served on its own port", "url": url})
+    data = body.encode()
+    headers = [
+        (b"location", url.encode("latin-1")),
+        (b"content-type", b"application/json"),
+        (b"content-length", b"%d" % len(data)),
+    ]
+    await receive()  # websocket.connect
+    await send({"type": "websocket.http.response.start", "status": 307, "headers": headers})
+    await send({"type": "websocket.http.response.body", "body": data})
+
+
 class Front:
     """The ASGI app uvicorn serves: ``link_paths`` sockets and the lifespan on the server's
-    loop, everything else ferried to the requests' loop (see the module)."""
+    loop, everything else ferried to the requests' loop (see the module). A socket whose path
+    is in ``moved`` is redirected (307) to the URL it gives: the operator's, served on a
+    listener of its own (``app.api.link``)."""
 
-    def __init__(self, app: ASGIApp, *, link_paths: Collection[str]) -> None:
+    def __init__(
+        self,
+        app: ASGIApp,
+        *,
+        link_paths: Collection[str],
+        moved: Mapping[str, Callable[[Scope], str]] | None = None,
+    ) -> None:
         self.app = app
         self.link_paths = frozenset(link_paths)
+        self.moved = dict(moved or {})
         self.requests = RequestLoop()
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         kind = scope["type"]
         if kind == "lifespan":
             await self._lifespan(scope, receive, send)
+        elif kind == "websocket" and scope["path"] in self.moved:
+            await _redirect(self.moved[scope["path"]](scope), receive, send)
         elif kind == "websocket" and scope["path"] in self.link_paths:
             await self.app(scope, receive, send)
         else:
