@@ -137,7 +137,7 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         # no camera unless a test asks (a simulated one renders 15 pictures a second)
         "cameras": {},
         # the tests' clients open connections as fast as they like (a fuzzer's, Hypothesis's);
-        # the limit itself is tested in tests/api/test_link.py
+        # the limit itself is tested in tests/api/test_operator_listener.py
         "connections_per_s": 1000.0,
         "connection_burst": 1000,
         "link_connections_per_s": 1000.0,
