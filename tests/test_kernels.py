@@ -60,10 +60,10 @@ def test_a_pattern_compiles_when_it_recurs_and_gives_the_python_stand_ins_bits(
     which dtype). A pattern met fewer than COMPILE_AFTER times runs the plain function run by
     run in Python (a batch's first ticks, whose plain-number state never comes back); from
     then on numba's loop. Both cast bools and integers to floats and give the same bits."""
-    from app.core import kernels
+    from app.core import kernel, kernels
 
     monkeypatch.setattr(kernels, "COMPILE_AFTER", 2)
-    runs = kernels.per_run(_mixed, 2)
+    runs = kernel.kernel_of(_mixed).rows  # (the loop itself: the decorator calls it for arrays)
     flags = np.array([True, False, True, False])
     counts = np.array([0, 2, 3, 0])
     x = np.array([1.5, -2.0, 0.25, 1e300])
@@ -90,8 +90,12 @@ class _Pair:
     v: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
+def _times(x: float, k: float) -> float:  # (a helper of another package's: compiled with it)
+    return x * k
+
+
 def _scaled(p: _Pair, k: float, rows: tuple[tuple[float, float], ...]) -> tuple[_Pair, bool]:
-    return _Pair(p.a * k + rows[1][0], (p.v[0] * k, p.v[1], p.a)), p.a > k
+    return _Pair(_times(p.a, k) + rows[1][0], (_times(p.v[0], k), p.v[1], p.a)), p.a > k
 
 
 def _named(p: _Pair, name: str) -> float:
@@ -104,8 +108,9 @@ def test_a_layout_comes_from_the_annotations_and_a_batch_gets_the_results_types(
     """A per-run function's operands and results are laid out from its annotations (a
     dataclass field by field, a Vec3 as three numbers, a table whole); one run calls the
     function itself, a batch gets the result's own types holding (N,) arrays, each run's
-    numbers those of the run alone (the Python stand-in, then the compiled loop). An operand
-    of another kind is a clear error."""
+    numbers those of the run alone (the Python stand-in, then the compiled loop). A function
+    of another package than the app (this test module, a lab's law) has its helpers from its
+    own module compiled with it. An operand of another kind is a clear error."""
     from app.core import kernel, kernels
 
     fn = kernel.per_run(_scaled)

@@ -72,21 +72,15 @@ class TickInput:
     holding_truth: int | None = None  # simulator's grasp sensor
 
 
-def tick_input(
-    command: OperatorCommand,
-    obs: Observation,
-    *,
-    gripper: bool,
-    grasped: bool,
-    hold: bool = False,
-) -> TickInput:
-    """The tick's input from an operator command and the robot's latest observation."""
+def tick_input(command: OperatorCommand, obs: Observation, *, hold: bool = False) -> TickInput:
+    """The tick's input from an operator command (its buttons: the levels in force) and the
+    robot's latest observation."""
     return TickInput(
         vector=command.vector,
         mode=command.mode,
         device=command.device,
-        gripper=gripper,
-        grasped=grasped,
+        gripper=command.gripper,
+        grasped=command.grasped,
         hold=hold,
         tip=obs.tip,
         pressure=obs.pressure,

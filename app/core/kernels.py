@@ -6,13 +6,14 @@ compiled with numba and looped over the runs by a numba function written from ea
 (:func:`loop_of`), so each is one call per tick whatever it does inside; numbers given as Python
 floats stand for every run. A dataclass operand or result is a NamedTuple with its fields here
 (numba builds no dataclasses). Compiled without fast-math: the same IEEE operations in the same
-order as one run. The helpers a per-run function calls (plain functions of the app) are compiled
-with it, found by their names.
+order as one run. The helpers a per-run function calls (plain functions of the app, or of the
+function's own module: a lab's law) are compiled with it, found by their names.
 
 numba is imported only by this module, and only a batch imports it. The compiled code is cached
 on disk, in the folder of :mod:`app.core.cache` named by a digest of every source it may be
 compiled from: numba's own cache checks only the file of the function it caches, so a loop
-would otherwise keep the old code of a function it calls from another file. Each pattern of
+would otherwise keep the old code of a function it calls from another file (a per-run function
+of another package is cached by its own file, as numba caches it). Each pattern of
 operand types is compiled (or loaded) under that folder's lock: two processes compiling one at
 once (two test workers, the batch engine's two) could otherwise race on its cache files (numba
 issue #10128). Nothing is deleted here: ``sgm accel clean`` prunes the folders of old sources.
@@ -24,6 +25,7 @@ unused side is a 0/0 only sets a CPU flag, and the results are the scalar code's
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import sys
@@ -155,30 +157,35 @@ _JITABLE: set[Callable[..., Any]] = set()
 _SCALARS = (nbtypes.Integer, nbtypes.Boolean)
 
 
-def _compile_with(fn: Callable[..., Any]) -> dict[str, Any]:
-    """Make the app's plain functions that ``fn`` calls by name (``f(...)`` or ``mod.f(...)``)
-    callable from compiled code, compiled with it, down the calls; returns the names of
-    ``fn``'s globals that a compiled copy must see otherwise (a per-run function: its plain
-    definition)."""
+def _compile_with(fn: Callable[..., Any], home: str = "") -> dict[str, Any]:
+    """Make the plain functions that ``fn`` calls by name (``f(...)`` or ``mod.f(...)``),
+    the app's and those of ``fn``'s own module (``home``: a lab's law), callable from compiled
+    code, compiled with it, down the calls; returns the names of ``fn``'s globals that a
+    compiled copy must see otherwise (a per-run function: its plain definition)."""
     swap: dict[str, Any] = {}
     code, scope = fn.__code__, fn.__globals__
+    home = home or fn.__module__
     for name in code.co_names:
         found = scope.get(name)
         if isinstance(found, types.ModuleType):
             for attr in code.co_names:
-                _jitable(getattr(found, attr, None))
+                _jitable(getattr(found, attr, None), home)
         elif callable(found):
             plain = getattr(found, "__wrapped__", found)
             if plain is not found and isinstance(getattr(found, "kernel", None), kn.Kernel):
                 swap[name] = plain
-            _jitable(plain)
+            _jitable(plain, home)
     return swap
 
 
-def _jitable(f: Any) -> None:
-    if isinstance(f, types.FunctionType) and f.__module__.startswith("app.") and f not in _JITABLE:
+def _jitable(f: Any, home: str) -> None:
+    if (
+        isinstance(f, types.FunctionType)
+        and (f.__module__.startswith("app.") or f.__module__ == home)
+        and f not in _JITABLE
+    ):
         _JITABLE.add(f)
-        _compile_with(f)
+        _compile_with(f, home)
         register_jitable(f)
 
 
@@ -259,7 +266,10 @@ def loop_of(kernel: kn.Kernel) -> _Loop:
     compiled = {**base, "_fn": numba.njit(plain), "_at": _at, "_runs": _runs}
     compiled["__name__"] = __name__  # (a module to cache by)
     python = {**base, "_fn": fn, "_at": _at_py, "_runs": _runs_py}
-    exec(compile(src, __file__, "exec"), compiled)
+    # numba's cache checks the file a loop is compiled from: the app's loops are named here (the
+    # folder's digest covers every source of the app), another package's by its own file
+    here = __file__ if fn.__module__.startswith("app.") else inspect.getfile(fn)
+    exec(compile(src, here, "exec"), compiled)
     exec(compile(src, f"<stand-in of {fn.__qualname__}>", "exec"), python)
     return _Loop(numba.njit(cache=True)(compiled[name]), python[name])
 
@@ -269,24 +279,6 @@ def compiled(fn: Callable[..., Any]) -> int:
     loaded)."""
     loop = kn.kernel_of(fn)._loop
     return 0 if loop is None else len(loop.dispatcher.signatures)  # type: ignore[attr-defined]
-
-
-def per_run(
-    fn: Callable[..., tuple[Any, ...]], n_out: int, *, tables: int = 0
-) -> Callable[..., tuple[Any, ...]]:
-    """``fn``'s loop alone, for a caller that dispatches itself: called with its operands as
-    numbers or (N,) arrays (some arrays), it returns its ``n_out`` results as (N,) arrays. The
-    layout is ``fn``'s annotations (:func:`app.core.kernel.per_run`); ``n_out`` and ``tables``
-    are checked against it."""
-    kernel = kn.kernel_of(fn)
-    if kernel.width != n_out or len(kernel.tables) != tables:
-        raise TypeError(f"{fn.__qualname__}: its annotations give {kernel.width} results")
-
-    def call(*args: Any) -> tuple[Any, ...]:
-        return tuple(kernel.rows(*args))
-
-    call.__doc__ = f":func:`{fn.__module__}.{fn.__qualname__}` per run: {n_out} (N,) arrays."
-    return call
 
 
 @overload(math.dist)

@@ -159,17 +159,7 @@ def run_batch(
             t = k * dt
             view = OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force_device)
             cmd = human.act(view, dt)
-            r = episode_step(
-                world,
-                state,
-                obs,
-                cmd,
-                config=cfg,
-                dt=dt,
-                t=t,
-                gripper=cmd.gripper,
-                grasped=cmd.grasped,
-            )
+            r = episode_step(world, state, obs, cmd, config=cfg, dt=dt, t=t)
             tally.add(r.sample)  # per run (app.core.num)
             state, obs, force_device = r.state, r.obs, r.out.force_device
             if not num.any_(r.done):

@@ -38,18 +38,16 @@ def step(
     config: ControlConfig,
     dt: float,
     t: float,
-    gripper: bool,
-    grasped: bool,
     hold: bool = False,
     lateness_ms: float = 0.0,
 ) -> Step:
     """Advance the controller and the robot by one period of ``dt`` seconds.
 
-    ``t`` is the sample's time (callers keep their own time base); ``gripper`` and ``grasped``
-    are the button levels in force, which the live loop latches apart from ``command``.
-    The backend is stepped even on the done tick, as the live robot keeps running.
+    ``t`` is the sample's time (callers keep their own time base); ``command``'s buttons are
+    the levels in force (the live loop gives its latched ones). The backend is stepped even on
+    the done tick, as the live robot keeps running.
     """
-    inp = tick_input(command, obs, gripper=gripper, grasped=grasped, hold=hold)
+    inp = tick_input(command, obs, hold=hold)
     state, out = tick(state, inp, dt, config=config)
     sample = record(
         t=t,
@@ -57,11 +55,11 @@ def step(
         out=out,
         state=state,
         device_vector=command.vector,
-        gripper=gripper,
-        grasped=grasped,
+        gripper=command.gripper,
+        grasped=command.grasped,
         item_status=backend.item_status(),
         lateness_ms=lateness_ms,
     )
     done = (out.phase == "done") & backend.all_settled()  # per run in a batch
-    nxt = backend.step(out.motor, gripper_on=gripper, dt=dt)
+    nxt = backend.step(out.motor, gripper_on=command.gripper, dt=dt)
     return Step(state=state, out=out, sample=sample, done=done, obs=nxt)

@@ -162,17 +162,7 @@ def run_trial(
                 if arrived:
                     applied = arrived[-1][1][1]
                 cmd = applied
-            r = episode_step(
-                world,
-                state,
-                obs,
-                cmd,
-                config=cfg,
-                dt=dt,
-                t=t,
-                gripper=cmd.gripper,
-                grasped=cmd.grasped,
-            )
+            r = episode_step(world, state, obs, cmd, config=cfg, dt=dt, t=t)
             if dev is not None:
                 law = law_of(r.state, r.out, tip=obs.tip, config=cfg)
                 dev.run(t, dt)  # the hand and the device over this period

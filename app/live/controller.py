@@ -90,16 +90,15 @@ class LiveController:
     def step(self, turn: Turn, *, lateness_ms: float) -> Ticked:
         """One tick of the episode step (app/episode/episode.py) with the slot's turn."""
         obs, state = self.obs, self.state
+        in_force = replace(turn.command, gripper=turn.gripper, grasped=turn.grasped)
         r = episode.step(
             self.world,
             state,
             obs,
-            turn.command,
+            in_force,
             config=self.config,
             dt=self.period,
             t=state.t,
-            gripper=turn.gripper,
-            grasped=turn.grasped,
             hold=turn.hold,
             lateness_ms=lateness_ms,
         )

@@ -25,7 +25,6 @@ from app.control.guidance.corridor import (
     CorridorForce,
     CorridorParams,
     corridor_force,
-    corridor_one,
 )
 from app.control.haptics import law_dict, law_from_dict, law_of
 from app.control.mapping import DEFAULT_MAPPINGS
@@ -42,6 +41,7 @@ from app.sim.world import SimParams
 ROOT = Path(__file__).resolve().parents[2]
 CORRIDOR = blended([0.0, 0.0, 0.0], "corridor")
 CONFIG = ControlConfig()
+STILL = (0.0, 0.0, 0.0)  # a velocity
 coord = st.floats(-0.4, 0.4, allow_nan=False)
 points = st.tuples(coord, coord, st.floats(0.2, 0.7, allow_nan=False))
 
@@ -121,11 +121,12 @@ def test_a_study_file_with_an_unknown_law_or_a_bad_value_is_one_error(tmp_path: 
 @given(s=points, g=points, p=points)
 def test_the_corridor_pulls_back_onto_the_segment(s: Any, g: Any, p: Any) -> None:
     k, f_max = 100.0, 7.0
-    f = corridor_one(*s, *g, *p, 0.0, 0.0, 0.0, k, f_max, 0.0)
+    params = CorridorParams(k=k, f_max=f_max)
+    f = corridor_force(s, g, p, STILL, params)
     size = math.sqrt(sum(x * x for x in f))
     assert size <= f_max + 1e-12
     moved = tuple(a + b / k * 1e-3 for a, b in zip(p, f, strict=True))  # a small step along f
-    after = corridor_one(*s, *g, *moved, 0.0, 0.0, 0.0, k, f_max, 0.0)
+    after = corridor_force(s, g, moved, STILL, params)  # type: ignore[arg-type]
     assert math.sqrt(sum(x * x for x in after)) <= size + 1e-9  # closer to the segment
     u = tuple(b - a for a, b in zip(s, g, strict=True))
     if size < f_max and sum(x * x for x in u) > 1e-6:
@@ -137,12 +138,13 @@ def test_the_corridor_pulls_back_onto_the_segment(s: Any, g: Any, p: Any) -> Non
 
 
 def test_on_the_segment_no_force_and_damping_opposes_the_offset_growing() -> None:
-    s, g = (0.0, 0.0, 0.5), (0.2, 0.0, 0.5)
-    assert corridor_one(*s, *g, 0.1, 0.0, 0.5, 0.0, 0.0, 0.0, 100.0, 7.0, 5.0) == (0.0, 0.0, 0.0)
-    still = corridor_one(*s, *g, 0.1, 0.01, 0.5, 0.0, 0.0, 0.0, 100.0, 7.0, 5.0)
+    s, g, p = (0.0, 0.0, 0.5), (0.2, 0.0, 0.5), CorridorParams(k=100.0, f_max=7.0, damping=5.0)
+    assert corridor_force(s, g, (0.1, 0.0, 0.5), STILL, p) == (0.0, 0.0, 0.0)
+    off = (0.1, 0.01, 0.5)
+    still = corridor_force(s, g, off, STILL, p)
     assert still == pytest.approx((0.0, -1.0, 0.0))  # 1 cm off: 1 N back
-    away = corridor_one(*s, *g, 0.1, 0.01, 0.5, 0.0, 0.1, 0.0, 100.0, 7.0, 5.0)
-    along = corridor_one(*s, *g, 0.1, 0.01, 0.5, 0.1, 0.0, 0.0, 100.0, 7.0, 5.0)
+    away = corridor_force(s, g, off, (0.0, 0.1, 0.0), p)
+    along = corridor_force(s, g, off, (0.1, 0.0, 0.0), p)
     assert away[1] == pytest.approx(-1.5) and along == still  # damping along the offset only
 
 
@@ -200,9 +202,10 @@ def test_the_corridors_batch_kernel_is_its_one_run_code_to_the_bit() -> None:
     p = CorridorParams(k=k, f_max=7.0, damping=2.0)  # type: ignore[arg-type]  # (per run)
     got = corridor_force(start, goal, tip, vel, p)  # type: ignore[arg-type]
     for j in range(64):
-        one = corridor_one(
-            *(float(v[j]) for v in (*start, *goal, *tip, *vel)), float(k[j]), 7.0, 2.0
+        s, g, t, v = (
+            (float(x[j]), float(y[j]), float(z[j])) for x, y, z in (start, goal, tip, vel)
         )
+        one = corridor_force(s, g, t, v, CorridorParams(k=float(k[j]), f_max=7.0, damping=2.0))
         assert one == (got[0][j], got[1][j], got[2][j])
 
 

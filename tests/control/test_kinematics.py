@@ -101,11 +101,11 @@ def test_motor_error_eversion_term_and_zero_at_goal() -> None:
 @pytest.mark.usefixtures("compiled_kernels")
 def test_motor_error_of_a_batch_is_each_runs_to_the_bit() -> None:
     # a batch runs the one-run function compiled per run (within the controller's step, as
-    # app.core.kernels.per_run compiles it here): the same IEEE operations in the same order,
-    # so equal bits; null motors shared or not, zero lengths
-    from app.core.kernels import per_run
+    # @per_run compiles it here): the same IEEE operations in the same order, so equal bits;
+    # null motors shared or not, zero lengths
+    from app.core.kernel import per_run
 
-    motor_error_runs = per_run(motor_error_one, 4)
+    motor_error_runs = per_run(motor_error_one)
     rng = np.random.default_rng(2)
     d = rng.normal(size=(3, 400))
     a = rng.normal(size=(3, 400))

@@ -33,17 +33,7 @@ def test_run_trial_is_a_loop_over_the_episode_step() -> None:
     for k in range(len(result.samples)):
         t = k * dt
         cmd = human.act(OperatorView(t, obs.tip_true, obs.items, obs.holding, controls, force), dt)
-        r = episode.step(
-            world,
-            state,
-            obs,
-            cmd,
-            config=cfg,
-            dt=dt,
-            t=t,
-            gripper=cmd.gripper,
-            grasped=cmd.grasped,
-        )
+        r = episode.step(world, state, obs, cmd, config=cfg, dt=dt, t=t)
         state, obs, force = r.state, r.obs, r.out.force_device
         samples.append(r.sample)
         assert r.done == (k == len(result.samples) - 1)  # the trial ends on the first done tick
@@ -83,7 +73,7 @@ def test_the_live_loop_runs_the_same_step() -> None:
     obs = world.reset(seed=7)
     cfg = rt.config
     state = initial(cfg, tip=obs.tip, paradigm=PRESETS["full-teleoperation"])
-    cmd, buttons = OperatorCommand(device="keyboard"), (False, False)
+    cmd = OperatorCommand(device="keyboard")
     manual: list[Sample] = []
     for k in range(240):
         if k == 100:
@@ -92,26 +82,14 @@ def test_the_live_loop_runs_the_same_step() -> None:
         if not hold:
             msg = _command(k)
             assert msg.buttons is not None
-            buttons = (msg.buttons.gripper, msg.buttons.grasped)
             cmd = OperatorCommand(
                 vector=msg.vector,
                 mode=msg.mode,
                 device=msg.device,
-                gripper=buttons[0],
-                grasped=buttons[1],
+                gripper=msg.buttons.gripper,
+                grasped=msg.buttons.grasped,
             )
-        r = episode.step(
-            world,
-            state,
-            obs,
-            cmd,
-            config=cfg,
-            dt=rt.period,
-            t=state.t,
-            gripper=buttons[0],
-            grasped=buttons[1],
-            hold=hold,
-        )
+        r = episode.step(world, state, obs, cmd, config=cfg, dt=rt.period, t=state.t, hold=hold)
         state, obs = r.state, r.obs
         manual.append(r.sample)
     assert manual == live

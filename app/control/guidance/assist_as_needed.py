@@ -11,9 +11,7 @@ Defaults: the paper's final table (docs/design.md).
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -22,6 +20,7 @@ import numpy as np
 from app.control.guidance import radial
 from app.control.guidance.law import Context, ForceLaw, vec
 from app.core import num
+from app.core.kernel import per_run
 from app.core.num import Flag, Real
 from app.core.vectors import Vec3
 
@@ -103,65 +102,53 @@ def aan_step(
     """Advance the stiffness state machine; returns the state and |f|.
 
     ``fresh``: the goal jumped this tick, so the distance's slope starts again from here (its
-    history means nothing). Per run in a batch (fields that are (N,) arrays: :func:`_runs`).
+    history means nothing). Per run in a batch (fields that are (N,) arrays: :func:`aan_one`).
     """
     hist = (*state.history, (t, m))
     while len(hist) > 2 and hist[1][0] <= t - params.slope_window_s:
         hist = hist[1:]
     since = num.where(fresh, t, state.since)
-    t0, m0 = _front(hist, since)
-    p = params
-    args = (
-        *(m, t, t0, m0, num.index_in(MODES, state.mode), state.tau, state.k, dt),
-        *(p.th_d, p.th_m, p.delta, p.k_max, p.f_max, p.xi_s, p.xi_c, p.xi_a),
-    )
-    r = _runs()(*args) if num.BATCHES and num.any_batch(*args) else aan_one(*args)
-    mode: AanMode = num.name_in(MODES, r[0])
-    return AanState(mode, r[1], r[2], hist, since), r[3]
+    before = (num.index_in(MODES, state.mode), state.tau, state.k)
+    mode, tau, k, magnitude = aan_one(m, t, dt, _front(hist, since), before, params)
+    return AanState(num.name_in(MODES, mode), tau, k, hist, since), magnitude
 
 
+@per_run
 def aan_one(
-    m: float, t: float, t0: float, m0: float, mode0: int, tau0: float, k0: float, dt: float,
-    th_d: float, th_m: float, delta: float, k_max: float, f_max: float,
-    xi_s: float, xi_c: float, xi_a: float,
-) -> tuple[int, float, float, float]:  # fmt: skip
-    """:func:`aan_step` past the slope window, on plain floats (compiled as is for a batch):
-    (the mode's place in :data:`MODES`, tau, k, |f|), from the distance ``m`` at ``t`` and the
-    window's front ``(t0, m0)``."""
+    m: float,
+    t: float,
+    dt: float,
+    front: tuple[float, float],
+    before: tuple[int, float, float],
+    p: AanParams,
+) -> tuple[int, float, float, float]:
+    """:func:`aan_step` past the slope window, on plain numbers (per run in a batch): (the
+    mode's place in :data:`MODES`, tau, k, |f|) from the distance ``m`` at ``t``, the window's
+    front (t0, m0) and the mode's place, tau and k before."""
+    (t0, m0), (mode0, tau0, k0) = front, before
     slope = (m - m0) / (t - t0) if t > t0 else 0.0
-    mode = mode_of(m, slope, th_d, th_m)
+    mode = mode_of(m, slope, p.th_d, p.th_m)
     steady_or_away = mode in (_STEADY, _AWAY) and mode0 in (_STEADY, _AWAY)  # they share tau
     tau = tau0 + dt if (mode == mode0 or steady_or_away) else 0.0
-    rate = delta * dt
+    rate = p.delta * dt
     if mode == _REACHED:
         k = k0 - rate
-    elif (mode == _STEADY and tau > xi_s) or (mode == _AWAY and tau > xi_a):
+    elif (mode == _STEADY and tau > p.xi_s) or (mode == _AWAY and tau > p.xi_a):
         k = k0 + rate
-    elif mode == _CLOSER and tau > xi_c:
+    elif mode == _CLOSER and tau > p.xi_c:
         k = k0 - rate
     else:
         k = k0
     k = 0.0 if k < 0.0 else k  # min(max(k, 0.0), k_max) to the bit
-    k = k_max if k_max < k else k
+    k = p.k_max if p.k_max < k else k
     km = k * m
-    return mode, tau, k, f_max if f_max < km else km
+    return mode, tau, k, p.f_max if p.f_max < km else km
 
 
 def aan_magnitude(k: Real, m: Real, *, f_max: Real) -> Real:
     """|f| of assist-as-needed at stiffness ``k`` and distance ``m``: one definition for the
     server's tick and a device bridge rendering the same law at its own rate."""
     return num.minimum(k * m, f_max)
-
-
-@functools.cache
-def _runs() -> Callable[..., Any]:
-    """:func:`aan_one` compiled per run (numba, loaded by the first batch only)."""
-    from numba.extending import register_jitable
-
-    from app.core.kernels import per_run
-
-    register_jitable(mode_of)  # callable from the compiled aan_one: compiled with it
-    return per_run(aan_one, 4)  # (the mode's place as a float)
 
 
 @dataclass(frozen=True, slots=True)

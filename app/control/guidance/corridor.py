@@ -9,14 +9,13 @@ so the field stores energy like a spring; the damping stores none.
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from app.control.guidance.law import Context, ForceLaw, finite_or_none, vec
 from app.core import num
+from app.core.kernel import per_run
 from app.core.num import Real
 from app.core.vectors import Vec3
 
@@ -33,11 +32,9 @@ class CorridorParams:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
-def offset_one(
-    sx: float, sy: float, sz: float, gx: float, gy: float, gz: float,
-    px: float, py: float, pz: float,
-) -> tuple[float, float, float]:  # fmt: skip
-    """d: the point p less the nearest point of the segment from s to g, on plain floats."""
+def offset(start: Vec3, goal: Vec3, point: Vec3) -> Vec3:
+    """d: the point less the nearest point of the segment from start to goal."""
+    (sx, sy, sz), (gx, gy, gz), (px, py, pz) = start, goal, point
     ux, uy, uz = gx - sx, gy - sy, gz - sz
     length2 = ux * ux + uy * uy + uz * uz
     along = ((px - sx) * ux + (py - sy) * uy + (pz - sz) * uz) / length2 if length2 > 0.0 else 1.0
@@ -45,44 +42,22 @@ def offset_one(
     return (px - (sx + along * ux), py - (sy + along * uy), pz - (sz + along * uz))
 
 
-def corridor_one(
-    sx: float, sy: float, sz: float, gx: float, gy: float, gz: float,
-    px: float, py: float, pz: float, vx: float, vy: float, vz: float,
-    k: float, f_max: float, damping: float,
-) -> tuple[float, float, float]:  # fmt: skip
-    """The force with the segment from s to g, the tip p and its velocity v, on plain floats
-    (compiled as is for a batch)."""
-    dx, dy, dz = offset_one(sx, sy, sz, gx, gy, gz, px, py, pz)
+@per_run
+def corridor_force(start: Vec3, goal: Vec3, tip: Vec3, velocity: Vec3, p: CorridorParams) -> Vec3:
+    """The force with the segment from start to goal, the tip and its velocity (per run in a
+    batch)."""
+    dx, dy, dz = offset(start, goal, tip)
     d = math.sqrt(dx * dx + dy * dy + dz * dz)
     if d <= 1e-9:
         return (0.0, 0.0, 0.0)
+    vx, vy, vz = velocity
     rate = (vx * dx + vy * dy + vz * dz) / d  # how fast the offset grows, m/s
-    scale = -(k + damping * rate / d)
+    scale = -(p.k + p.damping * rate / d)
     fx, fy, fz = scale * dx, scale * dy, scale * dz
     f = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if f > f_max:
-        fx, fy, fz = fx * f_max / f, fy * f_max / f, fz * f_max / f
+    if f > p.f_max:
+        fx, fy, fz = fx * p.f_max / f, fy * p.f_max / f, fz * p.f_max / f
     return (fx, fy, fz)
-
-
-def corridor_force(start: Vec3, goal: Vec3, tip: Vec3, velocity: Vec3, p: CorridorParams) -> Vec3:
-    """:func:`corridor_one` on vectors (per run in a batch)."""
-    args = (*start, *goal, *tip, *velocity, p.k, p.f_max, p.damping)
-    if num.BATCHES and num.any_batch(*args):
-        r = _runs()(*args)
-        return (r[0], r[1], r[2])
-    return corridor_one(*args)
-
-
-@functools.cache
-def _runs() -> Callable[..., Any]:
-    """:func:`corridor_one` compiled per run (numba, loaded by the first batch only)."""
-    from numba.extending import register_jitable
-
-    from app.core.kernels import per_run
-
-    register_jitable(offset_one)  # callable from the compiled corridor_one: compiled with it
-    return per_run(corridor_one, 3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,7 +82,7 @@ class CorridorForce:
 
     def _potential(self, point: Vec3) -> float:
         """The spring's energy at ``point``: k d^2 / 2, linear in d past the cap."""
-        dx, dy, dz = offset_one(*self.start, *self.goal, *point)
+        dx, dy, dz = offset(self.start, self.goal, point)
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
         k, f_max = self.params.k, self.params.f_max
         knee = f_max / k if k > 0.0 else math.inf

@@ -6,43 +6,24 @@ points is the integral of its magnitude over the distance (:func:`potential_chan
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
-from typing import Any
 
 from app.control.guidance.law import finite_or_none
-from app.core import num
-from app.core.num import Real
+from app.core.kernel import per_run
 from app.core.vectors import Vec3
 
 
-def toward(goal: Vec3, tip: Vec3, magnitude: Real) -> Vec3:
+@per_run
+def toward(goal: Vec3, tip: Vec3, magnitude: float) -> Vec3:
     """A force of ``magnitude`` from the tip toward the goal (per run in a batch)."""
-    args = (*goal, *tip, magnitude)
-    if num.BATCHES and num.any_batch(*args):
-        r = _runs()(*args)
-        return (r[0], r[1], r[2])
-    return toward_one(*args)
-
-
-def toward_one(
-    gx: float, gy: float, gz: float, tx: float, ty: float, tz: float, magnitude: float
-) -> Vec3:
-    """:func:`toward` on plain floats (compiled as is for a batch)."""
+    (gx, gy, gz), (tx, ty, tz) = goal, tip
     dx, dy, dz = gx - tx, gy - ty, gz - tz
     m = math.sqrt(dx * dx + dy * dy + dz * dz)
     if m <= 1e-9 or magnitude <= 0.0:
         return (0.0, 0.0, 0.0)
     s = magnitude / m
     return (dx * s, dy * s, dz * s)
-
-
-@functools.cache
-def _runs() -> Callable[..., Any]:
-    from app.core.kernels import per_run  # numba, loaded by the first batch only
-
-    return per_run(toward_one, 3)
 
 
 def dist(a: Vec3, b: Vec3) -> float:
