@@ -139,7 +139,7 @@ def test_force_goes_back_in_the_device_frame_saturated() -> None:
 
 @pytest.mark.usefixtures("compiled_kernels")
 def test_guidance_force_of_a_batch_is_each_runs_to_the_bit() -> None:
-    """A batch runs toward_one and device_force_one compiled per run: per run the one-run
+    """A batch runs toward and device_force_one compiled per run: per run the one-run
     functions' bits, with goals at the tip, zero and negative magnitudes, forces past the
     device's f_max, and each mapping (swapped axes, flipped signs, a repeated axis: its last
     robot axis wins, as the device vector was always built)."""
