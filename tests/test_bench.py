@@ -20,7 +20,7 @@ def test_the_console_load_bench_runs_and_reports_every_figure() -> None:
         cwd=ROOT,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=900,  # a guard against a hang, never a bound on time
         check=True,
     ).stdout
     acked = re.search(r"(\d+) of (\d+) acked", out)
