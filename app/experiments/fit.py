@@ -26,6 +26,7 @@ import dataclasses
 import io
 import itertools
 import math
+import os
 import re
 import statistics as stats
 from collections.abc import Callable, Mapping, Sequence
@@ -39,9 +40,11 @@ from app.control.paradigms import PRESETS, Paradigm, ParadigmError, blended
 from app.control.tick import ControlConfig
 from app.core.scene import Scene
 from app.core.vectors import Vec3
+from app.episode.port import PortSpec
 from app.episode.samples import SCHEMA, Sample
 from app.episode.trial import run_trial
 from app.operators.human import _SIGHT, OperatorProfile
+from app.operators.profiles import FIELDS
 
 
 class FitError(ValueError):
@@ -54,16 +57,21 @@ class FitError(ValueError):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Recording:
-    """One recorded trial and what its simulated twin needs: the scene, paradigm and rate."""
+    """One recorded trial and what its simulated twin needs: the scene, paradigm and rate,
+    and the device port when a bridge's device carried the hand (``sgm bridge``: the handle's
+    mass and spring shape the recorded travel, so the twin holds the same device)."""
 
     label: str
     samples: Sequence[Sample] = field(repr=False)
     scene: Scene
     paradigm: Paradigm
     rate_hz: float
+    port: PortSpec | None = None
 
 
-def recording(label: str, samples: Sequence[Sample], *, scene: Scene) -> Recording:
+def recording(
+    label: str, samples: Sequence[Sample], *, scene: Scene, port: PortSpec | None = None
+) -> Recording:
     """A :class:`Recording` from samples: the paradigm and rate are read from them.
 
     A trial whose paradigm changed while it ran (live switches) has no single twin to
@@ -102,7 +110,12 @@ def recording(label: str, samples: Sequence[Sample], *, scene: Scene) -> Recordi
     if not dt > 0:
         raise FitError(f"{label}: the sample times do not increase")
     return Recording(
-        label=label, samples=samples, scene=scene, paradigm=paradigm, rate_hz=round(1.0 / dt, 6)
+        label=label,
+        samples=samples,
+        scene=scene,
+        paradigm=paradigm,
+        rate_hz=round(1.0 / dt, 6),
+        port=port,
     )
 
 
@@ -138,7 +151,7 @@ class TrialEvents:
     grip_latency: list[float] = field(default_factory=list)  # last movement end -> gripper on
     grip_checks: list[float] = field(default_factory=list)  # gripper on -> grasped on
     release_checks: list[float] = field(default_factory=list)  # gripper off -> grasped off
-    searches: list[float] = field(default_factory=list)  # start / grasped on / off -> onset
+    searches: list[float] = field(default_factory=list)  # grasped on / off -> next onset
     along: list[float] = field(default_factory=list)  # large moves: error along the sight / d0
     across_1: list[float] = field(default_factory=list)  # ... across it (x), / d0
     across_2: list[float] = field(default_factory=list)  # ... across it (the third axis), / d0
@@ -189,7 +202,9 @@ def trial_events(samples: Sequence[Sample], scene: Scene) -> TrialEvents:
     acc = [0.0, 0.0, 0.0]
     peak = 0.0
     last_end: float | None = None  # end of the last movement toward the current goal
-    searching: float | None = samples[0].t  # a new goal appeared then; the next onset ends it
+    # a new goal appeared then; the next onset ends it. Not the trial's start: that is the
+    # experimenter's click, and a live operator's client (or a bridge) attaches after it
+    searching: float | None = None
     moved = False  # a movement since the gripper closed (then the grasp check is not clean)
     on_at: float | None = None  # the gripper closed / opened last
     off_at: float | None = None
@@ -257,7 +272,7 @@ def trial_events(samples: Sequence[Sample], scene: Scene) -> TrialEvents:
             last_end, first = None, True
             searching = s.t if item < len(scene.items) else None
         prev = s
-    if owns_all:
+    if owns_all and ev.bumps:  # a trial never driven shows no person waiting
         ev.settled_off.append(settled)
     return ev
 
@@ -266,35 +281,39 @@ def trial_events(samples: Sequence[Sample], scene: Scene) -> TrialEvents:
 # Statistics: one per fitted parameter
 
 # the fields the statistics can estimate, in this order; the others are held at the base
-FITTED: tuple[str, ...] = ("fitts_a", "fitts_b", "device_max")
-
-# the fields :func:`statistics` has a statistic for but the fit holds by default: in the
-# recovery measurement (docs/operators.md) the simulated statistics matched the recorded ones
-# with other values of these than the truth, so the data do not pin them down
-TRIED: tuple[str, ...] = (
+FITTED: tuple[str, ...] = (
+    "fitts_a",
+    "fitts_b",
+    "device_max",
     "reaction_s",
     "hesitation_s",
     "search_s",
     "grasp_check_s",
-    "sd_per_m",
-    "endpoint_sd",
+    "depth_compression",
+    "arrival_dwell_s",
+    "depth_reversal",
+    "primary_gain",
 )
 
-_TIMING = (
-    "its latency statistic is matched as well by other mixes of reaction, hesitation, search "
-    "and grasp check (and the cube's settling) as by the truth: not identified"
-)
-_IMPAIRMENT = (
-    "its statistic follows it, but the search is on log-parameters and the built-ins hold the "
-    "depth impairment at 0 or 1: not fitted yet (docs/operators.md)"
-)
+# the fields :func:`statistics` has a statistic for but the fit holds by default: in the
+# recovery measurement (docs/operators.md) the simulated statistics matched the recorded ones
+# with other values of these than the truth, so the data do not pin them down
+TRIED: tuple[str, ...] = ("sd_per_m", "endpoint_sd")
+
+# fields whose value can be 0 (a built-in holds them there) are searched as log(value +
+# shift), so that 0 is a value the fit can take and report; the others as log(value). The
+# statistics of the same name get the same treatment where they can be 0 (a share)
+SHIFT: dict[str, float] = {
+    "depth_compression": 0.05,
+    "arrival_dwell_s": 0.2,
+    "depth_reversal": 0.05,
+}
+STAT_SHIFT: dict[str, float] = {"depth_reversal": 0.05}
+
 # why the data cannot fix each of the other fields (printed with the fit)
 HELD: dict[str, str] = {
-    "reaction_s": _TIMING,
     "reaction_spread": "the spread of the latencies mixes reaction, hesitation and waiting for "
     "the tip to settle; a few trials cannot tell them apart",
-    "hesitation_s": _TIMING,
-    "search_s": _TIMING,
     "fitts_width_m": "enters only as amplitude/width inside Fitts' log: confounded with "
     "fitts_a and fitts_b",
     "lateral_sd_m": "the errors left at the goal are cut off by the correction loop at "
@@ -309,20 +328,11 @@ HELD: dict[str, str] = {
     "premature_release": "two releases per trial: too few to estimate a probability",
     "hand_stiffness": "shows only under haptic guidance, through forces the samples do not "
     "separate from intended travel",
-    "grasp_check_s": _TIMING,
     "rate_gain": "the console's rate gain and the operator's belief are not separable from "
     "the amplitude noise in a few trials",
-    "depth_compression": _IMPAIRMENT,
-    "arrival_dwell_s": _IMPAIRMENT,
-    "depth_reversal": _IMPAIRMENT,
-    "primary_gain": _IMPAIRMENT,
 }
 FIELD_ORDER = tuple(f.name for f in dataclasses.fields(OperatorProfile))
 _MIN = {"bumps": 3, "gaps": 2, "noise": 2}  # events a statistic needs
-
-
-def _mean(xs: Sequence[float]) -> float | None:
-    return sum(xs) / len(xs) if xs else None
 
 
 def statistics(events: Sequence[TrialEvents], *, base: OperatorProfile) -> dict[str, float]:
@@ -354,18 +364,18 @@ def statistics(events: Sequence[TrialEvents], *, base: OperatorProfile) -> dict[
                 slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx
                 out["fitts_b"] = slope
                 out["fitts_a"] = my - slope * mx
-    # the latencies as they are: each is led by one field (the fit's Jacobian sorts out the
-    # rest): gripper off -> grasped off is the grasp check, gripper on -> grasped on one
-    # reaction more, a pause between submovements a reaction and a hesitation, the time to
-    # start toward a new goal a reaction and a search
-    release = _mean(pool.release_checks)
-    if release is not None:
-        out["grasp_check_s"] = release
-    grip = _mean(pool.grip_checks)
-    if grip is not None:
-        out["reaction_s"] = grip
+    # the latencies, each led by one timing field (the fit's Jacobian sorts out the rest;
+    # docs/operators.md, "The timing fields"): a pause between submovements is a reaction
+    # plus an exponential hesitation, so the pauses' spread is the hesitation's and their
+    # mean one reaction more; the button checks (gripper on -> grasped on, off -> off) are
+    # the grasp check (plus a reaction, or the cube's settling); the time to start toward a
+    # new goal a reaction and a search
+    checks = [*pool.grip_checks, *pool.release_checks]
+    if checks:
+        out["grasp_check_s"] = stats.fmean(checks)
     if len(pool.gaps) >= _MIN["gaps"]:
-        out["hesitation_s"] = stats.fmean(pool.gaps)
+        out["reaction_s"] = stats.fmean(pool.gaps)
+        out["hesitation_s"] = stats.pstdev(pool.gaps)
     if pool.searches:
         out["search_s"] = stats.fmean(pool.searches)
     # the spread of large moves' errors: along the sight led by sd_per_m (x 3 there),
@@ -420,6 +430,9 @@ class FitResult:
     trials: list[str]
     simulations: int  # simulated trials in all
     iterations: int
+    # pairs of fitted fields whose estimates correlate beyond CONFOUNDED_R (field, field, r):
+    # the twins cannot tell them apart, only their combination
+    confounded: list[tuple[str, str, float]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -437,6 +450,7 @@ class FitResult:
             "trials": self.trials,
             "simulations": self.simulations,
             "iterations": self.iterations,
+            "confounded": [{"fields": [a, b], "r": r} for a, b, r in self.confounded],
         }
 
 
@@ -454,6 +468,7 @@ def simulate_twin(profile: OperatorProfile, rec: Recording, seed: int) -> Sequen
         rate_hz=rec.rate_hz,
         max_time_s=longest,
         config=ControlConfig(scene=rec.scene),
+        port=rec.port,
     )
     return result.samples
 
@@ -481,6 +496,40 @@ def _jackknife(events: Sequence[TrialEvents], base: OperatorProfile) -> dict[str
 
 
 _FLOOR = 0.05  # x the base value: a statistic below it (a difference can be < 0) counts as it
+# the forward difference in log-parameter (a factor of 2): trials diverge with any change of
+# a parameter, common random numbers or not, so a smaller step measures the draws' noise more
+# than the parameter's effect (measured, docs/operators.md)
+STEP = float(os.environ.get("SGM_FIT_STEP", "0.7"))
+CONFOUNDED_R = 0.9  # |correlation| of two estimates above which the twins cannot tell them apart
+
+
+@dataclass(frozen=True, slots=True)
+class _Axis:
+    """One fitted field's search coordinate: u = log(value + shift), within [lo, hi]."""
+
+    shift: float
+    u0: float  # the base's value
+    lo: float
+    hi: float
+    step: float  # the forward difference in u
+
+    def value(self, u: float) -> float:
+        v = math.exp(u) - self.shift
+        return v if v > 1e-12 else 0.0  # at the lower bound exactly 0, not a rounding
+
+
+def _axis(name: str, base: OperatorProfile) -> _Axis:
+    doc = FIELDS[name]
+    shift = SHIFT.get(name, 0.0)
+    u0 = (
+        math.log(getattr(base, name) + shift) if shift else math.log(max(getattr(base, name), 1e-6))
+    )
+    # within a factor of 10 of the base (20 on a shifted field), and the field's valid range
+    lo = math.log(doc.low + shift) if shift else u0 - 2.3
+    hi = u0 + (3.0 if shift else 2.3)
+    if math.isfinite(doc.high):
+        hi = min(hi, math.log(doc.high + shift))
+    return _Axis(shift=shift, u0=u0, lo=lo, hi=hi, step=STEP)
 
 
 def fit(
@@ -489,7 +538,7 @@ def fit(
     base: OperatorProfile,
     name: str = "fitted",
     reps: int = 2,
-    iterations: int = 3,
+    iterations: int = 6,
     seed: int = 0,
     fields: Sequence[str] = (),
     simulate: Simulator = simulate_twin,
@@ -499,14 +548,16 @@ def fit(
 
     Every candidate is judged on ``reps`` simulated twins of each recording, always with
     the same seeds (common random numbers: the statistics then change with the parameters,
-    not with the draws). In log space, the statistics' Jacobian is taken by forward
-    differences at the base, and Gauss-Newton steps (Broyden-updated) minimise the
-    standardized distance between recorded and simulated statistics; the candidate of
-    least distance is the estimate. Its covariance is the inverse curvature of that
-    distance at the estimate, (J' W J)^-1, J by forward differences there and W from the
-    jackknife variance of the statistics (over the simulated trials scaled to the recorded
-    ones, or over the recorded ones, the larger) plus the simulation's share. A parameter whose
-    standard error exceeds a factor of e is held at the base and reported so.
+    not with the draws). In log space (log(value + shift) for a field that can be 0), the
+    statistics' Jacobian is taken by forward differences at the base, and Gauss-Newton
+    steps (Broyden-updated) minimise the standardized distance between recorded and
+    simulated statistics; the candidate of least distance is the estimate. Its covariance is
+    the inverse curvature of that distance at the estimate, (J' W J)^-1, J by forward
+    differences there and W from the jackknife variance of the statistics (over the
+    simulated trials scaled to the recorded ones, or over the recorded ones, the larger) plus
+    the simulation's share. A parameter whose standard error exceeds a factor of e is held
+    at the base and reported so; two whose estimates correlate beyond :data:`CONFOUNDED_R`
+    are reported as not told apart (``confounded``).
     """
     if not recordings:
         raise FitError("no recorded trials to fit; give --trial ID, --session ID or --samples")
@@ -525,20 +576,35 @@ def fit(
     for k in chosen:
         if k not in observed:
             held[k] = "no events in these trials estimate it (e.g. no axis was the operator's)"
+    axes = [_axis(k, base) for k in keys]
+    # a statistic's log: log(s + shift) for a share, else log(s) with s floored (a
+    # difference can be < 0)
+    sshift = {k: STAT_SHIFT.get(k, 0.0) for k in keys}
     floor = {k: max(getattr(base, k), 1e-6) * _FLOOR for k in keys}
+
+    def slog(k: str, v: float) -> float:
+        return math.log(max(v, 0.0) + sshift[k]) if sshift[k] else math.log(max(v, floor[k]))
+
+    def sscale(k: str, v: float) -> float:  # d s / d log-statistic at s
+        return max(v, 0.0) + sshift[k] if sshift[k] else max(abs(v), floor[k])
+
     n_obs, n_sim = len(recordings), len(recordings) * reps
     p = len(keys)
 
     def logs(values: Mapping[str, float]) -> np.ndarray:
-        return np.array([math.log(max(values.get(k, floor[k]), floor[k])) for k in keys])
+        return np.array([slog(k, values.get(k, 0.0)) for k in keys])
 
     target = logs(observed)
     obs_se = _jackknife(observed_events, base)
     runs = 0
 
+    def candidate(u: np.ndarray) -> OperatorProfile:
+        values = {k: a.value(float(v)) for k, a, v in zip(keys, axes, u, strict=True)}
+        return _with(base, values, name)
+
     def evaluate(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
         nonlocal runs
-        cand = _with(base, {k: math.exp(v) for k, v in zip(keys, u, strict=True)}, name)
+        cand = candidate(u)
         sims = [
             trial_events(simulate(cand, rec, seed + 7919 * j + r), rec.scene)
             for j, rec in enumerate(recordings)
@@ -553,10 +619,8 @@ def fit(
         se = np.array(
             [
                 max(
-                    jack.get(k, 0.0)
-                    / max(abs(sim.get(k, floor[k])), floor[k])
-                    * math.sqrt(n_sim / n_obs),
-                    obs_se.get(k, 0.0) / max(abs(observed[k]), floor[k]),
+                    jack.get(k, 0.0) / sscale(k, sim.get(k, 0.0)) * math.sqrt(n_sim / n_obs),
+                    obs_se.get(k, 0.0) / sscale(k, observed[k]),
                     0.02,
                 )
                 * math.sqrt(1.0 + n_obs / n_sim)
@@ -565,27 +629,35 @@ def fit(
         )
         return logs(sim), se, sim
 
-    u0 = np.array([math.log(max(getattr(base, k), floor[k])) for k in keys])
-    lo, hi = u0 - 2.3, u0 + 2.3  # within a factor of 10 of the base
+    def jacobian(u: np.ndarray, s: np.ndarray, label: str) -> np.ndarray:
+        jac = np.zeros((p, p))
+        for i, a in enumerate(axes):
+            h = a.step if u[i] + a.step <= a.hi else -a.step  # backward at the upper bound
+            du = np.zeros(p)
+            du[i] = h
+            si, _, _ = evaluate(u + du)
+            jac[:, i] = (si - s) / h
+            if progress is not None:
+                progress(f"{label} {i + 1}/{p} ({keys[i]})")
+        return jac
+
+    lo = np.array([a.lo for a in axes])
+    hi = np.array([a.hi for a in axes])
+    u0 = np.clip(np.array([a.u0 for a in axes]), lo, hi)
     s0, se0, sim0 = evaluate(u0)
-    h = 0.3
-    jac = np.zeros((p, p))
-    for i in range(p):
-        du = np.zeros(p)
-        du[i] = h
-        si, _, _ = evaluate(u0 + du)
-        jac[:, i] = (si - s0) / h
-        if progress is not None:
-            progress(f"slope {i + 1}/{p} ({keys[i]})")
+    jac = jacobian(u0, s0, "slope")
 
     def dist(s: np.ndarray, se: np.ndarray) -> float:
         return float(np.sum(((target - s) / se) ** 2))
 
     tried = [(dist(s0, se0), u0, s0, se0, sim0)]
-    u, s_cur, se_cur = u0, s0, se0
+    # Levenberg-Marquardt: a step that does not lower the distance is not taken (the damping
+    # grows and the next step is shorter); the Jacobian learns from every step (Broyden)
+    u, s_cur, se_cur, d_cur, damping = u0, s0, se0, tried[0][0], 0.01
     for it in range(iterations):
         w = 1.0 / se_cur**2
-        a = jac.T @ (w[:, None] * jac) + 1e-3 * np.eye(p)
+        jwj = jac.T @ (w[:, None] * jac)
+        a = jwj + damping * np.diag(np.diag(jwj)) + 1e-6 * np.eye(p)
         step = np.linalg.solve(a, jac.T @ (w * (target - s_cur)))
         step = np.clip(step, -0.5, 0.5)
         u_new = np.clip(u + step, lo, hi)
@@ -593,30 +665,46 @@ def fit(
         d = u_new - u
         if float(d @ d) > 1e-12:  # Broyden's update: the secant along the step
             jac = jac + np.outer((s_new - s_cur) - jac @ d, d) / float(d @ d)
-        u, s_cur, se_cur = u_new, s_new, se_new
-        tried.append((dist(s_new, se_new), u_new, s_new, se_new, sim_new))
+        d_new = dist(s_new, se_new)
+        tried.append((d_new, u_new, s_new, se_new, sim_new))
+        if d_new < d_cur:
+            u, s_cur, se_cur, d_cur, damping = u_new, s_new, se_new, d_new, damping / 3.0
+        else:
+            damping *= 4.0
         if progress is not None:
-            progress(f"iteration {it + 1}/{iterations}: distance {tried[-1][0]:.2f}")
+            progress(f"iteration {it + 1}/{iterations}: distance {d_new:.2f}")
     best_d, best_u, best_s, best_se, best_sim = min(tried, key=lambda x: x[0])
     if iterations > 0:  # the curvature at the estimate, not the base's secant
-        for i in range(p):
-            du = np.zeros(p)
-            du[i] = h
-            si, _, _ = evaluate(best_u + du)
-            jac[:, i] = (si - best_s) / h
+        jac = jacobian(best_u, best_s, "curvature")
     w = 1.0 / best_se**2
     try:
         cov = np.linalg.inv(jac.T @ (w[:, None] * jac))
     except np.linalg.LinAlgError:
         cov = np.full((p, p), np.inf)
     estimates = {}
-    for i, k in enumerate(keys):
-        sd = math.sqrt(max(float(cov[i, i]), 0.0)) if np.isfinite(cov[i, i]) else math.inf
+    sds = [
+        math.sqrt(max(float(cov[i, i]), 0.0)) if np.isfinite(cov[i, i]) else math.inf
+        for i in range(p)
+    ]
+    for i, (k, a) in enumerate(zip(keys, axes, strict=True)):
+        sd = sds[i]
         if not sd <= 1.0:
             held[k] = f"not identified by these trials (log standard error {sd:.2g} > 1)"
             continue
-        v = math.exp(float(best_u[i]))
-        estimates[k] = Estimate(v, v * sd, v * math.exp(-1.96 * sd), v * math.exp(1.96 * sd))
+        ui = float(best_u[i])
+        v = a.value(ui)
+        estimates[k] = Estimate(
+            v,
+            (v + a.shift) * sd,
+            a.value(ui - 1.96 * sd),
+            min(a.value(ui + 1.96 * sd), FIELDS[k].high),
+        )
+    confounded = []
+    for i, j in itertools.combinations(range(p), 2):
+        if keys[i] in estimates and keys[j] in estimates and sds[i] > 0 and sds[j] > 0:
+            r = float(cov[i, j]) / (sds[i] * sds[j])
+            if abs(r) > CONFOUNDED_R:
+                confounded.append((keys[i], keys[j], round(r, 3)))
     profile = _with(base, {k: e.value for k, e in estimates.items()}, name)
     return FitResult(
         profile=profile,
@@ -629,6 +717,7 @@ def fit(
         trials=[r.label for r in recordings],
         simulations=runs,
         iterations=iterations,
+        confounded=confounded,
     )
 
 
@@ -636,7 +725,7 @@ def fit(
 # Loading recorded trials
 
 
-def read_samples_csv(path: Path, *, scene: Scene) -> Recording:
+def read_samples_csv(path: Path, *, scene: Scene, port: PortSpec | None = None) -> Recording:
     """A recording from an exported ``samples.csv`` (``sgm simulate --samples``, the session
     zip's ``trials/*.csv``); a missing column is named with what to do."""
     try:
@@ -662,7 +751,7 @@ def read_samples_csv(path: Path, *, scene: Scene) -> Recording:
         samples = [SCHEMA.from_csv_row(r, n_items) for r in rows]
     except (ValueError, TypeError) as exc:
         raise FitError(f"{path}: a row cannot be read ({exc}); export the trial again") from None
-    return recording(str(path), samples, scene=scene)
+    return recording(str(path), samples, scene=scene, port=port)
 
 
 def read_database(
@@ -673,6 +762,7 @@ def read_database(
     from sqlalchemy import select
 
     from app.lab.db import (
+        EventRow,
         StudySession,
         Trial,
         load_samples,
@@ -707,7 +797,14 @@ def read_database(
             if not samples and session is not None:
                 continue  # a session's trial not run (yet)
             scene = Scene.model_validate_json(t.scene) if t.scene else Scene()
-            out.append(recording(f"trial {t.id}", samples, scene=scene))
+            # a bridge reports its device's link once a second: the hand held a device
+            bridged = s.scalar(
+                select(EventRow.id)
+                .where(EventRow.trial_id == t.id, EventRow.kind == "device_link")
+                .limit(1)
+            )
+            port = PortSpec() if bridged is not None else None
+            out.append(recording(f"trial {t.id}", samples, scene=scene, port=port))
     if not out:
         raise FitError(f"session {session} has no recorded trials yet; run some first")
     return out

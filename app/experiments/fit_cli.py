@@ -34,9 +34,17 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="start and the values of the fields held (naive)",
     )
     p.add_argument("--scene", help="with --samples: the scene file they ran (the paper's)")
+    p.add_argument(
+        "--bridged",
+        action="store_true",
+        help="with --samples: recorded through sgm bridge (the twins hold its device); the "
+        "database's trials say so themselves",
+    )
     p.add_argument("--name", default="fitted", help="the fitted profile's name (fitted)")
     p.add_argument("--reps", type=at_least(1), default=2, help="simulated twins per trial (2)")
-    p.add_argument("--iterations", type=at_least(0), default=3, help="Gauss-Newton steps (3)")
+    p.add_argument(
+        "--iterations", type=at_least(0), default=6, help="Levenberg-Marquardt steps (6)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated twins (0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", type=output_file, metavar="FILE", help="write the profile (JSON)")
@@ -46,6 +54,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 def _fit(args: argparse.Namespace) -> int:
     from app.config import Settings
     from app.core.scene import Scene, load_scene
+    from app.episode.port import PortSpec
     from app.experiments.fit import FitError, fit, read_database, read_samples_csv
     from app.operators.profiles import ProfileError, check_profile, profile_dict
 
@@ -59,7 +68,8 @@ def _fit(args: argparse.Namespace) -> int:
                 scene = load_scene(args.scene) if args.scene else Scene()
             except (OSError, ValueError) as exc:
                 raise CliError(f"--scene {args.scene}: {exc}") from None
-            recs = [read_samples_csv(Path(f), scene=scene) for f in args.samples]
+            port = PortSpec() if args.bridged else None
+            recs = [read_samples_csv(Path(f), scene=scene, port=port) for f in args.samples]
         else:
             url = Settings().database_url
             recs = read_database(url, trials=args.trial or (), session=args.session)
@@ -93,6 +103,11 @@ def _fit(args: argparse.Namespace) -> int:
         print(
             "the simulated twins do not reproduce these trials (distance well above the number "
             "of statistics): the held fields may be far from this person's; try another --base"
+        )
+    for a, b, r in result.confounded:
+        print(
+            f"{a} and {b} are not told apart by these trials (their estimates correlate "
+            f"{r:+.2f}): only a combination of the two is known"
         )
     print("held at the base's value (the data do not identify them):")
     for k, why in result.held.items():

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -16,7 +17,16 @@ from app.control.tick import ControlConfig
 from app.core.scene import Scene
 from app.episode.samples import Sample, to_csv
 from app.episode.trial import run_trial
-from app.experiments.fit import FITTED, FitError, fit, recording, statistics, trial_events
+from app.experiments.fit import (
+    FITTED,
+    FitError,
+    _axis,
+    _jackknife,
+    fit,
+    recording,
+    statistics,
+    trial_events,
+)
 from app.lab.db import (
     Participant,
     StudySession,
@@ -30,10 +40,11 @@ from app.operators import PROFILES, load_profile
 from app.operators.human import OperatorProfile
 
 BASE = PROFILES["expert"]
-# known values away from the base: a slower Fitts' law and a longer device travel
-TRUE = dataclasses.replace(BASE, name="truth", fitts_a=0.5, fitts_b=0.35, device_max=0.06)
-# the tolerances docs/operators.md states: within 3 reported standard errors and 15 %
-SE_TOL, REL_TOL = 3.0, 0.15
+# known values away from the base: a slower Fitts' law, a longer device travel and a primary
+# submovement that falls short
+TRUE = dataclasses.replace(
+    BASE, name="truth", fitts_a=0.5, fitts_b=0.35, device_max=0.06, primary_gain=0.85
+)
 
 
 def _samples(profile: OperatorProfile, seed: int) -> list[Sample]:
@@ -48,19 +59,57 @@ def recorded() -> list[list[Sample]]:
     return [_samples(TRUE, 100 + s) for s in range(4)]
 
 
-def test_identifiable_parameters_are_recovered(recorded: list[list[Sample]]) -> None:
+# the fields the suite's seeded fit recovers (the cheap ones: the submovements' statistics);
+# every field of FITTED over many fits is bench/bench_fit.py's (docs/operators.md, "Coverage")
+QUICK = ("fitts_a", "fitts_b", "device_max", "primary_gain")
+
+
+def test_fitted_fields_are_recovered_within_their_intervals(
+    recorded: list[list[Sample]],
+) -> None:
+    """Headless recordings of a person off the base in the submovement fields: each has the
+    truth in its 95 % interval (one seeded fit of those fields)."""
     recs = [recording(f"t{i}", s, scene=Scene()) for i, s in enumerate(recorded)]
-    result = fit(recs, base=BASE, reps=1, iterations=2, seed=6)
-    assert set(result.estimates) == set(FITTED)
+    result = fit(recs, base=BASE, reps=1, iterations=3, seed=2, fields=QUICK)
+    assert set(result.estimates) == set(QUICK), result.held
     for k, e in result.estimates.items():
         true = getattr(TRUE, k)
-        assert abs(e.value - true) <= SE_TOL * e.se, (k, e, true)
-        assert abs(e.value - true) <= REL_TOL * true, (k, e, true)
-        assert e.low < e.value < e.high
+        assert e.low <= true <= e.high, (k, e, true)
+        assert e.low <= e.value <= e.high
     # the others stay at the base, each with its reason
     for k, why in result.held.items():
         assert getattr(result.profile, k) == getattr(BASE, k) and why
     assert result.profile.name == "fitted"
+
+
+def test_a_field_at_zero_is_a_value_the_search_takes() -> None:
+    """The impairment fields are 0 in the built-ins: searched as log(value + shift), the base
+    is a point of the search and the bounds are the field's valid range."""
+    a = _axis("depth_reversal", BASE)
+    assert a.value(a.u0) == 0.0 and a.value(a.lo) == 0.0
+    assert 0.9 < a.value(a.hi) <= 1.0
+    g = _axis("fitts_b", BASE)
+    assert g.value(g.u0) == pytest.approx(BASE.fitts_b) and g.value(g.lo) > 0.0
+
+
+def test_twice_the_naive_hesitation_is_told_apart_by_its_statistic() -> None:
+    """The pauses between submovements: a reaction plus an exponential hesitation, so their
+    spread is the hesitation's. The same seeds, the naive person and one with twice its
+    hesitation: the statistic moves by well over two of its standard errors (by chance: p <
+    0.013), the other timing statistics by much less."""
+    naive = PROFILES["naive"]
+    hesitant = dataclasses.replace(naive, name="hesitant", hesitation_s=2 * naive.hesitation_s)
+    seeds = (300, 301, 302)
+    events = {
+        p.name: [trial_events(_samples(p, s), Scene()) for s in seeds] for p in (naive, hesitant)
+    }
+    st = {k: statistics(v, base=naive) for k, v in events.items()}
+    se = {k: _jackknife(v, naive)["hesitation_s"] for k, v in events.items()}
+    moved = st["hesitant"]["hesitation_s"] - st["naive"]["hesitation_s"]
+    assert moved > 2.5 * math.hypot(se["naive"], se["hesitant"]), (st, se)
+    # the statistics of the other timing fields move by much less, relative to their size
+    for k in ("grasp_check_s", "search_s"):
+        assert abs(st["hesitant"][k] / st["naive"][k] - 1) < 0.2, k
 
 
 def test_statistics_come_from_the_samples_alone(recorded: list[list[Sample]]) -> None:
@@ -105,9 +154,10 @@ def test_cli_fits_samples_csv_and_writes_a_profile(
     code, out, err = _run([*argv, "--iterations", "0", "--json", "--out", str(out_file)], capsys)
     assert code == 0, err
     data = json.loads(out)
-    assert set(data["estimates"]) == set(FITTED) and "reaction_s" in data["held"]
+    assert set(data["estimates"]) <= set(FITTED) and "hand_stiffness" in data["held"]
+    assert set(data["estimates"]) | set(data["held"]) >= set(FITTED)
     profile = load_profile(out_file)
-    assert profile.name == "fitted" and profile.reaction_s == BASE.reaction_s
+    assert profile.name == "fitted" and profile.hand_stiffness == BASE.hand_stiffness
     code, out, err = _run(["simulate", "--operator", str(out_file), "--max-time", "1"], capsys)
     assert code == 0, err
 

@@ -1,0 +1,241 @@
+"""``sgm operator fit`` checked where it is heavy: interval coverage over repeated fits of known
+profiles, a hesitant person told apart from the naive one, and recordings made through a live
+console (``sgm pilot``) and through ``sgm bridge --device simulated``.
+
+Coverage: each replicate records fresh trials of a known profile (seeds of its own), fits them
+from the stated base and asks, for every fitted field, whether its 95 % interval holds the
+truth; a field the fit held (not identified) is counted apart. About 95 % of the identified
+fits should cover. The figures are quoted in docs/operators.md ("Coverage").
+
+``python -m bench --only fit`` (``--quick``: fewer replicates, no live console).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import os
+import secrets
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import httpx
+from tqdm import tqdm
+
+from app.control.paradigms import preset
+from app.core.scene import Scene
+from app.episode.trial import run_trial
+from app.experiments.fit import FITTED, FitResult, Recording, fit, read_database, recording
+from app.operators.human import PROFILES, OperatorProfile
+from app.pilot import run_pilot
+
+HZ = 50.0  # the headless recordings' rate (half the console's: the twins match it)
+NAIVE = PROFILES["naive"]
+HESITANT = dataclasses.replace(NAIVE, name="hesitant", hesitation_s=2 * NAIVE.hesitation_s)
+
+
+def _recorded(profile: OperatorProfile, seeds: Sequence[int]) -> list[Recording]:
+    return [
+        recording(
+            f"seed {s}",
+            run_trial(preset("full-teleoperation"), operator=profile, seed=s, rate_hz=HZ).samples,
+            scene=Scene(),
+        )
+        for s in seeds
+    ]
+
+
+@dataclasses.dataclass
+class _Tally:
+    covered: dict[str, int] = dataclasses.field(default_factory=dict)
+    identified: dict[str, int] = dataclasses.field(default_factory=dict)
+    confounded: int = 0
+    fits: int = 0
+
+    def add(self, result: FitResult, truth: OperatorProfile) -> None:
+        self.fits += 1
+        self.confounded += bool(result.confounded)
+        for k, e in result.estimates.items():
+            self.identified[k] = self.identified.get(k, 0) + 1
+            ok = e.low <= getattr(truth, k) <= e.high
+            self.covered[k] = self.covered.get(k, 0) + ok
+
+    def rows(self, label: str) -> list[tuple[str, str]]:
+        out = []
+        n_cov = sum(self.covered.values())
+        n_id = sum(self.identified.values())
+        share = f"{n_cov}/{n_id} = {n_cov / n_id:.0%}" if n_id else "none identified"
+        out.append((f"{label}: covered / identified estimates, all fields", share))
+        for k in FITTED:
+            i = self.identified.get(k, 0)
+            c = self.covered.get(k, 0)
+            out.append((f"{label}: {k} covered / identified (of {self.fits} fits)", f"{c}/{i}"))
+        out.append((f"{label}: fits reporting fields not told apart", str(self.confounded)))
+        return out
+
+
+def coverage(
+    truth: OperatorProfile, base: OperatorProfile, *, fits: int, trials: int, label: str
+) -> list[tuple[str, str]]:
+    tally = _Tally()
+    for r in tqdm(range(fits), desc=label, unit="fit", file=sys.stderr):
+        recs = _recorded(truth, [10_000 + 100 * r + i for i in range(trials)])
+        tally.add(fit(recs, base=base, reps=2, seed=r), truth)
+    return tally.rows(label)
+
+
+def hesitation(*, trials: int) -> list[tuple[str, str]]:
+    """The naive and the hesitant person (twice the naive hesitation), same seeds, fitted from
+    the naive base: is each one's hesitation interval clear of the other's value?"""
+    out = []
+    seeds = [20_000 + i for i in range(trials)]
+    for person in tqdm((NAIVE, HESITANT), desc="hesitation", unit="fit", file=sys.stderr):
+        res = fit(_recorded(person, seeds), base=NAIVE, reps=2, seed=1)
+        e = res.estimates.get("hesitation_s")
+        if e is None:
+            out.append((f"hesitation: {person.name}", "held: " + res.held["hesitation_s"]))
+            continue
+        other = HESITANT if person is NAIVE else NAIVE
+        apart = not (e.low <= other.hesitation_s <= e.high)
+        out.append(
+            (
+                f"hesitation_s of {person.name} (true {person.hesitation_s:g} s), 95 % interval",
+                f"{e.value:.2f} ({e.low:.2f}-{e.high:.2f}); "
+                f"{'excludes' if apart else 'holds'} {other.name}'s {other.hesitation_s:g}",
+            )
+        )
+    return out
+
+
+# ---- through a live console ------------------------------------------------------------------
+
+
+class _Console:
+    """``sgm serve`` in a subprocess on a pilot database (no consent), its tokens random."""
+
+    def __init__(self, folder: Path) -> None:
+        self.experimenter, self.operator = secrets.token_hex(8), secrets.token_hex(8)
+        self.db = f"sqlite:///{folder / 'pilot.sqlite'}"
+        import socket
+
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        self.url = f"http://127.0.0.1:{port}"
+        env = {
+            **os.environ,
+            "SGM_EXPERIMENTER_TOKEN": self.experimenter,
+            "SGM_OPERATOR_TOKEN": self.operator,
+            "SGM_DATABASE_URL": self.db,
+            "SGM_REQUIRE_CONSENT": "0",
+        }
+        cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--viser-port", "0"]
+        self.proc = subprocess.Popen(
+            cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        for _ in range(600):
+            try:
+                httpx.get(f"{self.url}/api/health", timeout=0.5)
+                return
+            except httpx.HTTPError:
+                time.sleep(0.05)
+        raise RuntimeError("sgm serve did not start")
+
+    def close(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(timeout=20)
+
+
+def _pilot_session(c: _Console, profile: OperatorProfile, *, trials: int, code: str) -> int:
+    out = asyncio.run(
+        run_pilot(
+            c.url,
+            experimenter_token=c.experimenter,
+            operator_token=c.operator,
+            profile=profile,
+            code=code,
+            trials_per_paradigm=trials,
+            paradigms=["full-teleoperation"],
+            seed=1,
+            progress=True,
+        )
+    )
+    return int(out["session_id"])
+
+
+def _bridge_session(c: _Console, profile: str, *, trials: int, code: str) -> int:
+    head = {"Authorization": f"Bearer {c.experimenter}"}
+    with httpx.Client(base_url=c.url, headers=head, timeout=60) as h:
+        pid = h.post("/api/participants", json={"code": code, "expertise": profile}).json()["id"]
+        body = {
+            "participant_id": pid,
+            "trials_per_paradigm": trials,
+            "order": "fixed",
+            "paradigms": ["full-teleoperation"],
+        }
+        session = h.post("/api/sessions", json=body).json()
+        for slot in session["schedule"]:
+            h.post(f"/api/trials/{slot['id']}/start").raise_for_status()
+            bridge = [sys.executable, "-m", "app.cli", "bridge", "--device", "simulated"]
+            bridge += ["--operator", profile, "--seed", str(1 + slot["index"])]
+            bridge += ["--url", c.url, "--token", c.operator, "--json"]
+            subprocess.run(bridge, check=True, stdout=subprocess.DEVNULL)
+            while h.get(f"/api/trials/{slot['id']}").json()["status"] == "running":
+                time.sleep(0.2)
+            print(f"bridge trial {slot['id']} recorded", file=sys.stderr)
+    return int(session["id"])
+
+
+def live(*, trials: int) -> list[tuple[str, str]]:
+    """The built-in expert recorded through the console by ``sgm pilot`` and through
+    ``sgm bridge --device simulated``; each session fitted from the expert base."""
+    out: list[tuple[str, str]] = []
+    expert = PROFILES["expert"]
+    with tempfile.TemporaryDirectory() as tmp:
+        console = _Console(Path(tmp))
+        try:
+            sessions = {
+                "pilot": _pilot_session(console, expert, trials=trials, code="bench-pilot"),
+                "bridge": _bridge_session(console, "expert", trials=trials, code="bench-bridge"),
+            }
+        finally:
+            console.close()
+        for how, sid in sessions.items():
+            recs = read_database(console.db, session=sid)
+            res = fit(recs, base=expert, seed=0)
+            tally = _Tally()
+            tally.add(res, expert)
+            for k, e in res.estimates.items():
+                t = getattr(expert, k)
+                mark = "covers" if e.low <= t <= e.high else "MISSES"
+                out.append(
+                    (
+                        f"{how} session, expert: {k} (true {t:g})",
+                        f"{e.value:.4g} ({e.low:.4g}-{e.high:.4g}) {mark}",
+                    )
+                )
+            held = [k for k in FITTED if k not in res.estimates]
+            out.append((f"{how} session: held (not identified)", ", ".join(held) or "none"))
+            out.append(
+                (f"{how} session: distance", f"{res.distance:.2f} over {len(res.estimates)}")
+            )
+    return out
+
+
+def run(*, quick: bool = False) -> list[tuple[str, str]]:
+    """The figures: coverage of the expert (headless), the hesitant person, the live paths."""
+    fits = 3 if quick else int(os.environ.get("SGM_BENCH_FITS", "10"))
+    rows = coverage(PROFILES["expert"], PROFILES["expert"], fits=fits, trials=4, label="expert")
+    rows += hesitation(trials=4 if quick else 6)
+    if not quick:
+        rows += live(trials=3)
+    return rows
+
+
+if __name__ == "__main__":
+    for label, value in run(quick="--quick" in sys.argv):
+        print(f"{label:<78} {value}")
