@@ -36,6 +36,7 @@ from app.pilot import run_pilot
 HZ = 50.0  # the headless recordings' rate (half the console's: the twins match it)
 NAIVE = PROFILES["naive"]
 HESITANT = dataclasses.replace(NAIVE, name="hesitant", hesitation_s=2 * NAIVE.hesitation_s)
+TIMING = ("reaction_s", "hesitation_s", "search_s", "grasp_check_s")
 
 
 def _recorded(profile: OperatorProfile, seeds: Sequence[int]) -> list[Recording]:
@@ -88,13 +89,17 @@ def coverage(
     return tally.rows(label)
 
 
-def hesitation(*, trials: int) -> list[tuple[str, str]]:
+def hesitation(*, trials: int, fields: Sequence[str] = ()) -> list[tuple[str, str]]:
     """The naive and the hesitant person (twice the naive hesitation), same seeds, fitted from
-    the naive base: is each one's hesitation interval clear of the other's value?"""
+    the naive base (``fields``: these only): is each one's hesitation interval clear of the
+    other's value?"""
     out = []
     seeds = [20_000 + i for i in range(trials)]
-    for person in tqdm((NAIVE, HESITANT), desc="hesitation", unit="fit", file=sys.stderr):
-        res = fit(_recorded(person, seeds), base=NAIVE, reps=2, seed=1)
+    which = ", ".join(fields) if fields else "all fields"
+    for person in tqdm(
+        (NAIVE, HESITANT), desc=f"hesitation ({which})", unit="fit", file=sys.stderr
+    ):
+        res = fit(_recorded(person, seeds), base=NAIVE, reps=2, seed=1, fields=fields)
         e = res.estimates.get("hesitation_s")
         if e is None:
             out.append((f"hesitation: {person.name}", "held: " + res.held["hesitation_s"]))
@@ -103,7 +108,7 @@ def hesitation(*, trials: int) -> list[tuple[str, str]]:
         apart = not (e.low <= other.hesitation_s <= e.high)
         out.append(
             (
-                f"hesitation_s of {person.name} (true {person.hesitation_s:g} s), 95 % interval",
+                f"hesitation_s of {person.name} (true {person.hesitation_s:g} s; {which})",
                 f"{e.value:.2f} ({e.low:.2f}-{e.high:.2f}); "
                 f"{'excludes' if apart else 'holds'} {other.name}'s {other.hesitation_s:g}",
             )
@@ -229,10 +234,20 @@ def live(*, trials: int) -> list[tuple[str, str]]:
 def run(*, quick: bool = False) -> list[tuple[str, str]]:
     """The figures: coverage of the expert (headless), the hesitant person, the live paths."""
     fits = 3 if quick else int(os.environ.get("SGM_BENCH_FITS", "10"))
-    rows = coverage(PROFILES["expert"], PROFILES["expert"], fits=fits, trials=4, label="expert")
-    rows += hesitation(trials=4 if quick else 6)
+    parts = [
+        lambda: coverage(
+            PROFILES["expert"], PROFILES["expert"], fits=fits, trials=4, label="expert"
+        ),
+        lambda: hesitation(trials=4, fields=TIMING),
+    ]
     if not quick:
-        rows += live(trials=3)
+        parts += [lambda: live(trials=3), lambda: hesitation(trials=4)]
+    rows: list[tuple[str, str]] = []
+    for part in parts:
+        got = part()
+        for label, value in got:  # as each part ends: a long run shows what it has so far
+            print(f"  {label:<78} {value}", file=sys.stderr, flush=True)
+        rows += got
     return rows
 
 

@@ -18,6 +18,20 @@ from app.core.cliargs import CliError, at_least, output_file
 from app.operators.cli import actions, operator_arg
 
 
+def _fields(text: str) -> tuple[str, ...]:
+    from app.experiments.fit import FITTED, TRIED  # numpy and the simulator: not for --help
+
+    names = tuple(f.strip() for f in text.split(",") if f.strip())
+    bad = [f for f in names if f not in (*FITTED, *TRIED)]
+    if not names or bad or len(set(names)) != len(names):
+        what = f"unknown field {bad[0]!r}" if bad else "each field once"
+        raise argparse.ArgumentTypeError(
+            f"{what}; give some of {', '.join((*FITTED, *TRIED))}, e.g. "
+            "reaction_s,hesitation_s,search_s,grasp_check_s"
+        )
+    return names
+
+
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p = actions(sub).add_parser(
         "fit", help="fit a profile to recorded trials (from the database or samples CSVs)"
@@ -39,6 +53,14 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         action="store_true",
         help="with --samples: recorded through sgm bridge (the twins hold its device); the "
         "database's trials say so themselves",
+    )
+    p.add_argument(
+        "--fields",
+        type=_fields,
+        default=(),
+        metavar="LIST",
+        help="comma-separated fields to fit, the others held at the base (default: every "
+        "field the statistics estimate, docs/operators.md)",
     )
     p.add_argument("--name", default="fitted", help="the fitted profile's name (fitted)")
     p.add_argument("--reps", type=at_least(1), default=2, help="simulated twins per trial (2)")
@@ -81,6 +103,7 @@ def _fit(args: argparse.Namespace) -> int:
             reps=args.reps,
             iterations=args.iterations,
             seed=args.seed,
+            fields=args.fields,
             progress=None if quiet else lambda m: print(m, file=sys.stderr),
         )
     except FitError as exc:
