@@ -216,6 +216,7 @@ def test_cli_reads_trials_and_sessions_from_the_database(
         (["--trial", "x"], "expected a whole number"),
         (["--samples", "a.csv", "--base", "nobody"], "unknown operator 'nobody'"),
         (["--samples", "a.csv", "--name", "expert"], "built-in profile's name"),
+        (["--samples", "a.csv", "--fields", "fitts_a,nobody"], "unknown field 'nobody'"),
     ],
 )
 def test_bad_arguments_are_one_line(
