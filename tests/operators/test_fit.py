@@ -307,3 +307,24 @@ def test_each_impairment_statistic_follows_its_field(
         assert moved[field] > 1.2 * base[field], (base[field], moved[field])
     else:
         assert moved[field] < 0.9 * base[field], (base[field], moved[field])
+
+
+def test_a_bridged_trial_gets_twins_with_the_bridge_device(
+    tmp_path: Path, recorded: list[list[Sample]]
+) -> None:
+    """A bridge reports its device's link once a second (a ``device_link`` event): that trial's
+    twins hold the bridge's device port, whose handle shapes the recorded travel; a trial
+    without one keeps the static hand."""
+    from app.episode.port import PortSpec
+    from app.experiments.fit import read_database
+    from app.lab.db import EventRow
+
+    url, trial_id, session_id = _database(tmp_path, recorded[0][:200])
+    (plain,) = read_database(url, trials=[trial_id])
+    assert plain.port is None
+    engine = make_engine(url)
+    with transaction(session_factory(engine)) as s:
+        s.add(EventRow(trial_id=trial_id, kind="device_link", data="{}"))
+    engine.dispose()
+    (bridged,) = read_database(url, session=session_id)
+    assert bridged.port == PortSpec()
