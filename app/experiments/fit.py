@@ -26,7 +26,6 @@ import dataclasses
 import io
 import itertools
 import math
-import os
 import re
 import statistics as stats
 from collections.abc import Callable, Mapping, Sequence
@@ -499,7 +498,7 @@ _FLOOR = 0.05  # x the base value: a statistic below it (a difference can be < 0
 # the forward difference in log-parameter (a factor of 2): trials diverge with any change of
 # a parameter, common random numbers or not, so a smaller step measures the draws' noise more
 # than the parameter's effect (measured, docs/operators.md)
-STEP = float(os.environ.get("SGM_FIT_STEP", "0.7"))
+STEP = 0.7
 CONFOUNDED_R = 0.9  # |correlation| of two estimates above which the twins cannot tell them apart
 
 
