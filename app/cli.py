@@ -127,7 +127,7 @@ def _simulate(args: argparse.Namespace) -> int:
 def _simulate_options(args: argparse.Namespace) -> int:
     from app.control.tick import ControlConfig
     from app.core.scene import load_scene
-    from app.episode.params import apply, parameter_paths
+    from app.episode.params import apply, operator_paths, parameter_paths, split_operator
     from app.episode.trial import run_trial
     from app.sim.network import from_options
     from app.sim.world import SimParams
@@ -140,7 +140,7 @@ def _simulate_options(args: argparse.Namespace) -> int:
         ] + (["param"] if args.param else [])
         if others:  # they would be ignored
             raise CliError(f"--list-params lists and exits: drop --{', --'.join(others)}")
-        for path, default in parameter_paths().items():
+        for path, default in {**parameter_paths(), **operator_paths(args.operator)}.items():
             print(f"{path:<40} {default}")
         return 0
     try:
@@ -157,7 +157,7 @@ def _simulate_options(args: argparse.Namespace) -> int:
             paradigm = preset(args.paradigm or "full-teleoperation")
         scene = load_scene(args.scene) if args.scene else None
         base = ControlConfig(scene=scene) if scene is not None else ControlConfig()
-        overrides = dict(args.param)
+        overrides, operator = split_operator(dict(args.param), args.operator)
         config, sim, run = apply(base, SimParams(), overrides)
         rate = float(run["rate_hz"]) if "rate_hz" in overrides else args.rate
         max_time = float(run["max_time_s"]) if "max_time_s" in overrides else args.max_time
@@ -168,7 +168,7 @@ def _simulate_options(args: argparse.Namespace) -> int:
         raise CliError(str(exc).splitlines()[0]) from None
     result = run_trial(
         paradigm,
-        operator=args.operator,
+        operator=operator,
         seed=args.seed,
         rate_hz=rate,
         max_time_s=max_time,

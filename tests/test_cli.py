@@ -79,6 +79,8 @@ def test_blended_run() -> None:
         (["--guidance", "fixed"], "--guidance goes with --alpha"),
         (["--paradigm", "asme", "--guidance", "fixed"], "--guidance goes with --alpha"),
         (["--list-params", "--json"], "drop --json"),
+        (["--param", "operator.depth_compression=2"], "operator.depth_compression: must be"),
+        (["--param", "operator.name=x"], "unknown parameter path 'operator.name'"),
     ],
 )
 def test_bad_input_gets_one_line_and_nonzero_exit(args: list[str], needle: str) -> None:
@@ -96,6 +98,18 @@ def test_parameters_can_be_overridden() -> None:
     assert stiffer["assistance_mean_n"] > default["assistance_mean_n"]
     listed = sgm("simulate", "--list-params")
     assert "aan.k_max" in listed.stdout and "sim.tracker.noise_m" in listed.stdout
+    naive = sgm("simulate", "--list-params", "--operator", "naive").stdout.splitlines()
+    assert "operator.depth_compression               0.26" in naive  # the profile's own value
+
+
+def test_a_live_server_refuses_an_operator_field() -> None:
+    """``sgm serve --param`` reaches the control and the simulator; its operator is a person."""
+    from app.control.tick import ControlConfig
+    from app.episode.params import ParameterError, apply
+    from app.sim.world import SimParams
+
+    with pytest.raises(ParameterError, match="here the operator is a person"):
+        apply(ControlConfig(), SimParams(), {"operator.depth_compression": 0.3})
 
 
 def test_list_params_into_a_pipe_nobody_reads() -> None:

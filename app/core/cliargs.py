@@ -94,7 +94,8 @@ def add_param_argument(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="PATH=VALUE",
         help="override a control or simulator parameter, e.g. aan.k_max=60 or "
-        "sim.tracker.noise_m=0.001 (repeat; sgm simulate --list-params lists them)",
+        "sim.tracker.noise_m=0.001, or a simulated operator's field, e.g. "
+        "operator.depth_compression=0.3 (repeat; sgm simulate --list-params lists them)",
     )
 
 

@@ -5,7 +5,10 @@ its key, without the ``laws.``: ``aan.k_max``, ``corridor.k``), of ``SimParams``
 under ``sim.`` (``sim.tracker.noise_m``), the run's own ``rate_hz`` and ``max_time_s``, the channel
 under ``network.`` (app/sim/network.py) and a simulated device port under ``port.``
 (app/episode/port.py). ``sgm serve --param``, ``sgm simulate --param`` and study files all set
-parameters through :func:`apply`, so a mistake gets the same message everywhere.
+parameters through :func:`apply`, so a mistake gets the same message everywhere. A simulated
+operator's profile fields are paths under ``operator.`` (``operator.depth_compression``) for
+``sgm simulate`` and study files, set on the run's profile by :func:`split_operator`: a live
+server has no simulated operator.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ from typing import Any
 
 from app.control.tick import ControlConfig
 from app.episode.port import BRIDGE_BUDGET, PortSpec
+from app.operators.human import PROFILES, OperatorProfile
+from app.operators.profiles import ProfileError, with_fields
 from app.sim.network import ChannelError, NetworkSpec
 from app.sim.world import SimParams
 
@@ -39,6 +44,9 @@ PORT_FIELDS: dict[str, Value] = {
     "port.budget_j": BRIDGE_BUDGET,
     "port.rate_hz": 1000.0,
 }
+
+
+OPERATOR = "operator."  # a simulated operator's profile fields (sgm simulate, study files)
 
 
 class ParameterError(ValueError):
@@ -74,9 +82,40 @@ def parameter_paths() -> dict[str, Value]:
     return paths
 
 
+def operator_paths(profile: OperatorProfile | None = None) -> dict[str, Value]:
+    """A profile's numeric fields as paths, with their values in ``profile`` (default: the
+    built-in naive person)."""
+    base = profile or PROFILES["naive"]
+    fields = (f.name for f in dataclasses.fields(OperatorProfile) if f.name != "name")
+    return {f"{OPERATOR}{name}": getattr(base, name) for name in fields}
+
+
+def split_operator(
+    overrides: dict[str, Value], profile: OperatorProfile
+) -> tuple[dict[str, Value], OperatorProfile]:
+    """``overrides`` without the ``operator.*`` paths (for :func:`apply`), and ``profile`` with
+    them set, each checked against its field's range (app/operators/profiles.py)."""
+    given = {k: v for k, v in overrides.items() if k.startswith(OPERATOR)}
+    if not given:
+        return overrides, profile
+    rest = {k: v for k, v in overrides.items() if k not in given}
+    valid = operator_paths()
+    for path in given:
+        if path not in valid:
+            raise ParameterError(unknown_path(path, valid))
+    try:
+        changed = with_fields(
+            profile, {k[len(OPERATOR) :]: v for k, v in given.items()}, prefix=OPERATOR
+        )
+    except ProfileError as exc:
+        raise ParameterError(str(exc)) from None
+    return rest, changed
+
+
 def study_paths() -> dict[str, Value]:
-    """What a study file may set: :func:`parameter_paths`, the channel's and the port's paths."""
-    return {**parameter_paths(), **NETWORK_FIELDS, **PORT_FIELDS}
+    """What a study file may set: :func:`parameter_paths`, the channel's, the port's and the
+    simulated operator's paths."""
+    return {**parameter_paths(), **NETWORK_FIELDS, **PORT_FIELDS, **operator_paths()}
 
 
 def port_spec(overrides: dict[str, Value]) -> PortSpec | None:
@@ -148,6 +187,11 @@ def _check_study_value(path: str, value: Value, default: Value) -> Value:
             port_spec({path: value})
         except ParameterError as exc:
             raise ValueError(str(exc)) from None
+    if path.startswith(OPERATOR):
+        try:
+            split_operator({path: value}, PROFILES["naive"])
+        except ParameterError as exc:
+            raise ValueError(str(exc)) from None
     if path.split(".")[0] in ControlConfig().laws:  # a law's own check (corridor.k >= 0)
         try:
             apply(ControlConfig(), SimParams(), {path: value})
@@ -176,6 +220,11 @@ def apply(
     valid = parameter_paths()
     run = dict(RUN_FIELDS)
     for path, value in overrides.items():
+        if path.startswith(OPERATOR):  # (split_operator takes them off where there is one)
+            raise ParameterError(
+                f"{path}: a simulated operator's field, set by sgm simulate and study files; "
+                "here the operator is a person"
+            )
         if path not in valid:
             raise ParameterError(unknown_path(path, valid))
         try:  # "aan.k_max=abc" is refused here, not as a TypeError deep inside a trial

@@ -32,7 +32,7 @@ from app.control.paradigms import blended
 from app.control.tick import ControlConfig
 from app.core.vectors import Vec3
 from app.episode.metrics import Metrics
-from app.episode.params import apply, split_network, split_port
+from app.episode.params import OPERATOR, apply, split_network, split_operator, split_port
 from app.experiments.design import plan
 from app.experiments.spec import StudySpec, Value
 from app.operators.human import OperatorProfile
@@ -132,13 +132,15 @@ def execute(run: RunSpec) -> Record:
 def trial(run: RunSpec) -> TrialResult:
     """The trial of a run, with its samples, as every engine runs it."""
     from app.episode.trial import run_trial
+    from app.operators.human import PROFILES
 
     params, network = split_network(dict(run.params))
     params, port = split_port(params)
+    params, profile = split_operator(params, run.profile or PROFILES[run.operator])
     config, sim, fields = apply(ControlConfig(), SimParams(), params)
     return run_trial(
         blended(list(run.alpha), run.guidance),
-        operator=run.profile or run.operator,
+        operator=profile,
         seed=run.seed,
         rate_hz=float(fields["rate_hz"]),
         max_time_s=float(fields["max_time_s"]),
@@ -186,7 +188,8 @@ def _setup(run: RunSpec) -> tuple[ControlConfig, SimParams, OperatorProfile, flo
     from app.operators.human import PROFILES
 
     config, sim, rate, length = _configured(run.params)
-    return config, sim, run.profile or PROFILES[run.operator], rate, length
+    _, profile = split_operator(dict(run.params), run.profile or PROFILES[run.operator])
+    return config, sim, profile, rate, length
 
 
 def _configured(
@@ -195,6 +198,7 @@ def _configured(
     """A parameter set applied: the configuration, the simulator's, the rate and the length."""
     chosen, _ = split_network(dict(params))
     chosen, _ = split_port(chosen)
+    chosen = {k: v for k, v in chosen.items() if not k.startswith(OPERATOR)}  # (the profile's)
     config, sim, fields = apply(ControlConfig(), SimParams(), chosen)
     return config, sim, float(fields["rate_hz"]), float(fields["max_time_s"])
 

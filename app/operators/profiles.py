@@ -118,8 +118,27 @@ def check_profile(data: object, *, source: str) -> OperatorProfile:
     return profile
 
 
-def _check_field(name: str, value: object, doc: FieldDoc, *, source: str) -> object:
-    where = f"{source}: field {name!r}"
+def with_fields(
+    profile: OperatorProfile, values: dict[str, object], *, prefix: str = ""
+) -> OperatorProfile:
+    """``profile`` with some numeric fields set, each checked as a file's would be, an error
+    naming ``prefix + field`` (the name stays: the changed fields go with the run, e.g. a
+    study's parameters)."""
+    checked: dict[str, Any] = {}
+    for name, value in values.items():
+        if name == "name" or name not in FIELDS:
+            numeric = [n for n in _NAMES if n != "name"]
+            raise ProfileError(
+                f"{prefix}{name}: not an operator field; the fields are {', '.join(numeric)}"
+            )
+        checked[name] = _check_field(name, value, FIELDS[name], where=f"{prefix}{name}")
+    return dataclasses.replace(profile, **checked)
+
+
+def _check_field(
+    name: str, value: object, doc: FieldDoc, *, source: str = "", where: str = ""
+) -> object:
+    where = where or f"{source}: field {name!r}"
     if name == "name":
         if not isinstance(value, str) or not _NAME.match(value):
             raise ProfileError(

@@ -118,3 +118,34 @@ def test_the_key_is_the_content_not_the_position() -> None:
     assert moved.key() == a.key()
     other = RunSpec(**{f: getattr(a, f) for f in a.__slots__} | {"seed": a.seed + 1})
     assert other.key() != a.key()
+
+
+def test_an_operator_field_is_a_factor_on_every_engine() -> None:
+    """``operator.*`` paths set the run's profile (its name stays, the value goes with the run):
+    the scalar path and the batch give the same trials, and a level out of the field's range is
+    refused as the study file is read."""
+    from app.episode.params import split_operator
+    from app.experiments.engine import trial
+    from app.experiments.spec import StudyFileError
+    from app.operators.human import PROFILES
+
+    study = {
+        "name": "depth",
+        "paradigms": ["assist-as-needed"],
+        "operators": ["naive"],
+        "reps": 1,
+        "fixed": {"max_time_s": 4.0, "operator.arrival_dwell_s": 0.5},
+        "factors": [{"path": "operator.depth_compression", "levels": [0.0, 0.5]}],
+    }
+    runs = run_specs(parse_study(study))
+    for r in runs:
+        _, profile = split_operator(dict(r.params), PROFILES["naive"])
+        level = dict(r.levels)["operator.depth_compression"]
+        assert profile.depth_compression == level and profile.arrival_dwell_s == 0.5
+        assert profile.name == "naive" and trial(r).operator == "naive"
+    alone = run(runs, workers=1).records
+    batch = run(runs, workers=1, engine="batch")
+    assert batch.backend == "batch" and _summaries(batch.records) == _summaries(alone)
+    bad = {**study, "factors": [{"path": "operator.depth_compression", "levels": [0.0, 2.0]}]}
+    with pytest.raises(StudyFileError, match=r"operator\.depth_compression: must be >= 0"):
+        parse_study(bad)
