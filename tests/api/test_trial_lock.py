@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import httpx
 import pytest
+from waiting import wait_until
 
 from app.api.routes import workspace
 
@@ -56,6 +57,12 @@ def pending_trial(c: httpx.Client, code: str) -> int:
     ).json()
     trial: int = s["schedule"][0]["id"]
     return trial
+
+
+def stop_after_ticks(server: LiveServer, c: httpx.Client, trial: int) -> None:
+    """Stop ``trial`` once its first ticks ran (a stop before them leaves nothing to check)."""
+    wait_until(lambda: server.runtime.state.t > 0.05, f"trial {trial}'s first ticks")
+    c.post(f"/api/trials/{trial}/stop").raise_for_status()
 
 
 def recorded_t(c: httpx.Client, trial: int) -> list[float]:
@@ -116,7 +123,7 @@ def test_a_start_during_the_work_is_held_off_until_it_ends(
         monkeypatch.undo()  # the next reset (the start's) runs free
         r = c.post(f"/api/trials/{trial}/start")  # the work is over: the start goes ahead
         assert r.status_code == 200 and r.json()["status"] == "running", r.text
-        c.post(f"/api/trials/{trial}/stop").raise_for_status()
+        stop_after_ticks(server, c, trial)
         t = recorded_t(c, trial)
     assert t[0] == 0.0 and all(a < b for a, b in itertools.pairwise(t))  # one run, no reset
 
@@ -148,7 +155,7 @@ def test_the_work_during_a_start_is_refused_and_changes_nothing(
         gate.release.set()
         r = start.result(WAIT_S)
         assert r.status_code == 200 and r.json()["status"] == "running", r.text
-        c.post(f"/api/trials/{trial}/stop").raise_for_status()
+        stop_after_ticks(server, c, trial)
         assert c.get("/api/scene").json() == scene
         assert c.get("/api/network").json()["active"] == network["active"] is False
         t = recorded_t(c, trial)

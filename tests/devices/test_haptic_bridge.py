@@ -177,8 +177,6 @@ def test_zero_delay_felt_force_matches_the_servers() -> None:
                 config=CONFIG,
                 dt=0.01,
                 t=state.t,
-                gripper=False,
-                grasped=False,
             )
             law = law_of(step.state, step.out, tip=obs.tip, config=CONFIG)
             state, obs, force_dev = step.state, step.obs, step.out.force_device
