@@ -183,12 +183,18 @@ async def _attackers(url: str, link: str, jobs: list[tuple[str, str]]) -> list[d
         target = link if name == "link-handshakes" else url  # the operator's own port
         cmd = [sys.executable, "-m", "bench.bench_hostile", "--attack", target, name,
                TOKEN if auth == "token" else "-"]  # fmt: skip
-        procs.append(await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE))
+        pipes = {"stdout": asyncio.subprocess.PIPE, "stderr": asyncio.subprocess.PIPE}
+        procs.append(await asyncio.create_subprocess_exec(*cmd, **pipes))
     t0 = time.monotonic()
     outs = await asyncio.gather(*(asyncio.wait_for(p.communicate(), 300) for p in procs))
-    failed = {"start": t0, "end": time.monotonic(), "answers": {"attacker failed": 1}}
+
+    def failed(err: bytes) -> dict[str, object]:
+        """An attacker the server stopped (its connections reset): its last error, counted."""
+        why = (err.decode(errors="replace").strip().splitlines() or ["no output"])[-1]
+        return {"start": t0, "end": time.monotonic(), "answers": {f"attacker failed ({why})": 1}}
+
     return [
-        {"attack": n, "auth": a, **(json.loads(o[0].splitlines()[-1]) if o[0] else failed)}
+        {"attack": n, "auth": a, **(json.loads(o[0].splitlines()[-1]) if o[0] else failed(o[1]))}
         for (n, a), o in zip(jobs, outs, strict=True)
     ]
 
