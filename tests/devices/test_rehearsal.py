@@ -50,8 +50,15 @@ async def test_a_pilot_session_completes_on_the_hardware_path(
     live_server_factory: Callable[..., LiveServer], compact_scene: SceneFile, tmp_path: Path
 ) -> None:
     udp = _free_udp_port()
+    # the firmware's 250 ms watchdog is tested on its own (tests/devices/test_hardware.py); here,
+    # beside the server, the pilot and the other test workers on two cores, a stall of the
+    # command stream that long tripped it mid-carry once in a few runs and the trial ran out
     with FakeMcu(
-        scene=compact_scene.scene, mocap_to=("127.0.0.1", udp), mocap_noise_m=0.0003, cubes=True
+        scene=compact_scene.scene,
+        mocap_to=("127.0.0.1", udp),
+        mocap_noise_m=0.0003,
+        cubes=True,
+        watchdog_s=5.0,
     ) as mcu:
         server = live_server_factory(
             scene_file=str(compact_scene.path),
