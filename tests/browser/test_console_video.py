@@ -12,6 +12,7 @@ No timed assertions: stamps compared to each other and to the server's clock.
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import socket
 import subprocess
@@ -152,6 +153,9 @@ def test_the_simulated_camera_streams_fresh_advancing_frames(served: Served, pag
     expect(page.locator("#video-pill")).to_have_text("video")
     video = httpx.get(f"{served.url}/api/video", headers={"Authorization": f"Bearer {OPERATOR}"})
     assert video.json()["viewers"] >= 1
+    health = httpx.get(f"{served.url}/api/health").json()["video"]  # public: states, no sources
+    assert health["cameras"]["scene"] == "live" and health["cameras"]["broken"] == "failed"
+    assert "/dev/video-missing" not in json.dumps(health)
 
 
 def test_a_camera_that_cannot_be_opened_has_a_card_and_the_rest_runs(

@@ -9,14 +9,16 @@ from pydantic import BaseModel, Field
 
 from app.api.deps import RuntimeDep, StudyDep, viser_port_of
 from app.live.protocol import PROTOCOL_VERSION
+from app.live.runtime import Runtime
 
 router = APIRouter(prefix="/api", tags=["health"])
 
 
 @router.get("/health")
 def health(runtime: RuntimeDep, study: StudyDep, request: Request) -> dict[str, object]:
-    """Public (no token): loop timing, the operator slot, the watchdog, the e-stop, and whether
-    the recording gets to the database (its error and files are in the server's log)."""
+    """Public (no token): loop timing, the operator slot, the watchdog, the e-stop, whether
+    the recording gets to the database (its error and files are in the server's log), and
+    the cameras' video."""
     timing: dict[str, float | int | None] = {
         k: (None if isinstance(v, float) and not math.isfinite(v) else v)
         for k, v in runtime.timing().to_dict().items()
@@ -43,7 +45,19 @@ def health(runtime: RuntimeDep, study: StudyDep, request: Request) -> dict[str, 
         "viser_port": viser_port_of(request.app),
         "view": None if viser_port_of(request.app) is None else "/view/",
         "robot": runtime.world.status(),
+        "video": _video(runtime, request),
     }
+
+
+def _video(runtime: Runtime, request: Request) -> dict[str, object] | None:
+    """Stale or not, the hold, the age, and each camera's state (None: no camera). Not the
+    cameras' sources or error lines: an IP camera's URL can carry its password (the tokens'
+    ``GET /api/video`` gives them)."""
+    now = runtime.video.status()
+    if now is None:
+        return None
+    cameras = request.app.state.cameras.status()
+    return {**now, "cameras": {c.name: c.state for c in cameras}}
 
 
 class LinkInfo(BaseModel):
