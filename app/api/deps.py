@@ -16,7 +16,6 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from app.api.auth import Role, role_for
 from app.config import Settings
 from app.core.fields import INT64_MAX
-from app.lab.errors import Conflict
 from app.lab.service import StudyService
 from app.live.runtime import Runtime
 
@@ -97,18 +96,6 @@ def require_operator(settings: SettingsDep, credentials: Credentials) -> Role:
     if role is None:
         raise _unauthorized("wrong token: this needs the operator or the experimenter token")
     return role
-
-
-def refuse_switch_during_trial(study: StudyService) -> int | None:
-    """409 for a live paradigm switch while a trial runs, unless its session asks for switches
-    (``allow_paradigm_switch``); the running trial it is allowed in (None: no trial runs)."""
-    running = study.running_trial_id or study.recorder.paused_trial
-    if running is not None and not study.switch_allowed:
-        raise Conflict(
-            f"trial {running} is running under its own paradigm; stop or abort it before "
-            "switching, or run a session that asks for live switches (allow_paradigm_switch)"
-        )
-    return running
 
 
 ExperimenterDep = Annotated[Role, Depends(require_experimenter)]

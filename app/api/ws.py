@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 from typing import Literal
 
@@ -24,7 +25,7 @@ from starlette.websockets import WebSocketState
 
 from app.api import ws_query
 from app.api.auth import Role, role_for
-from app.api.deps import refuse_switch_during_trial, viser_port_of
+from app.api.deps import viser_port_of
 from app.api.limits import Limits
 from app.api.view import view_path
 from app.config import Settings
@@ -194,11 +195,13 @@ async def _serve(
                         raise proto.ProtocolError(
                             "forbidden", "switching paradigms needs the experimenter token"
                         )
-                    try:
-                        refuse_switch_during_trial(ws.app.state.study)
+                    switch = functools.partial(
+                        runtime.set_paradigm, proto.resolve_paradigm(msg), by=f"{role} (socket)"
+                    )
+                    try:  # checked and switched with trial starts held off, as the REST route
+                        ws.app.state.study.switch_paradigm(switch)
                     except Conflict as exc:  # the REST route's 409, as this socket's error
                         raise proto.ProtocolError("trial_running", str(exc)) from None
-                    runtime.set_paradigm(proto.resolve_paradigm(msg), by=f"{role} (socket)")
             except proto.ProtocolError as exc:
                 sub.push_control(proto.error_frame(exc.code, exc.message, seq=exc.seq))
     except WebSocketDisconnect:

@@ -295,7 +295,7 @@ class StudyService:
                     f"trial {self._starting} is starting under its own paradigm; switch once "
                     "it runs (its session must ask for live switches) or after it"
                 )
-            running = self.recorder.trial_id or self.recorder.paused_trial
+            running = self.running_trial_id or self.recorder.paused_trial
             if running is not None and not self.switch_allowed:
                 raise Conflict(
                     f"trial {running} is running under its own paradigm; stop or abort it "
