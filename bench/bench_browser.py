@@ -32,6 +32,8 @@ from typing import Any
 import httpx
 from websockets.sync.client import connect
 
+from bench.serving import wait_served
+
 CHROMIUM = "/usr/bin/chromium"
 ARGS = [  # as tests/browser/conftest.py: headless, no GPU (software WebGL)
     "--headless=new",
@@ -87,15 +89,7 @@ class _Server:
         return f"http://127.0.0.1:{self.port}"
 
     def __enter__(self) -> _Server:
-        end = time.monotonic() + 60
-        while True:
-            try:
-                httpx.get(f"{self.url}/api/health", timeout=0.5)
-                break
-            except httpx.HTTPError:
-                if time.monotonic() > end or self.proc.poll() is not None:
-                    raise RuntimeError("the bench server did not start") from None
-                time.sleep(0.05)
+        wait_served(self.url, self.proc)
         self.thread.start()
         return self
 

@@ -32,6 +32,7 @@ from app.episode.trial import run_trial
 from app.experiments.fit import FITTED, FitResult, Recording, fit, read_database, recording
 from app.operators.human import PROFILES, OperatorProfile
 from app.pilot import run_pilot
+from bench.serving import wait_served
 
 HZ = 50.0  # the headless recordings' rate (half the console's: the twins match it)
 NAIVE = PROFILES["naive"]
@@ -142,13 +143,7 @@ class _Console:
         self.proc = subprocess.Popen(
             cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
-        for _ in range(600):
-            try:
-                httpx.get(f"{self.url}/api/health", timeout=0.5)
-                return
-            except httpx.HTTPError:
-                time.sleep(0.05)
-        raise RuntimeError("sgm serve did not start")
+        wait_served(self.url, self.proc)
 
     def close(self) -> None:
         self.proc.terminate()

@@ -51,6 +51,7 @@ from app.lab.db import (
 from app.live.timing import Deadlines, use_nice, use_realtime
 from bench.bench_console import TOKEN, _free_port
 from bench.operator_probe import RATE_HZ, Frame, drive, inside, window
+from bench.serving import wait_served
 
 TRIAL_S = 600.0
 GAP_TARGET_MS = 50.0
@@ -220,12 +221,7 @@ def measure(*, trial_s: float = TRIAL_S) -> dict[str, Any]:
     url = f"http://127.0.0.1:{port}"
     helpers: list[subprocess.Popen[Any]] = []
     try:
-        for _ in range(600):
-            try:
-                httpx.get(f"{url}/api/health", timeout=0.5)
-                break
-            except httpx.HTTPError:
-                time.sleep(0.05)
+        wait_served(url, proc)
         seconds = 900.0  # the probes outlast the run; they are stopped with it
         watchers = subprocess.Popen(
             [sys.executable, "-m", "bench.bench_console", "--observe", url, "2", str(seconds),

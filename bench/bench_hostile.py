@@ -46,6 +46,7 @@ import websockets
 from app.live.timing import use_nice
 from bench.bench_console import TOKEN, _free_port
 from bench.operator_probe import RATE_HZ, Frame, drive, window
+from bench.serving import wait_served
 
 IDLE_S = 5.0
 ATTACKS = ("bodies", "double-ctype", "uploads", "observers", "handshakes", "link-handshakes")
@@ -183,8 +184,8 @@ async def _attackers(url: str, link: str, jobs: list[tuple[str, str]]) -> list[d
         target = link if name == "link-handshakes" else url  # the operator's own port
         cmd = [sys.executable, "-m", "bench.bench_hostile", "--attack", target, name,
                TOKEN if auth == "token" else "-"]  # fmt: skip
-        pipes = {"stdout": asyncio.subprocess.PIPE, "stderr": asyncio.subprocess.PIPE}
-        procs.append(await asyncio.create_subprocess_exec(*cmd, **pipes))
+        pipe = asyncio.subprocess.PIPE
+        procs.append(await asyncio.create_subprocess_exec(*cmd, stdout=pipe, stderr=pipe))
     t0 = time.monotonic()
     outs = await asyncio.gather(*(asyncio.wait_for(p.communicate(), 300) for p in procs))
 
@@ -249,12 +250,7 @@ def measure() -> dict[str, Any]:
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     try:
-        for _ in range(600):
-            try:
-                httpx.get(f"{url}/api/health", timeout=0.5)
-                break
-            except httpx.HTTPError:
-                time.sleep(0.05)
+        wait_served(url, proc)
         client = use_nice(-10)  # the operator's client; the attackers go back to 0
         link = f"http://127.0.0.1:{httpx.get(f'{url}/api/link').json()['operator_port']}"
         result = asyncio.run(_session(url, link))

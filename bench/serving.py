@@ -1,0 +1,27 @@
+"""Waiting for a bench's own ``sgm serve`` to answer, the one way every bench does it."""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from typing import Any
+
+import httpx
+
+
+def wait_served(url: str, proc: subprocess.Popen[Any], *, timeout_s: float = 60.0) -> None:
+    """Return once ``url``'s ``/api/health`` answers; RuntimeError when the server exits first
+    or ``timeout_s`` passes (a bench measures nothing without it)."""
+    end = time.monotonic() + timeout_s
+    while True:
+        try:
+            httpx.get(f"{url}/api/health", timeout=0.5)
+            return
+        except httpx.HTTPError:
+            if proc.poll() is not None:
+                raise RuntimeError(f"the bench's sgm serve exited ({proc.returncode})") from None
+            if time.monotonic() > end:
+                raise RuntimeError(
+                    f"the bench's sgm serve did not answer in {timeout_s:g} s"
+                ) from None
+            time.sleep(0.05)
