@@ -495,22 +495,29 @@ def _with(base: OperatorProfile, values: Mapping[str, float], name: str) -> Oper
     return dataclasses.replace(base, name=name, **values)
 
 
+def _left_out(events: Sequence[TrialEvents], base: OperatorProfile) -> list[dict[str, float]]:
+    """The statistics with each trial left out in turn (a statistic a left-out set lacks
+    keeps the full set's value)."""
+    full = statistics(events, base=base)
+    out = []
+    for i in range(len(events)):
+        s = statistics([e for j, e in enumerate(events) if j != i], base=base)
+        out.append({k: s.get(k, v) for k, v in full.items()})
+    return out
+
+
+def _jackknife_sd(xs: Sequence[float]) -> float:
+    n = len(xs)
+    m = stats.fmean(xs)
+    return math.sqrt((n - 1) / n * sum((x - m) ** 2 for x in xs))
+
+
 def _jackknife(events: Sequence[TrialEvents], base: OperatorProfile) -> dict[str, float]:
     """Standard error of each statistic over the given trials (leave one trial out)."""
-    n = len(events)
-    if n < 3:
+    if len(events) < 3:
         return {}
-    full = statistics(events, base=base)
-    reps: dict[str, list[float]] = {k: [] for k in full}
-    for i in range(n):
-        s = statistics([e for j, e in enumerate(events) if j != i], base=base)
-        for k in full:
-            reps[k].append(s.get(k, full[k]))
-    out = {}
-    for k, xs in reps.items():
-        m = stats.fmean(xs)
-        out[k] = math.sqrt((n - 1) / n * sum((x - m) ** 2 for x in xs))
-    return out
+    reps = _left_out(events, base)
+    return {k: _jackknife_sd([r[k] for r in reps]) for k in reps[0]} if reps else {}
 
 
 _FLOOR = 0.05  # x the base value: a statistic below it (a difference can be < 0) counts as it
@@ -518,11 +525,49 @@ _FLOOR = 0.05  # x the base value: a statistic below it (a difference can be < 0
 # a parameter, common random numbers or not, so a smaller step measures the draws' noise more
 # than the parameter's effect (measured, docs/operators.md)
 STEP = 0.7
+# a field whose term of J' W J is under this many times the twins' own noise in it is held:
+# pure noise gives about 1 (a chi-square over the statistics, divided by their number)
+NOISE_RATIO = 4.0
 CONFOUNDED_R = 0.9  # |correlation| of two estimates above which the twins cannot tell them apart
 # twins in all, by default: the Jacobian's forward differences are as noisy as the twins they
 # average, whatever the number of recorded trials, so a few recorded trials get more twins each
 # (2 per trial from 10 trials on; measured, docs/operators.md "How many trials")
 MIN_TWINS = 20
+
+
+def _information(
+    jac: np.ndarray, w: np.ndarray, left: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """J' W J, and the part of it the twins' noise in J adds: from ``left`` (J with each twin
+    left out in turn, twins x statistics x fields), the jackknife covariance of J's columns
+    per statistic, weighted by W. None: no twins' spread known, no share."""
+    information = jac.T @ (w[:, None] * jac)
+    if left is None or len(left) < 3:
+        return information, np.zeros_like(information)
+    n = len(left)
+    dev = left - left.mean(axis=0)
+    return information, (n - 1) / n * np.einsum("r,tri,trj->ij", w, dev, dev)
+
+
+def _covariance(information: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The estimates' covariance from J' W J with the twins' noise N taken out, and which
+    fields the noise makes up most of (their term under :data:`NOISE_RATIO` x N's): those get
+    no bound and stay out of the others' (left in, a column of noise would lend the others
+    its false information). A direction the rest does not hold gets no bound either."""
+    p = len(information)
+    own = np.diag(noise)
+    noisy = (own > 0.0) & (np.diag(information) < NOISE_RATIO * own)
+    cov = np.full((p, p), np.inf)
+    keep = np.flatnonzero(~noisy)
+    sub = information[np.ix_(keep, keep)] - noise[np.ix_(keep, keep)]
+    sym = (sub + sub.T) / 2.0
+    if keep.size and np.isfinite(sym).all():
+        vals, vecs = np.linalg.eigh(sym)
+        top = float(vals.max())
+        if top > 0.0:
+            inv = np.where(vals > 1e-9 * top, 1.0 / np.maximum(vals, 1e-300), 1e300)
+            cov[np.ix_(keep, keep)] = (vecs * inv) @ vecs.T
+    return cov, noisy
 
 
 def twins_per_trial(n_trials: int, reps: int | None = None) -> int:
@@ -582,12 +627,15 @@ def fit(
     statistics' Jacobian is taken by forward differences at the base, and Gauss-Newton
     steps (Broyden-updated) minimise the standardized distance between recorded and
     simulated statistics; the candidate of least distance is the estimate. Its covariance is
-    the inverse curvature of that distance at the estimate, (J' W J)^-1, J by forward
-    differences there and W from the jackknife variance of the statistics (over the
-    simulated trials scaled to the recorded ones, or over the recorded ones, the larger) plus
-    the simulation's share. A parameter whose standard error exceeds a factor of e is held
-    at the base and reported so; two whose estimates correlate beyond :data:`CONFOUNDED_R`
-    are reported as not told apart (``confounded``).
+    the inverse curvature of that distance at the estimate, (J' W J - N)^-1: J by central
+    differences there, W from the jackknife variance of the statistics (over the simulated
+    trials scaled to the recorded ones, or over the recorded ones, the larger) plus the
+    simulation's share, and N the part of J' W J that the twins' own noise in J adds (a
+    noisy J looks informative: without N the intervals of a weakly identified field come
+    out too tight). A parameter whose standard error exceeds a factor of e is held at the
+    base and reported so, and so is one whose term of J' W J is mostly N; two
+    whose estimates correlate beyond :data:`CONFOUNDED_R` are reported as not told apart
+    (``confounded``).
     """
     if not recordings:
         raise FitError("no recorded trials to fit; give --trial ID, --session ID or --samples")
@@ -633,7 +681,11 @@ def fit(
         values = {k: a.value(float(v)) for k, a, v in zip(keys, axes, u, strict=True)}
         return _with(base, values, name)
 
-    def evaluate(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    def evaluate(
+        u: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, float], list[TrialEvents]]:
+        """The twins' log statistics at ``u``, their standard errors, the statistics and the
+        twins' events."""
         nonlocal runs
         cand = candidate(u)
         sims = [
@@ -664,7 +716,7 @@ def fit(
                 for k in keys
             ]
         )
-        return logs(sim), se, sim
+        return logs(sim), se, sim, sims
 
     def jacobian(u: np.ndarray, s: np.ndarray, label: str) -> np.ndarray:
         jac = np.zeros((p, p))
@@ -672,22 +724,53 @@ def fit(
             h = a.step if u[i] + a.step <= a.hi else -a.step  # backward at the upper bound
             du = np.zeros(p)
             du[i] = h
-            si, _, _ = evaluate(u + du)
+            si = evaluate(u + du)[0]
             jac[:, i] = (si - s) / h
             if progress is not None:
                 progress(f"{label} {i + 1}/{p} ({keys[i]})")
         return jac
 
+    def curvature(
+        u: np.ndarray, centre: tuple[np.ndarray, list[TrialEvents]]
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The Jacobian by central differences on the same twins' seeds, and each entry with
+        each twin left out in turn (twins x statistics x fields; None: under 3 twins), from
+        which the twins' noise in it follows. A forward difference would share one noisy
+        centre among all columns and make unrelated fields look confounded."""
+        jac = np.zeros((p, p))
+        left = np.zeros((n_sim, p, p)) if n_sim >= 3 else None
+        for i, a in enumerate(axes):
+            up, down = min(a.step, float(hi[i] - u[i])), min(a.step, float(u[i] - lo[i]))
+            ends = []
+            for h in (up, -down):
+                if h != 0.0:
+                    du = np.zeros(p)
+                    du[i] = h
+                    s_h, _, _, sims = evaluate(u + du)
+                    ends.append((s_h, sims))
+                else:  # at a bound: the centre itself (a one-sided difference)
+                    ends.append(centre)
+            (s_up, sims_up), (s_down, sims_down) = ends
+            width = up + down
+            jac[:, i] = (s_up - s_down) / width
+            if left is not None:
+                pairs = zip(_left_out(sims_up, base), _left_out(sims_down, base), strict=True)
+                for t, (x, y) in enumerate(pairs):
+                    left[t, :, i] = (logs(x) - logs(y)) / width
+            if progress is not None:
+                progress(f"curvature {i + 1}/{p} ({keys[i]})")
+        return jac, left
+
     lo = np.array([a.lo for a in axes])
     hi = np.array([a.hi for a in axes])
     u0 = np.clip(np.array([a.u0 for a in axes]), lo, hi)
-    s0, se0, sim0 = evaluate(u0)
+    s0, se0, sim0, sims0 = evaluate(u0)
     jac = jacobian(u0, s0, "slope")
 
     def dist(s: np.ndarray, se: np.ndarray) -> float:
         return float(np.sum(((target - s) / se) ** 2))
 
-    tried = [(dist(s0, se0), u0, s0, se0, sim0)]
+    tried = [(dist(s0, se0), u0, s0, se0, sim0, sims0)]
     # Levenberg-Marquardt: a step that does not lower the distance is not taken (the damping
     # grows and the next step is shorter); the Jacobian learns from every step (Broyden)
     u, s_cur, se_cur, d_cur, damping = u0, s0, se0, tried[0][0], 0.01
@@ -698,26 +781,25 @@ def fit(
         step = np.linalg.solve(a, jac.T @ (w * (target - s_cur)))
         step = np.clip(step, -0.5, 0.5)
         u_new = np.clip(u + step, lo, hi)
-        s_new, se_new, sim_new = evaluate(u_new)
+        s_new, se_new, sim_new, sims_new = evaluate(u_new)
         d = u_new - u
         if float(d @ d) > 1e-12:  # Broyden's update: the secant along the step
             jac = jac + np.outer((s_new - s_cur) - jac @ d, d) / float(d @ d)
         d_new = dist(s_new, se_new)
-        tried.append((d_new, u_new, s_new, se_new, sim_new))
+        tried.append((d_new, u_new, s_new, se_new, sim_new, sims_new))
         if d_new < d_cur:
             u, s_cur, se_cur, d_cur, damping = u_new, s_new, se_new, d_new, damping / 3.0
         else:
             damping *= 4.0
         if progress is not None:
             progress(f"iteration {it + 1}/{iterations}: distance {d_new:.2f}")
-    best_d, best_u, best_s, best_se, best_sim = min(tried, key=lambda x: x[0])
-    if iterations > 0:  # the curvature at the estimate, not the base's secant
-        jac = jacobian(best_u, best_s, "curvature")
+    best_d, best_u, best_s, best_se, best_sim, best_sims = min(tried, key=lambda x: x[0])
     w = 1.0 / best_se**2
-    try:
-        cov = np.linalg.inv(jac.T @ (w[:, None] * jac))
-    except np.linalg.LinAlgError:
-        cov = np.full((p, p), np.inf)
+    left = None
+    if iterations > 0:  # the curvature at the estimate, not the base's secant
+        jac, left = curvature(best_u, (best_s, best_sims))
+    information, noise = _information(jac, w, left)
+    cov, noisy = _covariance(information, noise)
     estimates = {}
     sds = [
         math.sqrt(max(float(cov[i, i]), 0.0)) if np.isfinite(cov[i, i]) else math.inf
@@ -730,6 +812,13 @@ def fit(
             held[k] = (
                 f"not identified by these trials ({n_obs} trial(s) and {n_sim} twin(s) cannot "
                 "show the statistics' spread: the jackknife needs 3)"
+            )
+            continue
+        if noisy[i]:
+            held[k] = (
+                "not identified: the twins' own noise makes up most of its effect on the "
+                f"statistics ({information[i, i] / noise[i, i]:.2g} x that noise alone; more "
+                "twins, --reps, or more trials)"
             )
             continue
         if not sd <= 1.0:

@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from sqlalchemy import Engine
 
@@ -19,8 +20,11 @@ from app.episode.samples import Sample, to_csv
 from app.episode.trial import run_trial
 from app.experiments.fit import (
     FITTED,
+    NOISE_RATIO,
     FitError,
     _axis,
+    _covariance,
+    _information,
     _jackknife,
     fit,
     recording,
@@ -110,6 +114,35 @@ def test_twice_the_naive_hesitation_is_told_apart_by_its_statistic() -> None:
     # the statistics of the other timing fields move by much less, relative to their size
     for k in ("grasp_check_s", "search_s"):
         assert abs(st["hesitant"][k] / st["naive"][k] - 1) < 0.2, k
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_twins_noise_in_the_jacobian_is_not_taken_for_information(seed: int) -> None:
+    """A field with no effect whose Jacobian column holds only the twins' noise: J' W J alone
+    makes it look identified (a tight interval), the noise's share N says it is not. A field
+    with a real effect keeps its interval. Synthetic J (11 statistics, 2 fields, 20 twins)
+    drawn with the noise the twins' leave-one-out replicates show."""
+    rng = np.random.default_rng(seed)
+    n, m, sigma = 20, 11, 0.3
+    true = np.zeros((m, 2))
+    true[:, 0] = np.linspace(0.5, 1.5, m)  # the first field moves every statistic
+    jac = true + rng.normal(0.0, sigma, (m, 2))
+    # leave-one-out replicates whose jackknife spread is sigma: (n - 1) / n * n * sd^2
+    left = jac + rng.normal(0.0, sigma / math.sqrt(n - 1), (n, m, 2))
+    w = np.full(m, 1.0 / 0.1**2)
+    information, noise = _information(jac, w, left)
+    ratio = np.diag(information) / np.diag(noise)
+    # expected 1 + mean(effect^2) / sigma^2, about 13: the real effect stands above the noise
+    assert ratio[0] > 2 * NOISE_RATIO
+    assert ratio[1] < NOISE_RATIO  # pure noise: about 1
+    naive_sd = np.sqrt(np.diag(np.linalg.inv(information)))
+    assert naive_sd[1] < 1.0  # without N the noise column passes as identified
+    cov, noisy = _covariance(information, noise)
+    assert list(noisy) == [False, True]
+    assert math.isinf(cov[1, 1])  # no bound: held
+    # the real field's interval as if the noise column were not there (it lends none)
+    alone = 1.0 / math.sqrt(information[0, 0] - noise[0, 0])
+    assert math.sqrt(cov[0, 0]) == pytest.approx(alone)
 
 
 def test_statistics_come_from_the_samples_alone(recorded: list[list[Sample]]) -> None:
