@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import math
 import os
 import secrets
 import subprocess
@@ -32,11 +33,22 @@ from tqdm import tqdm
 
 from app.control.paradigms import preset
 from app.core.scene import Scene
+from app.episode.port import PortSpec
 from app.episode.trial import run_trial
-from app.experiments.fit import FITTED, FitResult, Recording, fit, read_database, recording
+from app.experiments.fit import (
+    FITTED,
+    FitResult,
+    Recording,
+    _jackknife,
+    fit,
+    read_database,
+    recording,
+    statistics,
+    trial_events,
+)
 from app.operators.human import PROFILES, OperatorProfile
 from app.pilot import run_pilot
-from bench.serving import wait_served
+from bench.serving import dies_with_parent, wait_served
 
 HZ = 50.0  # the headless recordings' rate (half the console's: the twins match it)
 NAIVE = PROFILES["naive"]
@@ -173,7 +185,11 @@ class _Console:
         }
         cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--viser-port", "0"]
         self.proc = subprocess.Popen(
-            cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            cmd,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            preexec_fn=dies_with_parent,  # killed by a signal, the bench leaves no server
         )
         wait_served(self.url, self.proc)
 
@@ -266,6 +282,53 @@ def live(
     ]
 
 
+def paths(*, sessions: int = 2, trials: int = 10, who: str = "expert") -> list[tuple[str, str]]:
+    """Do the console's paths record what the twins simulate? ``sessions`` ``sgm pilot``
+    sessions and one ``sgm bridge --device simulated`` session of ``trials`` trials (fresh
+    seeds, 201 + 100 r), their pooled statistics against headless trials of other seeds, twice
+    as many (the static hand for the pilot, the bridge's device port for the bridge): each
+    statistic's difference in standard errors (jackknife over trials, both sides)."""
+    truth = PROFILES[who]
+    with tempfile.TemporaryDirectory() as tmp:
+        console = _Console(Path(tmp))
+        try:
+            pilot = [
+                _pilot_session(console, truth, trials=trials, code=f"paths-{r}", seed=201 + 100 * r)
+                for r in tqdm(range(sessions), desc="pilot sessions", unit="session")
+            ]
+            bridge = _bridge_session(console, who, trials=trials, code="paths-b", seed=201)
+        finally:
+            console.close()
+        recorded = {
+            "pilot": [r for sid in pilot for r in read_database(console.db, session=sid)],
+            "bridge": read_database(console.db, session=bridge),
+        }
+    rows = []
+    for how, recs in recorded.items():
+        port = PortSpec() if how == "bridge" else None
+        head = [
+            run_trial(
+                preset("full-teleoperation"), operator=truth, seed=30_000 + i, port=port
+            ).samples
+            for i in tqdm(range(2 * len(recs)), desc=f"headless for {how}", unit="trial")
+        ]
+        live_ev = [trial_events(r.samples, r.scene) for r in recs]
+        head_ev = [trial_events(h, Scene()) for h in head]
+        s_live, s_head = statistics(live_ev, base=truth), statistics(head_ev, base=truth)
+        j_live, j_head = _jackknife(live_ev, truth), _jackknife(head_ev, truth)
+        for k in FITTED:
+            if k in s_live and k in s_head:
+                z = (s_live[k] - s_head[k]) / max(math.hypot(j_live[k], j_head[k]), 1e-12)
+                rows.append(
+                    (
+                        f"{how} {who} ({len(recs)} trials) against headless ({len(head)}): {k}",
+                        f"{s_live[k]:.4g} +- {j_live[k]:.2g} vs {s_head[k]:.4g} +- "
+                        f"{j_head[k]:.2g}, z {z:+.2f}",
+                    )
+                )
+    return rows
+
+
 def _trial_id(rec: Recording) -> int:
     return int(rec.label.removeprefix("trial "))
 
@@ -286,6 +349,7 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
         bridged = int(os.environ.get("SGM_BENCH_BRIDGED", "2"))
         parts += [
             lambda: live(sessions=sessions, bridged=bridged),
+            lambda: paths(),
             lambda: hesitation(trials=4),
         ]
     rows: list[tuple[str, str]] = []

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import ctypes
+import signal
 import subprocess
+import sys
 import time
 from typing import Any
 
@@ -25,3 +28,12 @@ def wait_served(url: str, proc: subprocess.Popen[Any], *, timeout_s: float = 60.
                     f"the bench's sgm serve did not answer in {timeout_s:g} s"
                 ) from None
             time.sleep(0.05)
+
+
+def dies_with_parent() -> None:
+    """A ``preexec_fn`` for a bench's server: the kernel sends it SIGTERM when the bench dies,
+    however it dies (a bench killed by a signal never reaches its ``finally``). Linux only;
+    elsewhere nothing."""
+    if sys.platform.startswith("linux"):
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM))

@@ -550,23 +550,25 @@ def _information(
 
 
 def _covariance(information: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The estimates' covariance from J' W J with the twins' noise N taken out, and which
-    fields the noise makes up most of (their term under :data:`NOISE_RATIO` x N's): those get
-    no bound and stay out of the others' (left in, a column of noise would lend the others
-    its false information). A direction the rest does not hold gets no bound either."""
+    """The estimates' covariance from J' W J and the twins' noise N in it, and which fields
+    the noise makes up most of (their term under :data:`NOISE_RATIO` x N's). Those get no
+    bound and stay out of the others' covariance (left in, a column of noise lends the others
+    its false information); each other field's variance is scaled up by its own term over
+    that term less its noise (at most 4 / 3), so that its interval is not the noise's. N's
+    off-diagonal terms are not taken out: the matrix less a noisy N can lose its
+    positiveness in a direction several fields share, which would hold them all."""
     p = len(information)
-    own = np.diag(noise)
-    noisy = (own > 0.0) & (np.diag(information) < NOISE_RATIO * own)
+    own, term = np.diag(noise), np.diag(information)
+    noisy = (term <= 0.0) | (term < NOISE_RATIO * own)  # no effect at all, or mostly noise
     cov = np.full((p, p), np.inf)
     keep = np.flatnonzero(~noisy)
-    sub = information[np.ix_(keep, keep)] - noise[np.ix_(keep, keep)]
-    sym = (sub + sub.T) / 2.0
-    if keep.size and np.isfinite(sym).all():
-        vals, vecs = np.linalg.eigh(sym)
-        top = float(vals.max())
-        if top > 0.0:
-            inv = np.where(vals > 1e-9 * top, 1.0 / np.maximum(vals, 1e-300), 1e300)
-            cov[np.ix_(keep, keep)] = (vecs * inv) @ vecs.T
+    if keep.size and np.isfinite(information).all():
+        try:
+            sub = np.linalg.inv(information[np.ix_(keep, keep)])
+        except np.linalg.LinAlgError:
+            return cov, noisy
+        scale = np.sqrt(term[keep] / (term[keep] - own[keep]))
+        cov[np.ix_(keep, keep)] = sub * np.outer(scale, scale)
     return cov, noisy
 
 
@@ -627,13 +629,14 @@ def fit(
     statistics' Jacobian is taken by forward differences at the base, and Gauss-Newton
     steps (Broyden-updated) minimise the standardized distance between recorded and
     simulated statistics; the candidate of least distance is the estimate. Its covariance is
-    the inverse curvature of that distance at the estimate, (J' W J - N)^-1: J by central
+    the inverse curvature of that distance at the estimate, (J' W J)^-1: J by central
     differences there, W from the jackknife variance of the statistics (over the simulated
     trials scaled to the recorded ones, or over the recorded ones, the larger) plus the
-    simulation's share, and N the part of J' W J that the twins' own noise in J adds (a
-    noisy J looks informative: without N the intervals of a weakly identified field come
-    out too tight). A parameter whose standard error exceeds a factor of e is held at the
-    base and reported so, and so is one whose term of J' W J is mostly N; two
+    simulation's share. N, the part of J' W J that the twins' own noise in J adds (a noisy J
+    looks informative), is measured by leaving each twin out: a field whose term is mostly N
+    is held and left out of the others' covariance, and each other field's variance is
+    scaled by its term over its term less N (:func:`_covariance`). A parameter whose standard
+    error exceeds a factor of e is held at the base and reported so; two
     whose estimates correlate beyond :data:`CONFOUNDED_R` are reported as not told apart
     (``confounded``).
     """
@@ -814,12 +817,15 @@ def fit(
                 "show the statistics' spread: the jackknife needs 3)"
             )
             continue
-        if noisy[i]:
+        if noisy[i] and noise[i, i] > 0.0:
             held[k] = (
                 "not identified: the twins' own noise makes up most of its effect on the "
                 f"statistics ({information[i, i] / noise[i, i]:.2g} x that noise alone; more "
                 "twins, --reps, or more trials)"
             )
+            continue
+        if noisy[i]:
+            held[k] = "not identified: it does not move the statistics of these trials"
             continue
         if not sd <= 1.0:
             held[k] = f"not identified by these trials (log standard error {sd:.2g} > 1)"
