@@ -1,7 +1,8 @@
 """``sgm operator fit`` checked where it is heavy: interval coverage over repeated fits of known
 profiles and how many trials a person needs for the fit to identify each field, headless and
-through a live console (``sgm pilot``, ``sgm bridge --device simulated``); a hesitant person
-told apart from the naive one.
+through a live console (``sgm pilot``, ``sgm bridge --device simulated``); whether the
+console's paths record what the twins simulate (:func:`paths`); a hesitant person told apart
+from the naive one.
 
 Coverage: each replicate records fresh trials of a known profile (seeds of its own), fits the
 first 3, 6 and 10 of them (:data:`COUNTS`) from the stated base and asks, for every fitted
