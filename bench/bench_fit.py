@@ -351,7 +351,7 @@ def run(*, quick: bool = False) -> list[tuple[str, str]]:
         parts += [
             lambda: live(sessions=sessions, bridged=bridged),
             lambda: paths(),
-            lambda: hesitation(trials=4),
+            lambda: hesitation(trials=10),  # the count "How many trials" asks of naive-like people
         ]
     rows: list[tuple[str, str]] = []
     for part in parts:
