@@ -521,15 +521,15 @@ def _jackknife(events: Sequence[TrialEvents], base: OperatorProfile) -> dict[str
 
 
 _FLOOR = 0.05  # x the base value: a statistic below it (a difference can be < 0) counts as it
-# the forward difference in log-parameter (a factor of 2): trials diverge with any change of
-# a parameter, common random numbers or not, so a smaller step measures the draws' noise more
-# than the parameter's effect (measured, docs/operators.md)
+# the difference step in log-parameter (a factor of 2; each way at the curvature): trials
+# diverge with any change of a parameter, common random numbers or not, so a smaller step
+# measures the draws' noise more than the parameter's effect (measured, docs/operators.md)
 STEP = 0.7
 # a field whose term of J' W J is under this many times the twins' own noise in it is held:
 # pure noise gives about 1 (a chi-square over the statistics, divided by their number)
 NOISE_RATIO = 4.0
 CONFOUNDED_R = 0.9  # |correlation| of two estimates above which the twins cannot tell them apart
-# twins in all, by default: the Jacobian's forward differences are as noisy as the twins they
+# twins in all, by default: the Jacobian's differences are as noisy as the twins they
 # average, whatever the number of recorded trials, so a few recorded trials get more twins each
 # (2 per trial from 10 trials on; measured, docs/operators.md "How many trials")
 MIN_TWINS = 20
@@ -587,7 +587,7 @@ class _Axis:
     u0: float  # the base's value
     lo: float
     hi: float
-    step: float  # the forward difference in u
+    step: float  # the difference step in u
 
     def value(self, u: float) -> float:
         v = math.exp(u) - self.shift
