@@ -121,13 +121,13 @@ def _fit(args: argparse.Namespace) -> int:
     print(
         f"operator profile {result.profile.name}: fitted to {len(result.trials)} trial(s), "
         f"base {result.base.name}, {result.simulations} simulated trials, "
-        f"standardized distance {result.distance:.2f} over {len(result.estimates)} statistics"
+        f"standardized distance {result.distance:.2f} over {len(result.observed)} statistics"
     )
     print(f"{'field':<15} {'value':>10} {'se':>9}  {'95 % interval':<21} base")
     for k, e in result.estimates.items():
         ci = f"{e.low:.4g} .. {e.high:.4g}"
         print(f"{k:<15} {e.value:>10.4g} {e.se:>9.2g}  {ci:<21} {getattr(result.base, k):g}")
-    if result.distance > 4.0 * max(len(result.estimates), 1):
+    if result.distance > 4.0 * max(len(result.observed), 1):
         print(
             "the simulated twins do not reproduce these trials (distance well above the number "
             "of statistics): the held fields may be far from this person's; try another --base"

@@ -193,6 +193,10 @@ def test_cli_fits_samples_csv_and_writes_a_profile(
     assert profile.name == "fitted" and profile.hand_stiffness == BASE.hand_stiffness
     code, out, err = _run(["simulate", "--operator", str(out_file), "--max-time", "1"], capsys)
     assert code == 0, err
+    # the text says over how many statistics the distance is summed: all that were matched
+    code, out, err = _run([*argv, "--iterations", "0"], capsys)
+    assert code == 0, err
+    assert f"over {len(data['observed'])} statistics" in out.splitlines()[0]
 
 
 def _database(tmp_path: Path, samples: list[Sample]) -> tuple[str, int, int]:
