@@ -32,7 +32,7 @@ from typing import Any
 import httpx
 from websockets.sync.client import connect
 
-from bench.serving import wait_served
+from bench.serving import dies_with_parent, wait_served
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = [  # as tests/browser/conftest.py: headless, no GPU (software WebGL)
@@ -78,7 +78,11 @@ class _Server:
         cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port),
                "--viser-port", str(_free_port())]  # fmt: skip
         self.proc = subprocess.Popen(
-            cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            cmd,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            preexec_fn=dies_with_parent,
         )
         self.ticks: list[tuple[float, int | None, bool, tuple[float, ...]]] = []
         self.stop = threading.Event()

@@ -30,6 +30,7 @@ import httpx
 from app.client import ConsoleClient
 from app.config import Settings
 from app.live.timing import Deadlines, percentile, use_realtime
+from bench.serving import dies_with_parent
 
 TOKEN = "bench-token"
 # a probe woken this late was stalled: its p99 is about 0.1 ms, and a stall of a CPU that ends
@@ -144,7 +145,13 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
     }
     cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--rate", str(rate_hz),
            "--viser-port", str(_free_port() if viser else 0)]  # fmt: skip
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=dies_with_parent,
+    )
     url = f"http://127.0.0.1:{port}"
     watchers: subprocess.Popen[str] | None = None
     try:

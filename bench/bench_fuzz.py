@@ -33,6 +33,7 @@ from pathlib import Path
 import httpx
 
 from app.api.view import view_key
+from bench.serving import dies_with_parent
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "bench" / "schemathesis.toml"
@@ -91,7 +92,9 @@ def served(folder: Path) -> Iterator[Served]:
     }
     cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--viser-port", "0"]
     log = (folder / "serve.log").open("wb")
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=folder)
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=folder, preexec_fn=dies_with_parent
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         for _ in range(1200):

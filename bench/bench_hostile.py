@@ -46,7 +46,7 @@ import websockets
 from app.live.timing import use_nice
 from bench.bench_console import TOKEN, _free_port
 from bench.operator_probe import RATE_HZ, Frame, drive, window
-from bench.serving import wait_served
+from bench.serving import dies_with_parent, wait_served
 
 IDLE_S = 5.0
 ATTACKS = ("bodies", "double-ctype", "uploads", "observers", "handshakes", "link-handshakes")
@@ -257,7 +257,9 @@ def measure() -> dict[str, Any]:
     cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--rate",
            str(RATE_HZ), "--viser-port", "0"]  # fmt: skip
     log = open(work / "server.log", "wb")  # noqa: SIM115 - open for the server's whole life
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=dies_with_parent
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         wait_served(url, proc)

@@ -22,7 +22,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from bench.bench_console import _free_port
-from bench.serving import wait_served
+from bench.serving import dies_with_parent, wait_served
 
 SETTLE_S = 5.0  # after the first answer: the start-up's imports and collections are done
 
@@ -65,7 +65,9 @@ def measure(*, apart: bool, window_s: float) -> tuple[float, dict[str, float]]:
     cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--viser-port", "0"]
     with open(work / "server.log", "wb") as log:
         t_start = time.monotonic()
-        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            cmd, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=dies_with_parent
+        )
         try:
             wait_served(f"http://127.0.0.1:{port}", proc)
             up_s = time.monotonic() - t_start

@@ -30,10 +30,14 @@ def wait_served(url: str, proc: subprocess.Popen[Any], *, timeout_s: float = 60.
             time.sleep(0.05)
 
 
+# loaded here, in the bench: the child between fork and exec only calls it
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+_PR_SET_PDEATHSIG = 1
+
+
 def dies_with_parent() -> None:
     """A ``preexec_fn`` for a bench's server: the kernel sends it SIGTERM when the bench dies,
     however it dies (a bench killed by a signal never reaches its ``finally``). Linux only;
     elsewhere nothing."""
-    if sys.platform.startswith("linux"):
-        pr_set_pdeathsig = 1
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
