@@ -26,7 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import httpx
@@ -58,12 +58,23 @@ TIMING = ("reaction_s", "hesitation_s", "search_s", "grasp_check_s")
 COUNTS = (3, 6, 10)  # trials per person: each replicate's first n of its recordings
 
 
-def _recorded(profile: OperatorProfile, seeds: Sequence[int]) -> list[Recording]:
+def _recorded(
+    profile: OperatorProfile,
+    seeds: Iterable[int],
+    *,
+    rate_hz: float = HZ,
+    port: PortSpec | None = None,
+) -> list[Recording]:
+    """Headless full-teleoperation trials of ``profile``, one per seed (``port``: the hand on
+    the bridge's simulated device)."""
     return [
         recording(
             f"seed {s}",
-            run_trial(preset("full-teleoperation"), operator=profile, seed=s, rate_hz=HZ).samples,
+            run_trial(
+                preset("full-teleoperation"), operator=profile, seed=s, rate_hz=rate_hz, port=port
+            ).samples,
             scene=Scene(),
+            port=port,
         )
         for s in seeds
     ]
@@ -307,14 +318,10 @@ def paths(*, sessions: int = 2, trials: int = 10, who: str = "expert") -> list[t
     rows = []
     for how, recs in recorded.items():
         port = PortSpec() if how == "bridge" else None
-        head = [
-            run_trial(
-                preset("full-teleoperation"), operator=truth, seed=30_000 + i, port=port
-            ).samples
-            for i in tqdm(range(2 * len(recs)), desc=f"headless for {how}", unit="trial")
-        ]
+        seeds = range(30_000, 30_000 + 2 * len(recs))
+        head = _recorded(truth, tqdm(seeds, desc=f"headless for {how}"), rate_hz=100.0, port=port)
         live_ev = [trial_events(r.samples, r.scene) for r in recs]
-        head_ev = [trial_events(h, Scene()) for h in head]
+        head_ev = [trial_events(r.samples, r.scene) for r in head]
         s_live, s_head = statistics(live_ev, base=truth), statistics(head_ev, base=truth)
         j_live, j_head = _jackknife(live_ev, truth), _jackknife(head_ev, truth)
         for k in FITTED:
