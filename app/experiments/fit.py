@@ -512,12 +512,16 @@ def _jackknife_sd(xs: Sequence[float]) -> float:
     return math.sqrt((n - 1) / n * sum((x - m) ** 2 for x in xs))
 
 
+def _spread(left_out: Sequence[Mapping[str, float]]) -> dict[str, float]:
+    """Each statistic's jackknife standard error from its left-out values (none under 3)."""
+    if len(left_out) < 3:
+        return {}
+    return {k: _jackknife_sd([r[k] for r in left_out]) for k in left_out[0]}
+
+
 def _jackknife(events: Sequence[TrialEvents], base: OperatorProfile) -> dict[str, float]:
     """Standard error of each statistic over the given trials (leave one trial out)."""
-    if len(events) < 3:
-        return {}
-    reps = _left_out(events, base)
-    return {k: _jackknife_sd([r[k] for r in reps]) for k in reps[0]} if reps else {}
+    return _spread(_left_out(events, base)) if len(events) >= 3 else {}
 
 
 _FLOOR = 0.05  # x the base value: a statistic below it (a difference can be < 0) counts as it
@@ -686,9 +690,9 @@ def fit(
 
     def evaluate(
         u: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, dict[str, float], list[TrialEvents]]:
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, float], list[dict[str, float]]]:
         """The twins' log statistics at ``u``, their standard errors, the statistics and the
-        twins' events."""
+        statistics with each twin left out (the jackknife's, kept for the curvature)."""
         nonlocal runs
         cand = candidate(u)
         sims = [
@@ -698,7 +702,8 @@ def fit(
         ]
         runs += len(sims)
         sim = statistics(sims, base=base)
-        jack = _jackknife(sims, base)
+        dropped = _left_out(sims, base) if len(sims) >= 3 else []
+        jack = _spread(dropped)
         # a statistic's log standard error for the recorded trials (the larger of the
         # simulated trials' scaled to their number and the recorded trials' own), with the
         # simulation's own noise on top. Neither known (fewer than 3 trials both ways: no
@@ -719,7 +724,7 @@ def fit(
                 for k in keys
             ]
         )
-        return logs(sim), se, sim, sims
+        return logs(sim), se, sim, dropped
 
     def jacobian(u: np.ndarray, s: np.ndarray, label: str) -> np.ndarray:
         jac = np.zeros((p, p))
@@ -734,7 +739,7 @@ def fit(
         return jac
 
     def curvature(
-        u: np.ndarray, centre: tuple[np.ndarray, list[TrialEvents]]
+        u: np.ndarray, centre: tuple[np.ndarray, list[dict[str, float]]]
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """The Jacobian by central differences on the same twins' seeds, and each entry with
         each twin left out in turn (twins x statistics x fields; None: under 3 twins), from
@@ -749,16 +754,15 @@ def fit(
                 if h != 0.0:
                     du = np.zeros(p)
                     du[i] = h
-                    s_h, _, _, sims = evaluate(u + du)
-                    ends.append((s_h, sims))
+                    s_h, _, _, dropped = evaluate(u + du)
+                    ends.append((s_h, dropped))
                 else:  # at a bound: the centre itself (a one-sided difference)
                     ends.append(centre)
-            (s_up, sims_up), (s_down, sims_down) = ends
+            (s_up, left_up), (s_down, left_down) = ends
             width = up + down
             jac[:, i] = (s_up - s_down) / width
             if left is not None:
-                pairs = zip(_left_out(sims_up, base), _left_out(sims_down, base), strict=True)
-                for t, (x, y) in enumerate(pairs):
+                for t, (x, y) in enumerate(zip(left_up, left_down, strict=True)):
                     left[t, :, i] = (logs(x) - logs(y)) / width
             if progress is not None:
                 progress(f"curvature {i + 1}/{p} ({keys[i]})")
@@ -767,13 +771,13 @@ def fit(
     lo = np.array([a.lo for a in axes])
     hi = np.array([a.hi for a in axes])
     u0 = np.clip(np.array([a.u0 for a in axes]), lo, hi)
-    s0, se0, sim0, sims0 = evaluate(u0)
+    s0, se0, sim0, left0 = evaluate(u0)
     jac = jacobian(u0, s0, "slope")
 
     def dist(s: np.ndarray, se: np.ndarray) -> float:
         return float(np.sum(((target - s) / se) ** 2))
 
-    tried = [(dist(s0, se0), u0, s0, se0, sim0, sims0)]
+    tried = [(dist(s0, se0), u0, s0, se0, sim0, left0)]
     # Levenberg-Marquardt: a step that does not lower the distance is not taken (the damping
     # grows and the next step is shorter); the Jacobian learns from every step (Broyden)
     u, s_cur, se_cur, d_cur, damping = u0, s0, se0, tried[0][0], 0.01
@@ -784,23 +788,23 @@ def fit(
         step = np.linalg.solve(a, jac.T @ (w * (target - s_cur)))
         step = np.clip(step, -0.5, 0.5)
         u_new = np.clip(u + step, lo, hi)
-        s_new, se_new, sim_new, sims_new = evaluate(u_new)
+        s_new, se_new, sim_new, left_new = evaluate(u_new)
         d = u_new - u
         if float(d @ d) > 1e-12:  # Broyden's update: the secant along the step
             jac = jac + np.outer((s_new - s_cur) - jac @ d, d) / float(d @ d)
         d_new = dist(s_new, se_new)
-        tried.append((d_new, u_new, s_new, se_new, sim_new, sims_new))
+        tried.append((d_new, u_new, s_new, se_new, sim_new, left_new))
         if d_new < d_cur:
             u, s_cur, se_cur, d_cur, damping = u_new, s_new, se_new, d_new, damping / 3.0
         else:
             damping *= 4.0
         if progress is not None:
             progress(f"iteration {it + 1}/{iterations}: distance {d_new:.2f}")
-    best_d, best_u, best_s, best_se, best_sim, best_sims = min(tried, key=lambda x: x[0])
+    best_d, best_u, best_s, best_se, best_sim, best_left = min(tried, key=lambda x: x[0])
     w = 1.0 / best_se**2
     left = None
     if iterations > 0:  # the curvature at the estimate, not the base's secant
-        jac, left = curvature(best_u, (best_s, best_sims))
+        jac, left = curvature(best_u, (best_s, best_left))
     information, noise = _information(jac, w, left)
     cov, noisy = _covariance(information, noise)
     estimates = {}
