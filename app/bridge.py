@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from app.client import ConsoleClient, view_from_state
+from app.client import ConsoleClient, Sight
 from app.control.haptics import NO_LAW, law_from_dict
 from app.control.mapping import DeviceMapping
 from app.core.cliargs import CliError, positive
@@ -187,6 +187,7 @@ class Bridge:
         async def receive() -> None:
             nonlocal first, last
             last_t: float | None = None
+            sight = Sight()
             unknown_law = False
             while not stop.is_set():
                 msg = await client.recv(timeout=None)
@@ -209,7 +210,7 @@ class Bridge:
                 if sim is not None:
                     step = dt_tick if last_t is None else max(dt_tick, msg["t"] - last_t)
                     last_t = msg["t"]
-                    sim.observe(view_from_state(msg), step)
+                    sim.observe(sight(msg), step)
                 if not first:
                     first = msg
                 last = msg

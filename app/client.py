@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import ssl
 import time
 from collections import deque
@@ -309,18 +310,59 @@ async def bridge(
                 await rx
 
 
-def view_from_state(state: dict[str, Any]) -> OperatorView:
-    """What a simulated operator perceives, from one ``state`` frame."""
-    tip = state["tip_true"] if state["tip_true"][0] is not None else state["tip"]
+def view_from_state(state: dict[str, Any], *, tip: Vec3 | None = None) -> OperatorView:
+    """What a simulated operator perceives, from one ``state`` frame; ``tip``: the tip as seen,
+    if not the frame's own (the simulator's truth, else the tracker's: see :class:`Sight`)."""
+    if tip is None:
+        tip = state["tip_true"] if state["tip_true"][0] is not None else state["tip"]
     holding = state["holding"]
     return OperatorView(
         t=state["t"],
-        tip=tuple(tip),
+        tip=(float(tip[0]), float(tip[1]), float(tip[2])),
         items=tuple(tuple(p) for p in state["items"]),
         holding=None if holding is None else holding - 1,
         controls=tuple(a < 1.0 for a in state["alpha_target"]),
         force_device=tuple(state["force_device"]),
     )
+
+
+MOTION_INTEGRATION_S = 0.1  # s: the eye's temporal summation, over which it judges motion
+
+
+class Sight:
+    """A simulated person's view of a live console, frame after frame.
+
+    A person looks at the robot. The simulator sends its true tip, seen as it is. On hardware the
+    console knows the tip only from the motion tracker, whose noise (a fresh draw of a fraction
+    of a millimetre each sample) nobody watching the robot sees: differenced from one frame to
+    the next it is a tip moving at several cm/s, and a simulated person who acts once the tip
+    looks still waited half a minute on a tip at rest. There the tip seen is the tracker's,
+    averaged over the eye's integration time, which takes the jitter's apparent speed down
+    ``MOTION_INTEGRATION_S / dt`` times and lets a real movement through a tenth of a second late.
+    """
+
+    def __init__(self, integration_s: float = MOTION_INTEGRATION_S) -> None:
+        self.integration_s = integration_s
+        self._seen: Vec3 | None = None
+        self._t = 0.0
+
+    def __call__(self, state: dict[str, Any]) -> OperatorView:
+        if state["tip_true"][0] is not None:
+            self._seen = None
+            return view_from_state(state)
+        tip, t = state["tip"], float(state["t"])
+        seen = self._seen
+        if seen is None or t <= self._t:  # the first frame, or a new trial's clock
+            seen = (float(tip[0]), float(tip[1]), float(tip[2]))
+        else:
+            a = 1.0 - math.exp(-(t - self._t) / self.integration_s)
+            seen = (
+                seen[0] + a * (tip[0] - seen[0]),
+                seen[1] + a * (tip[1] - seen[1]),
+                seen[2] + a * (tip[2] - seen[2]),
+            )
+        self._seen, self._t = seen, t
+        return view_from_state(state, tip=seen)
 
 
 async def run_simulated_operator(
@@ -349,6 +391,7 @@ async def run_simulated_operator(
         scene = Scene.model_validate(c.welcome["scene"])
         human = SimulatedOperator(profile, scene=scene)
         human.reset(seed=seed + OPERATOR_SEED_OFFSET)  # as run_trial seeds it
+        sight = Sight()
         dt = 1.0 / float(c.welcome["rate_hz"])
         last_t: float | None = None
         state: dict[str, Any] = {}
@@ -359,7 +402,7 @@ async def run_simulated_operator(
                 t_start = state["t"]
             step = dt if last_t is None else max(dt, state["t"] - last_t)
             last_t = state["t"]
-            cmd: OperatorCommand = human.act(view_from_state(state), step)
+            cmd: OperatorCommand = human.act(sight(state), step)
             await c.command(
                 cmd.vector,
                 device=cmd.device,
