@@ -286,10 +286,16 @@ def test_the_simulated_hand_takes_a_profile_file(
 
 
 @pytest.mark.slow
-def test_a_whole_trial_through_the_bridge(live_server: Any) -> None:
+def test_a_whole_trial_through_the_bridge(
+    live_server_factory: Callable[..., Any], compact_scene: Any
+) -> None:
     """The simulated operator's device finishes the task over the socket and says so; the
-    server records the bridge's own figures (device rate, state age) from its commands."""
+    server records the bridge's own figures (device rate, state age) from its commands. (The
+    compact scene's one cube near the tip: the default scene's two took 40 s of a 1 kHz device
+    loop; tests/api/test_api_ws.py runs a whole default-scene trial through the socket.)"""
     import json
+
+    live_server = live_server_factory(scene_file=str(compact_scene.path))
 
     links: list[dict[str, object]] = []
     live_server.runtime.event_sinks.append(
