@@ -352,7 +352,11 @@ class Sight:
             return view_from_state(state)
         tip, t = state["tip"], float(state["t"])
         seen = self._seen
-        if seen is None or t <= self._t:  # the first frame, or a new trial's clock
+        if None in tip:  # not measured in this frame: the last look stands
+            if seen is None:
+                raise ValueError("a state frame with neither the true nor the tracked tip")
+            return view_from_state(state, tip=seen)
+        if seen is None or t < self._t:  # the first frame, or a new trial's clock
             seen = (float(tip[0]), float(tip[1]), float(tip[2]))
         else:
             a = 1.0 - math.exp(-(t - self._t) / self.integration_s)

@@ -71,3 +71,17 @@ def test_a_new_trials_clock_starts_the_view_afresh() -> None:
     for k in range(50):
         sight(_frame(k * DT, (0.1, 0.0, 0.6), truth=False))
     assert sight(_frame(0.0, (-0.1, 0.0, 0.6), truth=False)).tip == (-0.1, 0.0, 0.6)
+
+
+def test_a_frame_the_tracker_missed_keeps_the_last_look() -> None:
+    sight = Sight()
+    sight(_frame(0.0, (0.1, 0.0, 0.6), truth=False))
+    lost = _frame(DT, (0.1, 0.0, 0.6), truth=False) | {"tip": [None, None, None]}
+    assert sight(lost).tip == (0.1, 0.0, 0.6)
+
+
+def test_frames_of_a_held_clock_do_not_show_the_jitter() -> None:
+    # a frame whose clock has not moved on (the ticks hold until the operator's first command)
+    sight = Sight()
+    sight(_frame(0.0, (0.1, 0.0, 0.6), truth=False))
+    assert sight(_frame(0.0, (0.1005, 0.0, 0.6), truth=False)).tip == (0.1, 0.0, 0.6)
