@@ -23,7 +23,6 @@ import json
 import math
 import os
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -32,7 +31,7 @@ from typing import Any
 import httpx
 from websockets.sync.client import connect
 
-from bench.serving import dies_with_parent, wait_served
+from bench.serving import spawn_serve, wait_served
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = [  # as tests/browser/conftest.py: headless, no GPU (software WebGL)
@@ -75,15 +74,7 @@ class _Server:
                "SGM_DATABASE_URL": "sqlite:///:memory:"}  # fmt: skip
         if nice is not None:
             env["SGM_SERVER_NICE"] = str(nice)
-        cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port),
-               "--viser-port", str(_free_port())]  # fmt: skip
-        self.proc = subprocess.Popen(
-            cmd,
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            preexec_fn=dies_with_parent,
-        )
+        self.proc = spawn_serve(self.port, "--viser-port", str(_free_port()), env=env)
         self.ticks: list[tuple[float, int | None, bool, tuple[float, ...]]] = []
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._observe, daemon=True)

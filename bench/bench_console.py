@@ -30,7 +30,7 @@ import httpx
 from app.client import ConsoleClient
 from app.config import Settings
 from app.live.timing import Deadlines, percentile, use_realtime
-from bench.serving import dies_with_parent
+from bench.serving import spawn_serve
 
 TOKEN = "bench-token"
 # a probe woken this late was stalled: its p99 is about 0.1 ms, and a stall of a CPU that ends
@@ -143,15 +143,8 @@ def measure(*, seconds: float = 30.0, observers: int = 16, rate_hz: float = 100.
         "SGM_OPERATOR_TOKEN": TOKEN + "-op",
         "SGM_DATABASE_URL": "sqlite:///:memory:",
     }
-    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--rate", str(rate_hz),
-           "--viser-port", str(_free_port() if viser else 0)]  # fmt: skip
-    proc = subprocess.Popen(
-        cmd,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        preexec_fn=dies_with_parent,
-    )
+    view_port = str(_free_port() if viser else 0)
+    proc = spawn_serve(port, "--rate", str(rate_hz), "--viser-port", view_port, env=env)
     url = f"http://127.0.0.1:{port}"
     watchers: subprocess.Popen[str] | None = None
     try:

@@ -49,7 +49,7 @@ from app.experiments.fit import (
 )
 from app.operators.human import PROFILES, OperatorProfile
 from app.pilot import run_pilot
-from bench.serving import dies_with_parent, wait_served
+from bench.serving import spawn_serve, wait_served
 
 HZ = 50.0  # the headless recordings' rate (half the console's: the twins match it)
 NAIVE = PROFILES["naive"]
@@ -195,14 +195,7 @@ class _Console:
             "SGM_DATABASE_URL": self.db,
             "SGM_REQUIRE_CONSENT": "0",
         }
-        cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--viser-port", "0"]
-        self.proc = subprocess.Popen(
-            cmd,
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            preexec_fn=dies_with_parent,  # killed by a signal, the bench leaves no server
-        )
+        self.proc = spawn_serve(port, "--viser-port", "0", env=env)
         wait_served(self.url, self.proc)
 
     def close(self) -> None:

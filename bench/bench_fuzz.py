@@ -33,7 +33,7 @@ from pathlib import Path
 import httpx
 
 from app.api.view import view_key
-from bench.serving import dies_with_parent
+from bench.serving import spawn_serve
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "bench" / "schemathesis.toml"
@@ -90,11 +90,8 @@ def served(folder: Path) -> Iterator[Served]:
         "SGM_REQUIRE_CONSENT": "0",
         "SGM_SERVER_NICE": "0",
     }
-    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--viser-port", "0"]
     log = (folder / "serve.log").open("wb")
-    proc = subprocess.Popen(
-        cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=folder, preexec_fn=dies_with_parent
-    )
+    proc = spawn_serve(port, "--viser-port", "0", env=env, log=log, cwd=folder)
     url = f"http://127.0.0.1:{port}"
     try:
         for _ in range(1200):

@@ -51,7 +51,7 @@ from app.lab.db import (
 from app.live.timing import Deadlines, use_nice, use_realtime
 from bench.bench_console import TOKEN, _free_port
 from bench.operator_probe import RATE_HZ, Frame, drive, inside, window
-from bench.serving import dies_with_parent, wait_served
+from bench.serving import spawn_serve, wait_served
 
 TRIAL_S = 600.0
 GAP_TARGET_MS = 50.0
@@ -215,15 +215,7 @@ def measure(*, trial_s: float = TRIAL_S) -> dict[str, Any]:
     port = _free_port()
     env = {**os.environ, "SGM_EXPERIMENTER_TOKEN": TOKEN, "SGM_OPERATOR_TOKEN": TOKEN + "-op",
            "SGM_DATABASE_URL": url_db, "SGM_REQUIRE_CONSENT": "0"}  # fmt: skip
-    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--rate",
-           str(RATE_HZ), "--viser-port", str(_free_port())]  # fmt: skip
-    proc = subprocess.Popen(
-        cmd,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        preexec_fn=dies_with_parent,
-    )
+    proc = spawn_serve(port, "--rate", str(RATE_HZ), "--viser-port", str(_free_port()), env=env)
     url = f"http://127.0.0.1:{port}"
     helpers: list[subprocess.Popen[Any]] = []
     try:

@@ -32,7 +32,6 @@ import dataclasses
 import json
 import os
 import struct
-import subprocess
 import sys
 import tempfile
 import time
@@ -46,7 +45,7 @@ import websockets
 from app.live.timing import use_nice
 from bench.bench_console import TOKEN, _free_port
 from bench.operator_probe import RATE_HZ, Frame, drive, window
-from bench.serving import dies_with_parent, wait_served
+from bench.serving import spawn_serve, wait_served
 
 IDLE_S = 5.0
 ATTACKS = ("bodies", "double-ctype", "uploads", "observers", "handshakes", "link-handshakes")
@@ -254,12 +253,8 @@ def measure() -> dict[str, Any]:
     env = {**os.environ, "SGM_EXPERIMENTER_TOKEN": TOKEN, "SGM_OPERATOR_TOKEN": TOKEN + "-op",
            "SGM_DATABASE_URL": f"sqlite:///{work / 'sgm.sqlite'}", "SGM_REQUIRE_CONSENT": "0",
            "SGM_UNSAVED_DIR": str(work / "unsaved")}  # fmt: skip
-    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--rate",
-           str(RATE_HZ), "--viser-port", "0"]  # fmt: skip
     log = open(work / "server.log", "wb")  # noqa: SIM115 - open for the server's whole life
-    proc = subprocess.Popen(
-        cmd, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=dies_with_parent
-    )
+    proc = spawn_serve(port, "--rate", str(RATE_HZ), "--viser-port", "0", env=env, log=log)
     url = f"http://127.0.0.1:{port}"
     try:
         wait_served(url, proc)

@@ -22,7 +22,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from bench.bench_console import _free_port
-from bench.serving import dies_with_parent, wait_served
+from bench.serving import spawn_serve, wait_served
 
 SETTLE_S = 5.0  # after the first answer: the start-up's imports and collections are done
 
@@ -62,12 +62,9 @@ def measure(*, apart: bool, window_s: float) -> tuple[float, dict[str, float]]:
     env = {**os.environ, "SGM_DATABASE_URL": f"sqlite:///{work / 'sgm.sqlite'}",
            "SGM_UNSAVED_DIR": str(work / "unsaved"), "SGM_VIDEO_DIR": str(work / "video"),
            "SGM_CAMERAS": "{}", "SGM_RUNTIME_PROCESS": "1" if apart else "0"}  # fmt: skip
-    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--viser-port", "0"]
     with open(work / "server.log", "wb") as log:
         t_start = time.monotonic()
-        proc = subprocess.Popen(
-            cmd, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=dies_with_parent
-        )
+        proc = spawn_serve(port, "--viser-port", "0", env=env, log=log)
         try:
             wait_served(f"http://127.0.0.1:{port}", proc)
             up_s = time.monotonic() - t_start

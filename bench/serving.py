@@ -1,4 +1,4 @@
-"""Waiting for a bench's own ``sgm serve`` to answer, the one way every bench does it."""
+"""A bench's own ``sgm serve``: started, and waited for, the one way every bench does it."""
 
 from __future__ import annotations
 
@@ -7,7 +7,9 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any
+from collections.abc import Mapping
+from pathlib import Path
+from typing import IO, Any
 
 import httpx
 
@@ -41,3 +43,23 @@ def dies_with_parent() -> None:
     elsewhere nothing."""
     if _LIBC is not None:
         _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+
+
+def spawn_serve(
+    port: int,
+    *args: str,
+    env: Mapping[str, str],
+    log: IO[bytes] | None = None,
+    cwd: Path | None = None,
+) -> subprocess.Popen[bytes]:
+    """``sgm serve --port PORT ARGS...`` for a bench, dying with it (:func:`dies_with_parent`);
+    its output and errors to ``log``, or nowhere."""
+    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), *args]
+    return subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.DEVNULL if log is None else log,
+        stderr=subprocess.DEVNULL if log is None else subprocess.STDOUT,
+        cwd=cwd,
+        preexec_fn=dies_with_parent,
+    )
