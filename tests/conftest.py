@@ -113,7 +113,11 @@ class LiveServer:
 
 
 def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
-    port = free_port()
+    # bound here and handed to uvicorn: a port only looked up as free is the kernel's to give
+    # again (to another worker's connection, say) in the seconds before the app is up to bind it
+    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    listener.bind(("127.0.0.1", 0))
+    port: int = listener.getsockname()[1]
     db = f"sqlite:///{tmp_path / 'sgm.sqlite'}"
     values: dict[str, Any] = {
         "host": "127.0.0.1",
@@ -146,17 +150,23 @@ def start_live_server(tmp_path: Path, **overrides: Any) -> LiveServer:
         **overrides,
     }
     apart = bool(values.pop("runtime_process", False))  # sgm serve's two processes
-    settings = Settings(**values)
-    remote = spawn_runtime(settings, log_level="warning") if apart else None
-    app = create_app(settings, runtime=remote)
-    server = uvicorn.Server(server_config(app, settings, log_level="warning"))
-    thread = threading.Thread(target=server.run, name=f"uvicorn-{port}", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 180  # a guard against a hang: a loaded machine is slow
-    while not server.started:
-        if not thread.is_alive() or time.monotonic() > deadline:
-            raise RuntimeError("the test server did not start")
-        time.sleep(0.01)
+    try:
+        settings = Settings(**values)
+        remote = spawn_runtime(settings, log_level="warning") if apart else None
+        app = create_app(settings, runtime=remote)
+        server = uvicorn.Server(server_config(app, settings, log_level="warning"))
+        thread = threading.Thread(
+            target=server.run, kwargs={"sockets": [listener]}, name=f"uvicorn-{port}", daemon=True
+        )
+        thread.start()
+        deadline = time.monotonic() + 180  # a guard against a hang: a loaded machine is slow
+        while not server.started:
+            if not thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("the test server did not start")
+            time.sleep(0.01)
+    except BaseException:
+        listener.close()
+        raise
     return LiveServer(
         url=f"http://127.0.0.1:{port}",
         ws_url=f"ws://127.0.0.1:{port}",
