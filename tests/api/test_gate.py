@@ -12,17 +12,19 @@ import json
 import logging
 import socket
 from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 import httpx
 import pytest
 import websockets
-from conftest import LiveServer
 
 from app.api.uploads import MAX_UPLOAD_BYTES
 from app.client import ConsoleClient
 from app.live.protocol import CLOSE_RATE_LIMITED
+
+if TYPE_CHECKING:
+    from conftest import LiveServer  # the fixture's type (tests/conftest.py)
 
 
 def _headers_only(server: LiveServer, head: str) -> tuple[int, Any]:

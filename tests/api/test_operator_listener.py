@@ -7,15 +7,17 @@ import asyncio
 import json
 import socket
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 import httpx
 import pytest
 import websockets
-from conftest import LiveServer
 
 from app.client import ConsoleClient
+
+if TYPE_CHECKING:
+    from conftest import LiveServer  # the fixture's type (tests/conftest.py)
 
 
 def _handshake(port: int, path: str) -> tuple[int, dict[str, str], bytes]:
