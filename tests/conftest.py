@@ -39,6 +39,7 @@ import uvicorn
 from fastapi import FastAPI
 from hypothesis import HealthCheck
 from hypothesis import settings as hypothesis_settings
+from ports import free_port
 
 from app.api.app import create_app, server_config
 from app.api.runtime_start import spawn_runtime
@@ -76,13 +77,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     the long files start at once instead of trailing at the end (longest first)."""
     long = ("slow", "browser")
     items.sort(key=lambda item: not any(item.get_closest_marker(m) for m in long))
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 @dataclass

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -13,6 +12,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from ports import free_port
 
 from app.client import ConsoleClient, view_from_state
 from app.core.scene import Scene
@@ -20,12 +20,6 @@ from app.episode.samples import from_csv
 from app.operators.human import PROFILES, SimulatedOperator
 
 TOKEN_E, TOKEN_O = "crash-experimenter", "crash-operator"
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _serve(db: str, port: int, log: Path) -> subprocess.Popen[bytes]:
@@ -58,7 +52,7 @@ def _serve(db: str, port: int, log: Path) -> subprocess.Popen[bytes]:
 @pytest.mark.slow
 async def test_sigkill_mid_trial_loses_at_most_a_second(tmp_path: Path) -> None:
     db = f"sqlite:///{tmp_path / 'crash.sqlite'}"
-    port = _port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
     headers = {"Authorization": f"Bearer {TOKEN_E}"}
     proc = _serve(db, port, tmp_path / "server.log")

@@ -12,7 +12,6 @@ from __future__ import annotations
 import itertools
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,18 +19,13 @@ from pathlib import Path
 
 import httpx
 import pytest
+from ports import free_port
 
 from app.client import ConsoleClient
 from app.episode.samples import from_csv
 
 TOKEN_E, TOKEN_O = "split-experimenter", "split-operator"
 FROZEN_TICKS = 100  # state frames received while the API process is stopped
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _serve(tmp_path: Path, port: int) -> subprocess.Popen[bytes]:
@@ -73,7 +67,7 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
 
 @pytest.mark.slow
 async def test_a_frozen_api_holds_no_tick_and_loses_no_sample(tmp_path: Path) -> None:
-    port = _port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
     proc = _serve(tmp_path, port)
     try:
@@ -119,7 +113,7 @@ async def test_a_frozen_api_holds_no_tick_and_loses_no_sample(tmp_path: Path) ->
 
 @pytest.mark.slow
 async def test_the_sockets_switch_asks_the_api_and_a_lost_runtime_says_so(tmp_path: Path) -> None:
-    port = _port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
     proc = _serve(tmp_path, port)
     try:

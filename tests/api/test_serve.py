@@ -14,17 +14,12 @@ from queue import Empty, Queue
 
 import httpx
 import pytest
+from ports import free_port
 
 from app.config import unknown_env
 
 TOKEN_E, TOKEN_O = "serve-experimenter", "serve-operator"
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _env(db: str, **extra: str) -> dict[str, str]:
@@ -93,7 +88,7 @@ class Server:
 
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[Server]:
-    s = Server(f"sqlite:///{tmp_path / 'data' / 'sgm.sqlite'}", _port())
+    s = Server(f"sqlite:///{tmp_path / 'data' / 'sgm.sqlite'}", free_port())
     yield s
     s.stop()
 
@@ -118,7 +113,7 @@ def test_a_second_server_on_the_same_data_refuses_and_touches_nothing(
         # at once: the same data on a free port (and a typo in a token's name), and other data
         # on the first server's port
         same = subprocess.Popen(
-            _serve_cmd(_port()),
+            _serve_cmd(free_port()),
             env=_env(db, SGM_OPERATOR_TOKN="x"),
             cwd=ROOT,
             stdout=subprocess.PIPE,

@@ -7,7 +7,6 @@ import asyncio
 import json
 import os
 import shutil
-import socket
 import ssl
 import subprocess
 import sys
@@ -16,6 +15,7 @@ from pathlib import Path
 import httpx
 import pytest
 import websockets
+from ports import free_port
 
 from app.api.cli import check_tls, network_warnings
 from app.client import ConsoleClient
@@ -23,12 +23,6 @@ from app.core.cliargs import CliError
 
 ROOT = Path(__file__).resolve().parents[2]
 TOKEN_E, TOKEN_O = "tls-experimenter", "tls-operator"
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +69,7 @@ def test_serve_with_tls_speaks_https_and_wss_and_injects_delay(
     tmp_path: Path, cert: tuple[Path, Path]
 ) -> None:
     crt, key = cert
-    port = _port()
+    port = free_port()
     cmd = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
     cmd += ["--ssl-certfile", str(crt), "--ssl-keyfile", str(key), "--delay-ms", "20"]
     proc = subprocess.Popen(

@@ -14,7 +14,6 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -28,6 +27,7 @@ import httpx
 import pytest
 from accessibility import assert_accessible
 from playwright.sync_api import Browser, Page, expect
+from ports import free_port
 from video_sources import MjpegCamera
 from waiting import wait_until
 
@@ -49,17 +49,11 @@ class Served:
     camera: MjpegCamera
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     camera = MjpegCamera()
     camera.on.set()
-    port = _port()
+    port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("SGM_")}
     env |= {
         "SGM_DATABASE_URL": f"sqlite:///{tmp_path_factory.mktemp('video') / 'sgm.sqlite'}",

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -12,6 +11,7 @@ import httpx
 import pytest
 import uvicorn
 from fastapi import FastAPI
+from ports import free_port
 
 from app.api.deps import get_studies_dir
 from app.api.routes.studies import router
@@ -25,13 +25,6 @@ operators = ["expert"]
 reps = 1
 fixed = { max_time_s = 5.0 }
 """
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 TOKEN = "e-token"
